@@ -10,6 +10,7 @@ pub mod case;
 pub mod element;
 pub mod error;
 pub mod integrator;
+pub mod interrupt;
 pub mod io;
 pub mod material;
 pub mod math;

@@ -67,10 +67,23 @@ fn fail(e: &tled::error::Error, code: u8) -> ExitCode {
     ExitCode::from(code)
 }
 
+/// Exit status of a stopped run: 130 (128 + SIGINT, the shell convention) when a signal
+/// interrupted it, 3 for a diagnosed stop.
+fn stop_code() -> u8 {
+    if tled::interrupt::requested() {
+        130
+    } else {
+        3
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Run { case, out, scene, threads } => {
+            if let Err(e) = tled::interrupt::install() {
+                eprintln!("warning: {e}; Ctrl-C will kill the run without cleaning up");
+            }
             if let Some(t) = threads {
                 if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
                     eprintln!("error: cannot start {t} threads: {e}");
@@ -144,7 +157,7 @@ fn main() -> ExitCode {
                             ExitCode::from(5)
                         }
                     }
-                    Err(e) => fail(&e, 3),
+                    Err(e) => fail(&e, stop_code()),
                 };
             }
             let result = tled::run::run_case(&case, &out, Some(&mut cb));
@@ -167,7 +180,7 @@ fn main() -> ExitCode {
                     }
                     ExitCode::SUCCESS
                 }
-                Err(e) => fail(&e, 3),
+                Err(e) => fail(&e, stop_code()),
             }
         }
         Command::Mesh { case, out, scene } => {

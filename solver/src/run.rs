@@ -94,11 +94,11 @@ fn write_failure(case: &Case, out_dir: &Path, solver: &str, mut e: Error) -> Err
         }
     }
     let failure = json!({
-        "status": "failed",
+        "status": if crate::interrupt::requested() { "interrupted" } else { "failed" },
         "solver": solver,
         "case": case.name, "scene": case.scene,
         "diagnosis": e.diagnostics.iter().map(|d| d.to_string()).collect::<Vec<_>>(),
-        "note": "no result was written: the run was stopped by the solver's checks",
+        "note": "no result was written: the run was stopped (see the diagnosis)",
         "date": timestamp(),
     });
     let p = out_dir.join("failure.json");

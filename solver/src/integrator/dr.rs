@@ -436,6 +436,9 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         if !check.ok() {
             return Err(Error::one(diagnose(model, &check, it, load, &mass)));
         }
+        if crate::interrupt::requested() {
+            return Err(Error::one(crate::interrupt::diagnostic(&format!("DR iteration {it}"))));
+        }
         if it == next_refresh {
             let mut raised_now = 0;
             if window_valid {

@@ -161,6 +161,9 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         if !check.ok() {
             return Err(Error::one(diagnose(model, &check, step, t, dt, dt_cr)));
         }
+        if crate::interrupt::requested() {
+            return Err(Error::one(crate::interrupt::diagnostic(&format!("step {step} (t = {t:.6e} s)"))));
+        }
         // Central-difference update, fused with the kinetic energy of the free motion.
         let update = |c: usize, un: &mut [[f64; 3]]| -> (f64, f64) {
             let first = c * NODE_CHUNK;
