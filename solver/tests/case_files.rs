@@ -206,6 +206,42 @@ fn inverted_reference_element_is_named_with_the_reordering_fix() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A mesh with a duplicated cell or a degenerate (flat) cell is refused, naming the mesh file and
+/// the cell. (Cells naming a missing node are refused by the readers: unit tests in mesh/.)
+#[test]
+fn duplicate_and_degenerate_cells_are_named() {
+    let dir = std::env::temp_dir().join(format!("tled-badcells-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let case = dir.join("case.toml");
+    let text = BASE
+        .replace("type = \"box\"\nsize = [0.1, 0.1, 0.2]\ncells = [2, 2, 4]", "type = \"file\"\npath = \"m.vtu\"")
+        .replace("value = 0.2 }", "value = 0.1 }");
+    let base = tled::mesh::generate::box_hex8([0.0; 3], [0.1, 0.1, 0.1], [2, 1, 1]);
+
+    // Duplicate: cell 1 repeated as cell 2.
+    let mut mesh = base.clone();
+    let cell1: Vec<_> = mesh.blocks[0].conn[8..16].to_vec();
+    mesh.blocks[0].conn.extend_from_slice(&cell1);
+    let tag = mesh.blocks[0].tags[1];
+    mesh.blocks[0].tags.push(tag);
+    tled::mesh::vtu::write_vtu(&dir.join("m.vtu"), &mesh, &[], &[]).unwrap();
+    let e = load_str(&text, &case, None).unwrap_err().to_string();
+    assert!(e.contains("m.vtu") && e.contains("cell 2 duplicates another cell"), "{e}");
+
+    // Degenerate: the top face of cell 0 collapsed onto its bottom face (zero volume).
+    let mut mesh = base;
+    let top: Vec<usize> = mesh.blocks[0].conn[4..8].to_vec();
+    for (k, &n) in top.iter().enumerate() {
+        let below = mesh.blocks[0].conn[k];
+        mesh.nodes[n][2] = mesh.nodes[below][2];
+    }
+    tled::mesh::vtu::write_vtu(&dir.join("m.vtu"), &mesh, &[], &[]).unwrap();
+    let e = load_str(&text, &case, None).unwrap_err().to_string();
+    assert!(e.contains("element 0") && e.contains("inverted or degenerate"), "{e}");
+
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn shipped_cases_all_validate() {
     for entry in std::fs::read_dir(repo().join("cases")).unwrap() {

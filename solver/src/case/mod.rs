@@ -717,7 +717,11 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
             Diagnostic::new(format!("{unassigned} cells belong to no element set")).in_file(file).at("element_sets"),
         );
     }
-    check_duplicate_cells(&mesh, file, &mut c);
+    let mesh_field = match &spec.mesh {
+        MeshSpec::File { path, .. } => format!("mesh.path = '{path}'"),
+        _ => "mesh".to_string(),
+    };
+    check_duplicate_cells(&mesh, file, &mesh_field, &mut c);
     // Node sets.
     let mut node_sets = BTreeMap::new();
     for (name, ns) in &spec.node_sets {
@@ -890,7 +894,7 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
 }
 
 /// Two cells with the same node set are a meshing error.
-fn check_duplicate_cells(mesh: &Mesh, file: &Path, c: &mut Collector) {
+fn check_duplicate_cells(mesh: &Mesh, file: &Path, field: &str, c: &mut Collector) {
     let mut seen: HashSet<Vec<usize>> = HashSet::new();
     for b in &mesh.blocks {
         for ci in 0..b.len() {
@@ -900,13 +904,13 @@ fn check_duplicate_cells(mesh: &Mesh, file: &Path, c: &mut Collector) {
                 c.push(
                     Diagnostic::new(format!("{} cell {ci} repeats a node: {:?}", b.kind.name(), b.cell(ci)))
                         .in_file(file)
-                        .at("mesh"),
+                        .at(field),
                 );
             } else if !seen.insert(k) {
                 c.push(
                     Diagnostic::new(format!("{} cell {ci} duplicates another cell: {:?}", b.kind.name(), b.cell(ci)))
                         .in_file(file)
-                        .at("mesh"),
+                        .at(field),
                 );
             }
             if c.diagnostics.len() > 50 {
