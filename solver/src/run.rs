@@ -249,6 +249,9 @@ pub fn summary_json(case: &Case, r: &TledResult, total_seconds: f64) -> serde_js
         "damping_dissipation": e.damping_dissipation,
         "final_max_velocity": r.max_velocity,
         "max_abs_displacement": max_u,
+        "mass_scaling": case.tled.mass_scaling,
+        "added_mass": r.added_mass,
+        "total_mass": case.model.mass.iter().sum::<f64>() + r.added_mass,
     });
     merged(summary_head(case, "tled"), [tail])
 }

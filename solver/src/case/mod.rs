@@ -471,13 +471,14 @@ fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector) -> DrParam
             }
         }
         SolverKind::Dr => {
-            let tled_fields: [(&str, bool); 6] = [
+            let tled_fields: [(&str, bool); 7] = [
                 ("end_time", s.end_time.is_some()),
                 ("dt_safety", s.dt_safety.is_some()),
                 ("dt", s.dt.is_some()),
                 ("damping", s.damping != 0.0),
                 ("allow_unstable_dt", s.allow_unstable_dt),
                 ("check_every", s.check_every != 100),
+                ("mass_scaling", s.mass_scaling.is_some()),
             ];
             for (name, given) in tled_fields {
                 if given {
@@ -584,6 +585,9 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
     };
     if s.check_every == 0 {
         c.push(Diagnostic::new("solver.check_every = 0 must be ≥ 1").in_file(file).at("solver.check_every"));
+    }
+    if let Some(f) = s.mass_scaling {
+        in_range(&mut c, file, "solver.mass_scaling", f, (1.0..=1000.0).contains(&f), "must be in [1, 1000] (1: off)");
     }
     let Some(mesh) = mesh else {
         // Without a mesh nothing else can be checked.
@@ -867,6 +871,7 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
         allow_unstable_dt: spec.solver.allow_unstable_dt,
         check_every: spec.solver.check_every,
         history_every: spec.output.history_every,
+        mass_scaling: spec.solver.mass_scaling.unwrap_or(1.0),
     };
     let name = spec.name.clone().unwrap_or_else(|| {
         file.canonicalize()

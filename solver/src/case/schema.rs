@@ -245,6 +245,9 @@ pub struct SolverSpec {
     /// Energy-balance check interval [steps] (default 100).
     #[serde(default = "default_check")]
     pub check_every: usize,
+    /// TLED: uniform mass scaling factor f on Δt_cr (nodal masses × f²; default 1: off;
+    /// range [1, 1000]).
+    pub mass_scaling: Option<f64>,
     // Dynamic relaxation (type = "dr") only; the defaults are in `DrParams::default` and
     // applied by the validation, which rejects these fields for TLED.
     /// DR: ε, the absolute error estimate to reach [m] (default 1e-5; range (0, 1]).

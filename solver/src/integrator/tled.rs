@@ -39,6 +39,10 @@ pub struct TledParams {
     pub check_every: usize,
     /// Record an energy sample every this many steps (0: only at checks).
     pub history_every: usize,
+    /// Uniform mass scaling: every nodal mass is multiplied by `mass_scaling²`, which raises
+    /// Δt_cr (∝ sqrt(mass)) by `mass_scaling` (1: off). Inertia is then fictitious: use only
+    /// for quasi-static runs and check the kinetic/strain energy ratio.
+    pub mass_scaling: f64,
 }
 
 impl Default for TledParams {
@@ -50,6 +54,7 @@ impl Default for TledParams {
             allow_unstable_dt: false,
             check_every: 100,
             history_every: 0,
+            mass_scaling: 1.0,
         }
     }
 }
@@ -83,11 +88,15 @@ pub struct TledResult {
     pub final_energy: EnergySample,
     pub max_velocity: f64,
     pub history: Vec<EnergySample>,
+    /// Mass added by `TledParams::mass_scaling` [kg] (0 without scaling).
+    pub added_mass: f64,
 }
 
 /// Δt for these parameters, checked against Δt_cr.
 pub fn choose_dt(model: &Model, params: &TledParams) -> Result<(f64, f64, usize)> {
     let (dt_cr, elem) = model.critical_dt();
+    // Mass scaling by f² multiplies every element's Δt_cr by f.
+    let dt_cr = dt_cr * params.mass_scaling;
     let dt = match params.time_step {
         TimeStep::Safety(s) => s * dt_cr,
         TimeStep::Explicit(dt) => dt,
@@ -116,8 +125,10 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
     // Per-node integrator coefficients (lumped mass: the same for the three DOFs), and a 0/1
     // weight per DOF that keeps constrained DOFs out of the free-motion kinetic energy.
     let mask = model.constraints.mask(n);
-    let coef: Vec<[f64; 6]> = model
-        .mass
+    let ms2 = params.mass_scaling * params.mass_scaling;
+    let mass: Vec<f64> = model.mass.iter().map(|&m| m * ms2).collect();
+    let added_mass = (ms2 - 1.0) * model.mass.iter().sum::<f64>();
+    let coef: Vec<[f64; 6]> = mass
         .iter()
         .zip(&mask)
         .map(|(&m, fixed)| {
@@ -173,7 +184,7 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
                 }
                 let v = [w0 * (out[0] - u_prev[i][0]), w1 * (out[1] - u_prev[i][1]), w2 * (out[2] - u_prev[i][2])];
                 let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-                ke2 += model.mass[i] * v2;
+                ke2 += mass[i] * v2;
                 vmax2 = vmax2.max(v2);
             }
             (ke2, vmax2)
@@ -268,5 +279,6 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         final_energy,
         max_velocity: max_v,
         history,
+        added_mass,
     })
 }

@@ -1,0 +1,502 @@
+"""Stability on stiff and extreme cases (issue 7, item 4): a sweep of real runs, each classified as
+
+- ``stable``            TLED finished and the answer is right (checks below);
+- ``converged``         DR converged and the answer is right;
+- ``refused``           the input was rejected before running, with a message naming the field (exit 2);
+- ``diagnosed-failure`` the solver stopped with a diagnosis (exit 3 with failure.json, or DR exit 5
+                        "not converged" with not_converged.vtu);
+- ``silent-garbage``    finished "ok" but the answer is wrong: NaN, J ≤ 0 in some element, energy not
+                        settled (final KE/SE above ``KE_SE_MAX`` after a damped hold), or an error against the
+                        exact answer beyond the stated threshold.
+
+Exact answers: the closed-form homogeneous uniaxial solution of the solver's decoupled neo-Hookean
+(block cases, ``cases/extreme``), or the FEniCSx Q1/P0 oracle on the same mesh (column cases,
+``cases/column`` and ``cases/stiff``).
+
+Writes reports/stability.md, reports/stability.json and reports/stability.png.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness as H  # noqa: E402
+
+EXTREME = H.ROOT / "cases" / "extreme" / "case.toml"
+STIFF = H.ROOT / "cases" / "stiff" / "case.toml"
+COLUMN = H.ROOT / "cases" / "column" / "case.toml"
+OUT = H.RUNS / "stability"
+
+# Thresholds of the "right answer" checks (stated in the report).
+CF_REL_MAX = 0.01      # closed form: relative error of the axial nominal stress and of the lateral strain
+ORACLE_REL_MAX = 0.05  # column: max nodal error against Q1/P0 on the same mesh / |imposed| (the reference's figure is 1.4 %)
+KE_SE_MAX = 1e-2       # kinetic / strain energy at the end of a damped hold: at rest
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed form: homogeneous uniaxial stress of the decoupled neo-Hookean (solver/src/material.rs)
+#   Ψ = μ/2 (J^(−2/3) I1 − 3) + κ/2 (J − 1)²,  principal stretches (λ, s, s), J = λ s², I1 = λ² + 2 s².
+#   Principal nominal stress P_i = ∂Ψ/∂λ_i = μ J^(−2/3) (λ_i − I1/(3 λ_i)) + κ J (J − 1) / λ_i.
+#   Lateral faces free: P_2(λ, s) = 0 solved for s by Newton; axial P_1 = reaction / A0.
+# ---------------------------------------------------------------------------------------------
+def nh_principal_pk1(lam: float, s: float, mu: float, kappa: float) -> tuple[float, float]:
+    j = lam * s * s
+    i1 = lam * lam + 2 * s * s
+    a = mu * j ** (-2.0 / 3.0)
+    p1 = a * (lam - i1 / (3 * lam)) + kappa * j * (j - 1) / lam
+    p2 = a * (s - i1 / (3 * s)) + kappa * j * (j - 1) / s
+    return p1, p2
+
+
+def uniaxial_closed_form(lam: float, youngs: float, nu: float) -> dict:
+    """Lateral stretch s and axial nominal (P) and Cauchy (σ) stress for the axial stretch λ."""
+    mu = youngs / (2 * (1 + nu))
+    kappa = youngs / (3 * (1 - 2 * nu))
+    s = lam ** -0.5  # incompressible guess
+    for it in range(100):
+        g = nh_principal_pk1(lam, s, mu, kappa)[1]
+        h = 1e-7 * s
+        dg = (nh_principal_pk1(lam, s + h, mu, kappa)[1] - nh_principal_pk1(lam, s - h, mu, kappa)[1]) / (2 * h)
+        ds = -g / dg
+        s += ds
+        if abs(ds) < 1e-15 * s:
+            break
+    else:
+        raise RuntimeError(f"Newton for the lateral stretch did not converge at λ = {lam}")
+    p1, p2 = nh_principal_pk1(lam, s, mu, kappa)
+    assert abs(p2) < 1e-9 * max(1.0, abs(p1)), p2
+    j = lam * s * s
+    return {"stretch": lam, "lateral_stretch": s, "J": j, "P_axial": p1, "sigma_axial": p1 * lam / j,
+            "newton_iterations": it + 1, "mu": mu, "kappa": kappa}
+
+
+# ---------------------------------------------------------------------------------------------
+# Runs
+# ---------------------------------------------------------------------------------------------
+def variant_path(case: Path, tag: str, scene_body: str) -> Path:
+    """The case plus one appended scene ``sweep`` (a variant file next to the case, so relative paths
+    resolve); removed by the caller."""
+    text = case.read_text() + f"\n[scenes.sweep]\ndescription = \"stability sweep: {tag}\"\n{scene_body}\n"
+    p = case.parent / f".stability-{os.getpid()}-{tag}.toml"
+    p.write_text(text)
+    return p
+
+
+def run_cell(case: Path, scene: str | None, tag: str, scene_body: str | None = None, oracle: bool = False) -> dict:
+    """One run (and its oracle on the same mesh, if asked). Returns the harness result plus the run
+    directory, the mesh directory and the oracle."""
+    d = OUT / tag
+    path = case if scene_body is None else variant_path(case, tag, scene_body)
+    sc = scene if scene_body is None else "sweep"
+    try:
+        orc = None
+        if oracle:
+            try:
+                H.export_mesh(path, sc, d)
+            except RuntimeError as e:  # an input the solver refuses (e.g. Δt above Δt_cr): no oracle
+                H.log(f"no oracle for {tag}: {str(e).splitlines()[-1][:200]}")
+            else:
+                orc = H.run_oracle(d, "q1p0")
+        H.log(f"run {tag}")
+        r = H.run_solver(path, sc, d / "tled")
+    finally:
+        if path != case:
+            path.unlink(missing_ok=True)
+    r["dir"] = d / "tled"
+    r["mesh_dir"] = d
+    r["oracle"] = orc
+    return r
+
+
+def result_fields(r: dict) -> dict:
+    """Min J, NaN check of the result (or not-converged state) file."""
+    import meshio
+
+    f = r["dir"] / ("not_converged.vtu" if r.get("not_converged") else "result.vtu")
+    m = meshio.read(f)
+    j = np.concatenate([np.asarray(c) for c in m.cell_data["J"]])
+    return {"min_J": float(np.min(j)), "finite": bool(np.isfinite(m.point_data["displacement"]).all() and np.isfinite(j).all())}
+
+
+def energy_at(r: dict, t: float) -> dict | None:
+    """The energy sample (energy.csv) nearest to time t."""
+    f = r["dir"] / "energy.csv"
+    if not f.exists():
+        return None
+    a = np.genfromtxt(f, delimiter=",", names=True)
+    a = np.atleast_1d(a)
+    i = int(np.argmin(np.abs(a["time"] - t)))
+    return {k: float(a[k][i]) for k in a.dtype.names}
+
+
+def classify(r: dict, errors: list[tuple[str, float, float]], solver: str) -> dict:
+    """Outcome of one run. ``errors``: (name, value, threshold) triples of the right-answer checks."""
+    cell = {"returncode": r["returncode"], "process_seconds": r["process_seconds"]}
+    if r["returncode"] == 2:
+        cell.update(outcome="refused", diagnosis=r["stderr"].strip().splitlines()[:3])
+        return cell
+    if r["returncode"] == 3:
+        cell.update(outcome="diagnosed-failure", diagnosis=r["failure"].get("diagnosis", r["failure"]))
+        return cell
+    if r.get("not_converged"):
+        cell.update(outcome="diagnosed-failure", diagnosis=[f"DR not converged (exit 5) after {r['summary'].get('iterations')} iterations"])
+        return cell
+    if not r["ok"]:
+        cell.update(outcome="error", diagnosis=[r["stderr"][-500:]])
+        return cell
+    s = r["summary"]
+    fields = result_fields(r)
+    cell.update(fields)
+    why = []
+    if not fields["finite"]:
+        why.append("non-finite values in the result")
+    if fields["min_J"] <= 0:
+        why.append(f"min J = {fields['min_J']:.3e} ≤ 0")
+    if solver == "tled":
+        ke, se = s["final_kinetic_energy"], s["final_strain_energy"]
+        cell["final_ke_se"] = ke / se if se > 0 else float("inf")
+        cell["hourglass_energy_share"] = s["hourglass_energy_share"]
+        cell.update(dt=s["dt"], dt_cr=s["dt_cr"], steps=s["steps"], wall_seconds=s["wall_seconds"])
+    else:
+        cell.update(iterations=s.get("iterations"), wall_seconds=s.get("wall_seconds"))
+    for name, v, thr in errors:
+        cell[name] = v
+        if not (v <= thr):
+            why.append(f"{name} = {v:.3g} > {thr:g}")
+    cell["threshold_failures"] = why
+    cell["outcome"] = "silent-garbage" if why else ("stable" if solver == "tled" else "converged")
+    return cell
+
+
+def block_cell(tag: str, scene: str | None, body: str | None, strain: float, nu: float = 0.49, solver: str = "tled") -> dict:
+    r = run_cell(EXTREME, scene, tag, body)
+    cf = uniaxial_closed_form(1 - strain, 3000.0, nu)
+    errs = []
+    out = {"tag": tag, "solver": solver, "strain": strain, "nu": nu, "closed_form": cf}
+    if r["ok"] and not r.get("not_converged"):
+        import meshio
+
+        m = meshio.read(r["dir"] / "result.vtu")
+        x, u = m.points, r["u"]
+        side = np.isclose(x[:, 0], x[:, 0].max())
+        s_num = float(np.mean(1 + u[side, 0] / x[:, 0].max()))
+        # homogeneity: distance of u from the affine field of the closed form
+        grad = np.diag([cf["lateral_stretch"] - 1, cf["lateral_stretch"] - 1, cf["stretch"] - 1])
+        dev = float(np.abs(u - x @ grad.T).max() / (strain * x[:, 2].max()))
+        a0 = (x[:, 0].max() - x[:, 0].min()) * (x[:, 1].max() - x[:, 1].min())
+        p_num = r["summary"]["reaction_forces"]["top"][2] / a0
+        out.update(P_axial=p_num, lateral_stretch=s_num, affine_deviation_rel=dev)
+        errs = [("P_axial_rel_error", abs(p_num - cf["P_axial"]) / abs(cf["P_axial"]), CF_REL_MAX),
+                ("lateral_strain_rel_error", abs(s_num - cf["lateral_stretch"]) / abs(cf["lateral_stretch"] - 1), CF_REL_MAX),
+                ("affine_deviation_rel", dev, CF_REL_MAX)]
+        if solver == "tled":
+            errs.append(("final_ke_se", r["summary"]["final_kinetic_energy"] / r["summary"]["final_strain_energy"], KE_SE_MAX))
+    out.update(classify(r, errs, solver))
+    return out
+
+
+def column_cell(tag: str, case: Path, scene: str | None, body: str | None, solver: str = "tled",
+                at_rest: bool = True, extra: dict | None = None) -> dict:
+    r = run_cell(case, scene, tag, body, oracle=True)
+    orc = r["oracle"]
+    scale = H.imposed_magnitude(r["mesh_dir"])
+    out = {"tag": tag, "solver": solver, **(extra or {})}
+    errs = []
+    if r["ok"] and not r.get("not_converged"):
+        e = H.nodal_errors(r["u"], orc["u"], scale)
+        out["vs_q1p0"] = e
+        errs = [("max_rel_error_vs_q1p0", e["max_rel"], ORACLE_REL_MAX)]
+        if solver == "tled" and at_rest:
+            s = r["summary"]
+            errs.append(("final_ke_se", s["final_kinetic_energy"] / s["final_strain_energy"], KE_SE_MAX))
+        out["reaction_top_N"] = r["summary"]["reaction_forces"]["top"]
+        out["oracle_reaction_top_N"] = orc["reaction_forces"].get("top")
+        if "mass_scaling" in r["summary"]:
+            out["added_mass_kg"] = r["summary"]["added_mass"]
+            out["total_mass_kg"] = r["summary"]["total_mass"]
+        ramp = energy_at(r, 10.0)
+        if ramp and ramp["strain"] > 0:
+            out["ke_se_at_ramp_end"] = ramp["kinetic"] / ramp["strain"]
+            out["ramp_end_time"] = ramp["time"]
+    out.update(classify(r, errs, solver))
+    return out
+
+
+def sweeps() -> dict:
+    S: dict[str, list] = {}
+    # ν: column (TLED and DR) against Q1/P0, and the block at 30 % against the closed form
+    S["nu"] = []
+    for nu in ("0.45", "0.49", "0.499", "0.4999"):
+        t = nu.replace("0.", "0p")
+        S["nu"].append(column_cell(f"nu_{t}_column_tled", STIFF, f"nu_{t}", None, extra={"nu": float(nu), "model": "column"}))
+        S["nu"].append(column_cell(f"nu_{t}_column_dr", STIFF, f"dr_nu_{t}", None, solver="dr", extra={"nu": float(nu), "model": "column"}))
+        S["nu"].append(block_cell(f"nu_{t}_block_tled", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]", 0.3, float(nu)))
+        S["nu"].append(block_cell(f"nu_{t}_block_dr", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]\n"
+                                  "replace = [\"solver\"]\nsolver = { type = \"dr\", tolerance = 1e-7 }", 0.3, float(nu), "dr"))
+    # stiffness contrast: bi-material column
+    S["contrast"] = []
+    for c in (10, 100, 1000):
+        S["contrast"].append(column_cell(f"contrast_{c}_tled", STIFF, f"contrast_{c}", None, extra={"contrast": c}))
+        S["contrast"].append(column_cell(f"contrast_{c}_dr", STIFF, f"dr_contrast_{c}", None, solver="dr", extra={"contrast": c}))
+    # compression against the closed form
+    S["compression"] = []
+    for pct in (50, 70, 80):
+        S["compression"].append(block_cell(f"compress_{pct}_tled", f"compress_{pct}", None, pct / 100))
+        S["compression"].append(block_cell(f"compress_{pct}_dr", f"dr_{pct}", None, pct / 100, solver="dr"))
+    # Δt / Δt_cr on the column (tension scene)
+    S["dt"] = []
+    for f in (0.5, 0.9, 1.0, 1.1, 1.2):
+        S["dt"].append(column_cell(f"dt_{f}", COLUMN, None, f"solver.dt_safety = {f}\n" + ("solver.allow_unstable_dt = true\n" if f > 1 else ""),
+                                   extra={"dt_factor": f, "allow_unstable_dt": f > 1}))
+    S["dt"].append(column_cell("dt_1.2_not_allowed", COLUMN, None, "solver.dt_safety = 1.2\n", extra={"dt_factor": 1.2, "allow_unstable_dt": False}))
+    S["dt"].append(block_cell("dt_1.2_block", "dt_1p2", None, 0.5))
+    # mass scaling on the column
+    S["mass_scaling"] = []
+    for f in (1, 2, 5, 10):
+        S["mass_scaling"].append(column_cell(f"mass_scaling_{f}", COLUMN, None, f"solver.mass_scaling = {f}\n", extra={"mass_scaling": f}))
+    # hourglass κ on the column
+    S["kappa"] = []
+    for k in (0, 0.005, 0.02, 0.05, 0.075, 0.1, 0.2, 0.3):
+        S["kappa"].append(column_cell(f"kappa_{k}", COLUMN, None, f"solver.hourglass_kappa = {k}\n", extra={"kappa_hg": k}))
+    # distorted (high aspect ratio) elements: homogeneous block and the column in bending
+    S["aspect"] = []
+    for ar in (10, 50):
+        S["aspect"].append(block_cell(f"aspect_{ar}_block", f"aspect_{ar}", None, 0.3) | {"aspect_ratio": ar})
+    S["aspect"].append(column_cell("aspect_10_column", COLUMN, None, "mesh.cells = [3, 3, 3]\n", extra={"aspect_ratio": 10, "cells": [3, 3, 3]}))
+    S["aspect"].append(column_cell("aspect_50_column", COLUMN, None, "mesh.cells = [15, 15, 3]\n", extra={"aspect_ratio": 50, "cells": [15, 15, 3]}))
+    return S
+
+
+def dt_limit_bisection(lo: float = 1.0, hi: float = 4.0, tol: float = 0.01) -> dict:
+    """The measured stability limit of the column (tension scene, as run) in units of the solver's
+    Δt_cr: the largest dt_safety that runs to the end without a diagnosed blow-up."""
+    trials = []
+
+    def stable(f: float) -> bool:
+        r = run_cell(COLUMN, None, f"dt_bisect_{f:.4f}", f"solver.dt_safety = {f:.4f}\nsolver.allow_unstable_dt = true\n")
+        trials.append({"dt_factor": f, "returncode": r["returncode"]})
+        return r["ok"]
+
+    if not stable(lo):
+        return {"trials": trials, "limit": None}
+    while stable(hi):
+        lo, hi = hi, hi * 2
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return {"trials": trials, "stable_up_to": lo, "unstable_from": hi}
+
+
+# ---------------------------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------------------------
+def fmt(v, f=".3g") -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return format(v, f)
+    return str(v)
+
+
+def pct(v) -> str:
+    return "—" if v is None else f"{v * 100:.3g} %"
+
+
+def note(c: dict) -> str:
+    if c["outcome"] in ("diagnosed-failure", "refused", "error"):
+        d = c.get("diagnosis") or [""]
+        d = d if isinstance(d, list) else [str(d)]
+        return d[0][:220].replace("|", "/")
+    return "; ".join(c.get("threshold_failures", [])).replace("|", "/")
+
+
+def markdown(S: dict, bis: dict, meta: dict) -> str:
+    L = ["# Stability on stiff and extreme cases\n"]
+    m = meta["machine"]
+    L.append(f"Generated by `scripts/report_stability.py` (main job) on {meta['date']} on {m['hostname']} ({m['cpu']}, "
+             f"{m['logical_cpus']} logical CPUs), tled {meta['tled_version']}. Every cell is a run of `tled run`; "
+             f"run directories under `runs/stability/`.\n")
+    L.append("Outcomes: **stable** (TLED finished, answer right), **converged** (DR converged, answer right), **refused** "
+             "(input rejected before running, exit 2, message names the field), **diagnosed-failure** (stopped with a "
+             "diagnosis: exit 3 + failure.json, or DR exit 5 not converged), **silent-garbage** (finished without a "
+             "diagnosis but wrong). \"Right\" means: finite, every element J > 0, and\n")
+    L.append(f"- block (`cases/extreme`, homogeneous uniaxial compression): axial nominal stress and lateral strain within "
+             f"{CF_REL_MAX*100:g} % of the closed form, displacement within {CF_REL_MAX*100:g} % (of the imposed) of the affine "
+             f"closed-form field, TLED final KE/SE < {KE_SE_MAX:g};")
+    L.append(f"- column (`cases/column`, `cases/stiff`): max nodal error against FEniCSx Q1/P0 on the same mesh below "
+             f"{ORACLE_REL_MAX*100:g} % of the imposed displacement (the reference's own figure is 1.4 %), TLED final "
+             f"KE/SE < {KE_SE_MAX:g}.\n")
+    L.append("Closed form (decoupled neo-Hookean of `solver/src/material.rs`, Ψ = μ/2 (J^(−2/3) I1 − 3) + κ/2 (J − 1)²): "
+             "principal stretches (λ, s, s), P_i = μ J^(−2/3) (λ_i − I1/(3λ_i)) + κ J (J − 1)/λ_i; the lateral stretch s "
+             "solves P_2 = 0 (Newton); the axial P_1 is compared with the top reaction / A0.\n")
+    counts: dict[str, int] = {}
+    for cells in S.values():
+        for c in cells:
+            counts[c["outcome"]] = counts.get(c["outcome"], 0) + 1
+    L.append("**Summary:** " + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + f" ({sum(counts.values())} runs).\n")
+
+    L.append("## ν (Δt_cr shrinks with the bulk modulus)\n")
+    L.append("| model | solver | ν | outcome | Δt_cr [s] | steps / iterations | wall [s] | error | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for c in S["nu"]:
+        model = "column" if "column" in c["tag"] else "block 30 %"
+        err = pct(c.get("max_rel_error_vs_q1p0")) + " vs Q1/P0" if model == "column" else (
+            f"P {pct(c.get('P_axial_rel_error'))}, s {pct(c.get('lateral_strain_rel_error'))}" if "P_axial_rel_error" in c else "—")
+        L.append(f"| {model} | {c['solver']} | {c['nu']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
+                 f"{fmt(c.get('wall_seconds'))} | {err} | {note(c)} |")
+    L.append("\n## Stiffness contrast (bi-material column, lower half E = 3000 Pa, upper half E × contrast)\n")
+    L.append("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for c in S["contrast"]:
+        L.append(f"| 1:{c['contrast']} | {c['solver']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
+                 f"{fmt(c.get('wall_seconds'))} | {pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('hourglass_energy_share'))} | {note(c)} |")
+    L.append("\n## Compression of the block against the closed form\n")
+    L.append("| strain | solver | outcome | λ | s closed form | s solver | P closed form [Pa] | P solver [Pa] | P error | s−1 error | affine dev. | min J | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for c in S["compression"] + [S["dt"][-1]]:
+        cf = c["closed_form"]
+        L.append(f"| {c['strain']*100:g} %{' (Δt 1.2×)' if c['tag'] == 'dt_1.2_block' else ''} | {c['solver']} | {c['outcome']} | {cf['stretch']:.2f} | {cf['lateral_stretch']:.6f} | "
+                 f"{fmt(c.get('lateral_stretch'), '.6f')} | {cf['P_axial']:.6g} | {fmt(c.get('P_axial'), '.6g')} | {pct(c.get('P_axial_rel_error'))} | "
+                 f"{pct(c.get('lateral_strain_rel_error'))} | {pct(c.get('affine_deviation_rel'))} | {fmt(c.get('min_J'), '.4f')} | {note(c)} |")
+    L.append("\n## Time step (column, tension scene)\n")
+    L.append("| Δt / Δt_cr | allow_unstable_dt | outcome | Δt [s] | steps | max error vs Q1/P0 | final KE/SE | note |")
+    L.append("|---|---|---|---|---|---|---|---|")
+    for c in S["dt"][:-1]:
+        L.append(f"| {c['dt_factor']} | {c['allow_unstable_dt']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | "
+                 f"{pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('final_ke_se'))} | {note(c)} |")
+    if bis.get("stable_up_to"):
+        L.append(f"\nMeasured limit by bisection (full column runs, damping α = 2 /s): stable up to Δt = {bis['stable_up_to']:.3f} × Δt_cr, "
+                 f"diagnosed blow-up from {bis['unstable_from']:.3f} × Δt_cr ({len(bis['trials'])} runs). The solver's Δt_cr (the "
+                 f"element eigenvalue bound) is conservative by this factor on this mesh.\n")
+    L.append("\n## Mass scaling (column, tension scene; masses × f², Δt × f)\n")
+    L.append("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    for c in S["mass_scaling"]:
+        L.append(f"| {c['mass_scaling']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | {fmt(c.get('added_mass_kg'))} | "
+                 f"{fmt(c.get('total_mass_kg'))} | {fmt(c.get('ke_se_at_ramp_end'))} | {fmt(c.get('final_ke_se'))} | "
+                 f"{pct(c.get('max_rel_error_vs_q1p0'))} | {note(c)} |")
+    L.append("\n## Hourglass control κ_HG (column, tension scene)\n")
+    L.append("| κ_HG | outcome | Δt_cr [s] | hourglass energy share | max error vs Q1/P0 | mean error | note |")
+    L.append("|---|---|---|---|---|---|---|")
+    for c in S["kappa"]:
+        L.append(f"| {c['kappa_hg']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('hourglass_energy_share'))} | "
+                 f"{pct(c.get('max_rel_error_vs_q1p0'))} | {pct((c.get('vs_q1p0') or {}).get('mean_rel'))} | {note(c)} |")
+    L.append("\n## Distorted (high aspect ratio) elements\n")
+    L.append("| model | aspect ratio | outcome | Δt_cr [s] | steps | error | note |")
+    L.append("|---|---|---|---|---|---|---|")
+    for c in S["aspect"]:
+        if "block" in c["tag"]:
+            err = f"P {pct(c.get('P_axial_rel_error'))}, s {pct(c.get('lateral_strain_rel_error'))}" if "P_axial_rel_error" in c else "—"
+            model = "block 30 % (2×2×20 / 2×2×100 cells)"
+        else:
+            err = pct(c.get("max_rel_error_vs_q1p0")) + " vs Q1/P0 (same mesh)"
+            model = f"column {c['cells']}"
+        L.append(f"| {model} | {c['aspect_ratio']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps'))} | {err} | {note(c)} |")
+    L.append("\n![stability](stability.png)\n")
+    L.append(meta.get("findings", ""))
+    return "\n".join(L) + "\n"
+
+
+def plot(S: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 3, figsize=(16, 9))
+    # compression against the closed form
+    a = ax[0, 0]
+    lam = np.linspace(0.18, 1.0, 200)
+    a.plot(1 - lam, [-uniaxial_closed_form(l, 3000.0, 0.49)["P_axial"] for l in lam], "k-", label="closed form, ν = 0.49")
+    for c in S["compression"]:
+        if "P_axial" in c:
+            a.plot(c["strain"], -c["P_axial"], "o" if c["solver"] == "tled" else "x", color="C0" if c["solver"] == "tled" else "C3",
+                   label=f"{c['solver'].upper()}" if c["strain"] == 0.5 else None, ms=8)
+    a.set_xlabel("engineering strain (compression)")
+    a.set_ylabel("−P_axial [Pa]")
+    a.set_title("uniaxial compression of the block")
+    a.legend()
+    # ν
+    a = ax[0, 1]
+    for solver, mk in (("tled", "o-"), ("dr", "x--")):
+        cs = [c for c in S["nu"] if "column" in c["tag"] and c["solver"] == solver and "max_rel_error_vs_q1p0" in c]
+        a.semilogx([0.5 - c["nu"] for c in cs], [c["max_rel_error_vs_q1p0"] * 100 for c in cs], mk, label=f"column {solver.upper()}")
+    a.set_xlabel("0.5 − ν")
+    a.set_ylabel("max error vs Q1/P0 [% of imposed]")
+    a.set_title("ν sweep (column)")
+    a.legend()
+    # contrast
+    a = ax[0, 2]
+    for solver, mk in (("tled", "o-"), ("dr", "x--")):
+        cs = [c for c in S["contrast"] if c["solver"] == solver and "max_rel_error_vs_q1p0" in c]
+        a.semilogx([c["contrast"] for c in cs], [c["max_rel_error_vs_q1p0"] * 100 for c in cs], mk, label=solver.upper())
+    a.set_xlabel("stiffness contrast")
+    a.set_ylabel("max error vs Q1/P0 [%]")
+    a.set_title("bi-material column")
+    a.legend()
+    # Δt
+    a = ax[1, 0]
+    cs = [c for c in S["dt"][:-2]]
+    for c in cs:
+        y = c.get("max_rel_error_vs_q1p0")
+        a.plot(c["dt_factor"], (y if y is not None else 1.0) * 100, "o" if y is not None else "rX", ms=8)
+    a.axhline(ORACLE_REL_MAX * 100, color="gray", ls=":")
+    a.set_xlabel("Δt / Δt_cr")
+    a.set_ylabel("max error vs Q1/P0 [%] (red X: stopped)")
+    a.set_title("time step (column)")
+    # mass scaling
+    a = ax[1, 1]
+    cs = [c for c in S["mass_scaling"] if "ke_se_at_ramp_end" in c]
+    a.loglog([c["mass_scaling"] for c in cs], [c["ke_se_at_ramp_end"] for c in cs], "o-", label="KE/SE at ramp end")
+    a.loglog([c["mass_scaling"] for c in cs], [c["max_rel_error_vs_q1p0"] for c in cs], "s--", label="max error vs Q1/P0 (fraction)")
+    a.set_xlabel("mass scaling f (Δt × f, mass × f²)")
+    a.set_title("mass scaling (column)")
+    a.legend()
+    # κ
+    a = ax[1, 2]
+    cs = [c for c in S["kappa"] if "max_rel_error_vs_q1p0" in c]
+    k = [max(c["kappa_hg"], 1e-3) for c in cs]
+    a.semilogx(k, [c["max_rel_error_vs_q1p0"] * 100 for c in cs], "o-", label="max error vs Q1/P0 [%]")
+    a.semilogx(k, [c["hourglass_energy_share"] * 100 for c in cs], "s--", label="hourglass energy share [%]")
+    a.set_xlabel("κ_HG (0 plotted at 1e-3)")
+    a.set_title("hourglass control (column)")
+    a.legend()
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    tmp.replace(path)
+
+
+def main() -> dict:
+    t0 = time.time()
+    S = sweeps()
+    bis = dt_limit_bisection()
+    tled_version = next((json.loads((c_dir / "summary.json").read_text()).get("tled_version")
+                         for c_dir in OUT.glob("*/tled") if (c_dir / "summary.json").exists()), None)
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "tled_version": tled_version,
+            "thresholds": {"closed_form_rel": CF_REL_MAX, "oracle_max_rel": ORACLE_REL_MAX, "final_ke_se": KE_SE_MAX},
+            "report_seconds": None}
+    findings = H.ROOT / "reports" / "stability_findings.md"
+    meta["findings"] = findings.read_text() if findings.exists() else ""
+    meta["report_seconds"] = time.time() - t0
+    out = {"meta": {k: v for k, v in meta.items() if k != "findings"}, "sweeps": S, "dt_limit_bisection": bis}
+    reports = H.ROOT / "reports"
+    reports.mkdir(exist_ok=True)
+    H.write_json_atomic(reports / "stability.json", json.loads(json.dumps(out, default=str)))
+    H.write_text_atomic(reports / "stability.md", markdown(S, bis, meta))
+    plot(S, reports / "stability.png")
+    H.log("wrote reports/stability.md, stability.json, stability.png")
+    return out
+
+
+if __name__ == "__main__":
+    main()
