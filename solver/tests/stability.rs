@@ -65,6 +65,32 @@ fn mass_scaling_multiplies_dt_cr_and_reports_the_added_mass() {
 }
 
 #[test]
+fn mass_scaling_is_selective_adding_mass_only_where_the_step_is_short() {
+    // two materials, the upper half 100× stiffer: its elements limit Δt by a factor 10
+    let text = CASE
+        .replace(
+            "[[element_sets]]\nname = \"body\"\nmaterial = \"soft\"\nformulation = \"hex8_ui\"",
+            "[materials.hard]\nmodel = \"neo_hookean\"\nyoungs_modulus = 300000.0\npoisson_ratio = 0.49\ndensity = 1000.0\n\
+             [[element_sets]]\nname = \"lower\"\nmaterial = \"soft\"\nformulation = \"hex8_ui\"\n\
+             cells = { box = { min = [-1.0, -1.0, -1.0], max = [1.0, 1.0, 0.05] } }\n\
+             [[element_sets]]\nname = \"upper\"\nmaterial = \"hard\"\nformulation = \"hex8_ui\"\n\
+             cells = { box = { min = [-1.0, -1.0, 0.05], max = [1.0, 1.0, 1.0] } }",
+        )
+        .replace("damping = 20.0", "damping = 20.0\nmass_scaling = 4.0");
+    let c = load_str(&text, &file(), None).unwrap();
+    let (dt0, _) = c.model.critical_dt();
+    let (mass, dt) = tled::integrator::tled::scaled_mass(&c.model, 4.0);
+    assert!((dt / dt0 - 4.0).abs() < 1e-9, "{dt} vs 4 × {dt0}");
+    // the hard half (0.5 kg) × 16, the soft half (0.5 kg, Δt_e 10× the hard one's) unchanged
+    let total: f64 = mass.iter().sum();
+    assert!((total - (0.5 * 16.0 + 0.5)).abs() < 1e-9, "{total}");
+    let bottom_corner = c.model.nodes.iter().position(|x| x.iter().all(|&v| v == 0.0)).unwrap();
+    assert_eq!(mass[bottom_corner], c.model.mass[bottom_corner]);
+    let r = run(&c.model, &c.tled, None).unwrap();
+    assert!((r.added_mass - 7.5).abs() < 1e-9);
+}
+
+#[test]
 fn mass_scaling_out_of_range_or_on_dr_is_rejected_naming_the_field() {
     for bad in ["0.5", "0.0", "2000.0", "nan"] {
         let text = CASE.replace("damping = 20.0", &format!("damping = 20.0\nmass_scaling = {bad}"));

@@ -39,9 +39,10 @@ pub struct TledParams {
     pub check_every: usize,
     /// Record an energy sample every this many steps (0: only at checks).
     pub history_every: usize,
-    /// Uniform mass scaling: every nodal mass is multiplied by `mass_scaling²`, which raises
-    /// Δt_cr (∝ sqrt(mass)) by `mass_scaling` (1: off). Inertia is then fictitious: use only
-    /// for quasi-static runs and check the kinetic/strain energy ratio.
+    /// Selective mass scaling (ALGORITHMS.md §2) to the target Δt_cr × `mass_scaling` (1: off):
+    /// every element whose own stable step is below the target gets its density raised to reach
+    /// it (see [`scaled_mass`]). Inertia is then fictitious: use only for quasi-static runs and
+    /// check the kinetic/strain energy ratio.
     pub mass_scaling: f64,
 }
 
@@ -92,11 +93,50 @@ pub struct TledResult {
     pub added_mass: f64,
 }
 
+/// Lumped nodal masses with selective mass scaling by the factor `f` ≥ 1 on Δt_cr, and the
+/// resulting Δt_cr. Each element's own stable step is Δt_e = c_b · 2 sqrt(ρ_e / k_e) (k_e of
+/// [`Block::eigenvalue_bound_coefficients`](crate::element::Block::eigenvalue_bound_coefficients),
+/// c_b calibrating the block to its own Δt_cr so that min_e Δt_e = the block's Δt_cr); with the
+/// target T = f · Δt_cr every element with Δt_e < T gets ρ_e (T / Δt_e)², the others keep ρ_e.
+/// On a uniform mesh of one material this is uniform scaling by f². `f = 1`: the model's masses.
+pub fn scaled_mass(model: &Model, f: f64) -> (Vec<f64>, f64) {
+    let (dt_cr, _) = model.critical_dt();
+    if f == 1.0 {
+        return (model.mass.clone(), dt_cr);
+    }
+    let target = f * dt_cr;
+    let mut mass = vec![0.0; model.num_nodes()];
+    let mut new_dt_cr = f64::INFINITY;
+    for b in &model.blocks {
+        let rho = b.material().elastic.density;
+        let mut k = vec![0.0; b.len()];
+        b.eigenvalue_bound_coefficients(&mut k);
+        let dt_e: Vec<f64> = k.iter().map(|&k| 2.0 * (rho / k).sqrt()).collect();
+        let c_b = b.critical_dt().0 / dt_e.iter().cloned().fold(f64::INFINITY, f64::min);
+        let density: Vec<f64> = dt_e
+            .iter()
+            .map(|&d| {
+                let d = c_b * d;
+                if d < target {
+                    rho * (target / d).powi(2)
+                } else {
+                    rho
+                }
+            })
+            .collect();
+        for (&d, &rho_e) in dt_e.iter().zip(&density) {
+            new_dt_cr = new_dt_cr.min(c_b * d * (rho_e / rho).sqrt());
+        }
+        b.accumulate_mass_with_density(&density, &mut mass);
+    }
+    (mass, new_dt_cr)
+}
+
 /// Δt for these parameters, checked against Δt_cr.
 pub fn choose_dt(model: &Model, params: &TledParams) -> Result<(f64, f64, usize)> {
     let (dt_cr, elem) = model.critical_dt();
     // Mass scaling by f² multiplies every element's Δt_cr by f.
-    let dt_cr = dt_cr * params.mass_scaling;
+    let dt_cr = if params.mass_scaling == 1.0 { dt_cr } else { scaled_mass(model, params.mass_scaling).1 };
     let dt = match params.time_step {
         TimeStep::Safety(s) => s * dt_cr,
         TimeStep::Explicit(dt) => dt,
@@ -125,9 +165,8 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
     // Per-node integrator coefficients (lumped mass: the same for the three DOFs), and a 0/1
     // weight per DOF that keeps constrained DOFs out of the free-motion kinetic energy.
     let mask = model.constraints.mask(n);
-    let ms2 = params.mass_scaling * params.mass_scaling;
-    let mass: Vec<f64> = model.mass.iter().map(|&m| m * ms2).collect();
-    let added_mass = (ms2 - 1.0) * model.mass.iter().sum::<f64>();
+    let (mass, _) = scaled_mass(model, params.mass_scaling);
+    let added_mass = mass.iter().sum::<f64>() - model.mass.iter().sum::<f64>();
     let coef: Vec<[f64; 6]> = mass
         .iter()
         .zip(&mask)
