@@ -118,7 +118,8 @@ fn main() -> ExitCode {
                     b.finish_and_clear();
                 }
                 return match result {
-                    Ok((r, _)) => {
+                    Ok((r, summary)) => {
+                        print_warnings(&summary);
                         for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
                             eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
                         }
@@ -152,7 +153,8 @@ fn main() -> ExitCode {
                 b.finish_and_clear();
             }
             match result {
-                Ok((r, _)) => {
+                Ok((r, summary)) => {
+                    print_warnings(&summary);
                     eprintln!(
                         "done: {} steps of Δt = {:.4e} s (Δt_cr = {:.4e} s), {:.2} s, {:.1} ns per element-step; wrote {}",
                         r.steps,
@@ -254,5 +256,12 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+    }
+}
+
+/// The `warnings` of a run's summary, one `warning:` line each on stderr.
+fn print_warnings(summary: &serde_json::Value) {
+    for w in summary["warnings"].as_array().into_iter().flatten() {
+        eprintln!("warning: {}", w.as_str().unwrap_or_default());
     }
 }

@@ -249,6 +249,7 @@ pub fn summary_json(case: &Case, r: &TledResult, total_seconds: f64) -> serde_js
         "damping_dissipation": e.damping_dissipation,
         "final_max_velocity": r.max_velocity,
         "max_abs_displacement": max_u,
+        "warnings": crate::integrator::result_warnings(&case.model, &r.u),
         "mass_scaling": case.tled.mass_scaling,
         "added_mass": r.added_mass,
         "total_mass": case.model.mass.iter().sum::<f64>() + r.added_mass,
@@ -299,6 +300,7 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
         "warning": if converged { serde_json::Value::Null } else { json!(format!(
             "NOT CONVERGED: the iteration limit ({}) was reached with the error estimate {:.3e} m above the tolerance {:.3e} m; the displacement (not_converged.vtu) is not the steady state",
             r.iterations, r.error_estimate, case.dr.tolerance)) },
+        "warnings": crate::integrator::result_warnings(model, &r.u),
         "reaction_forces": reactions,
         "final_strain_energy": en.strain,
         "final_hourglass_energy": en.hourglass,

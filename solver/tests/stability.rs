@@ -47,7 +47,8 @@ fn file() -> PathBuf {
 #[test]
 fn mass_scaling_multiplies_dt_cr_and_reports_the_added_mass() {
     let base = load_str(CASE, &file(), None).unwrap();
-    let scaled = load_str(&CASE.replace("damping = 20.0", "damping = 20.0\nmass_scaling = 3.0"), &file(), None).unwrap();
+    let scaled =
+        load_str(&CASE.replace("damping = 20.0", "damping = 20.0\nmass_scaling = 3.0"), &file(), None).unwrap();
     assert_eq!(scaled.tled.mass_scaling, 3.0);
     let r0 = run(&base.model, &base.tled, None).unwrap();
     let r3 = run(&scaled.model, &scaled.tled, None).unwrap();
@@ -106,4 +107,74 @@ fn mass_scaling_out_of_range_or_on_dr_is_rejected_naming_the_field() {
 fn mass_scaling_default_is_off() {
     assert_eq!(TledParams::default().mass_scaling, 1.0);
     let _ = brain(0.49);
+}
+
+fn repo_case(rel: &str) -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().join(rel)
+}
+
+/// The column without hourglass control finishes "ok" with an 11.7 % error against Q1/P0
+/// (reports/column.md); it must carry a warning that names the cause, and the controlled column
+/// must not.
+#[test]
+fn uncontrolled_hourglass_modes_give_a_warning_in_the_summary() {
+    let path = repo_case("cases/column/case.toml");
+    let nohg = tled::case::load(&path, Some("tension_nohg")).unwrap();
+    let dir = std::env::temp_dir().join(format!("tled-stability-{}", std::process::id()));
+    let (r, summary) = tled::run::run_case(&nohg, &dir, None).unwrap();
+    let w: Vec<&str> = summary["warnings"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(w[0].contains("hourglass control off") && w[0].contains("'column'"), "{w:?}");
+    assert_eq!(tled::integrator::result_warnings(&nohg.model, &r.u).len(), 1);
+    let hg = tled::case::load(&path, Some("tension")).unwrap();
+    let r = run(&hg.model, &hg.tled, None).unwrap();
+    assert!(tled::integrator::result_warnings(&hg.model, &r.u).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Without hourglass control a compressed block collapses into its zero-energy modes (DR converges
+/// to a reaction of 0.04 N against the closed form's 35 N); in tension the homogeneous state is
+/// stable and has no hourglass content. The first must warn, the second must not.
+#[test]
+fn hourglass_collapse_without_control_warns_and_a_homogeneous_state_does_not() {
+    let path = repo_case("cases/extreme/case.toml");
+    let text = std::fs::read_to_string(&path).unwrap()
+        + "\n[scenes.k0]\nreplace = [\"solver\"]\nsolver = { type = \"dr\", tolerance = 1e-7, hourglass_kappa = 0.0 }\n\
+           [scenes.k0_tension]\nreplace = [\"solver\"]\nboundary.press_top.value = [0.0, 0.0, 0.05]\n\
+           solver = { type = \"dr\", tolerance = 1e-7, hourglass_kappa = 0.0 }\n";
+    let c = load_str(&text, &path, Some("k0")).unwrap();
+    let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
+    assert!(r.converged());
+    let top = c.model.loaded_sets.iter().position(|s| s.name == "top").unwrap();
+    assert!(r.reactions[top][2].abs() < 10.0, "collapsed: {:?}", r.reactions[top]);
+    let w = tled::integrator::result_warnings(&c.model, &r.u);
+    assert!(w.len() == 1 && w[0].contains("hourglass control off"), "{w:?}");
+
+    let c = load_str(&text, &path, Some("k0_tension")).unwrap();
+    let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
+    assert!(r.converged());
+    assert!(tled::integrator::result_warnings(&c.model, &r.u).is_empty());
+    let strain = c.model.energies(&r.u).strain;
+    if let tled::element::Block::Hex8Ui(b) = &c.model.blocks[0] {
+        assert_eq!(b.kappa_hg, 0.0);
+        let e = b.hourglass_energy_at(&r.u, 0.075);
+        assert!(e < 1e-6 * strain, "{e} vs {strain}");
+    }
+}
+
+/// 80 % compression is past the surface instability of the homogeneous state: DR converges
+/// onto a mesh-scale (hourglass-dominated) branch, 84 % off the closed-form stress
+/// (reports/stability.md). It must not pass silently.
+#[test]
+fn hourglass_dominated_converged_state_gives_a_warning() {
+    let path = repo_case("cases/extreme/case.toml");
+    let c = tled::case::load(&path, Some("dr_80")).unwrap();
+    let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
+    assert!(r.converged());
+    let w = tled::integrator::result_warnings(&c.model, &r.u);
+    assert!(w.len() == 1 && w[0].contains("hourglass control holds"), "{w:?}");
+    // and 70 % (homogeneous, matches the closed form) has none
+    let c = tled::case::load(&path, Some("dr_70")).unwrap();
+    let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
+    assert!(tled::integrator::result_warnings(&c.model, &r.u).is_empty());
 }

@@ -368,6 +368,22 @@ impl Hex8UiBlock {
         en
     }
 
+    /// The energy Σ ½ k(κ) Σ_α |q_α|² the hourglass modes of `u` would store under hourglass
+    /// control κ (k(κ) = κ (λ+2μ) V0 Σ|∂h/∂X|² / 8, as in [`Hex8Pre::new`]), whatever the block's
+    /// own κ_HG: with control off it measures the hourglass content of a result (diagnostics).
+    pub fn hourglass_energy_at(&self, u: &[[f64; 3]], kappa: f64) -> f64 {
+        let m = self.material.elastic.p_modulus();
+        self.conn
+            .iter()
+            .zip(&self.pre)
+            .map(|(c, p)| {
+                let q = hourglass_amplitudes(&p.gamma_rows(), &gather(c, u));
+                let k = kappa * m * p.v0 * p.sum_sq_gradient() / 8.0;
+                0.5 * k * q.iter().flatten().map(|v| v * v).sum::<f64>()
+            })
+            .sum()
+    }
+
     /// Lumped mass: ρ V0 / 8 to each node.
     pub fn accumulate_mass(&self, mass: &mut [f64]) {
         let rho = self.material.elastic.density;

@@ -78,3 +78,43 @@ pub fn likely_cause(model: &Model, element: usize, dt: f64, dt_cr: f64) -> (Stri
         "refine the mesh where the element inverts, reduce the load, or check the boundary conditions".into(),
     )
 }
+
+/// Hourglass energy share above which a finished run carries a warning (see [`result_warnings`]).
+pub const HOURGLASS_SHARE_WARN: f64 = 0.10;
+
+/// Warnings for a finished run's final state `u` (TLED and DR; written to `summary.json` as
+/// `warnings` and printed by the CLI). The run is not stopped: these are answers that may be
+/// wrong without any instability (reports/stability.md):
+/// - hourglass control holds more than [`HOURGLASS_SHARE_WARN`] of the strain energy: the answer
+///   depends on the artificial stiffness κ_HG (ν → 0.5, where the control ∝ λ + 2μ over-stiffens;
+///   bending on a coarse mesh; an instability resolved at the element scale);
+/// - a hex8_ui block without hourglass control whose hourglass modes would hold more than that
+///   share at the default κ_HG: the uncontrolled modes polluted the answer.
+pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
+    let mut out = Vec::new();
+    let en = model.energies(u);
+    if en.strain > 0.0 && en.hourglass > HOURGLASS_SHARE_WARN * en.strain {
+        out.push(format!(
+            "hourglass control holds {:.1} % of the strain energy (above {:.0} %): the answer depends on the artificial hourglass stiffness; check with a lower solver.hourglass_kappa, a finer mesh or hex8_full",
+            100.0 * en.hourglass / en.strain,
+            100.0 * HOURGLASS_SHARE_WARN
+        ));
+    }
+    let kappa_ref = crate::case::schema::DEFAULT_KAPPA_HG;
+    for b in &model.blocks {
+        if let crate::element::Block::Hex8Ui(h) = b {
+            if h.kappa_hg == 0.0 {
+                let e_hg = h.hourglass_energy_at(u, kappa_ref);
+                let total = en.strain + e_hg;
+                if total > 0.0 && e_hg > HOURGLASS_SHARE_WARN * total {
+                    out.push(format!(
+                        "block '{}' (hex8_ui) has hourglass control off and its hourglass modes are excited: at κ_HG = {kappa_ref} they would hold {:.1} % of the strain energy: the answer is polluted by zero-energy modes; set solver.hourglass_kappa (e.g. {kappa_ref})",
+                        h.name,
+                        100.0 * e_hg / total
+                    ));
+                }
+            }
+        }
+    }
+    out
+}
