@@ -5,7 +5,10 @@
 - ``refused``           the input was rejected before running, with a message naming the field (exit 2);
 - ``diagnosed-failure`` the solver stopped with a diagnosis (exit 3 with failure.json, or DR exit 5
                         "not converged" with not_converged.vtu);
-- ``silent-garbage``    finished "ok" but the answer is wrong: NaN, J ≤ 0 in some element, energy not
+- ``diagnosed-warning`` finished, the answer is wrong, and the solver said why: a warning in
+                        summary.json (``warnings``) and on stderr (e.g. hourglass-dominated);
+- ``stable (warned)`` / ``converged (warned)``: right, but with a warning (a false alarm);
+- ``silent-garbage``    finished "ok" without a warning but the answer is wrong: NaN, J ≤ 0 in some element, energy not
                         settled (final KE/SE above ``KE_SE_MAX`` after a damped hold), or an error against the
                         exact answer beyond the stated threshold.
 
@@ -88,6 +91,31 @@ def variant_path(case: Path, tag: str, scene_body: str) -> Path:
     return p
 
 
+def reuse(d: Path, path: Path) -> dict | None:
+    """Development only (STABILITY_REUSE=1): the stored result of the same case text run by the
+    current binary, instead of a new run."""
+    f = d / "run.json"
+    if not f.exists() or f.stat().st_mtime < H.TLED.stat().st_mtime:
+        return None
+    rec = json.loads(f.read_text())
+    if rec.get("case_text") != path.read_text():
+        return None
+    out = d / "tled"
+    r = {"ok": rec["returncode"] == 0, "stderr": rec["stderr"], "returncode": rec["returncode"],
+         "process_seconds": rec["process_seconds"], "reused": True}
+    if r["ok"]:
+        r["summary"] = json.loads((out / "summary.json").read_text())
+        r["u"] = H.read_vtu_points(out / "result.vtu", "displacement")
+    elif (out / "not_converged.vtu").exists():
+        r["summary"] = json.loads((out / "summary.json").read_text())
+        r["u"] = H.read_vtu_points(out / "not_converged.vtu", "displacement")
+        r["not_converged"] = True
+    else:
+        ff = out / "failure.json"
+        r["failure"] = json.loads(ff.read_text()) if ff.exists() else {"diagnosis": [rec["stderr"].strip()]}
+    return r
+
+
 def run_cell(case: Path, scene: str | None, tag: str, scene_body: str | None = None, oracle: bool = False) -> dict:
     """One run (and its oracle on the same mesh, if asked). Returns the harness result plus the run
     directory, the mesh directory and the oracle."""
@@ -103,8 +131,12 @@ def run_cell(case: Path, scene: str | None, tag: str, scene_body: str | None = N
                 H.log(f"no oracle for {tag}: {str(e).splitlines()[-1][:200]}")
             else:
                 orc = H.run_oracle(d, "q1p0")
-        H.log(f"run {tag}")
-        r = H.run_solver(path, sc, d / "tled")
+        r = reuse(d, path) if os.environ.get("STABILITY_REUSE") else None
+        if r is None:
+            H.log(f"run {tag}")
+            r = H.run_solver(path, sc, d / "tled")
+            H.write_json_atomic(d / "run.json", {"returncode": r["returncode"], "stderr": r["stderr"],
+                                                 "process_seconds": r["process_seconds"], "case_text": path.read_text()})
     finally:
         if path != case:
             path.unlink(missing_ok=True)
@@ -170,7 +202,12 @@ def classify(r: dict, errors: list[tuple[str, float, float]], solver: str) -> di
         if not (v <= thr):
             why.append(f"{name} = {v:.3g} > {thr:g}")
     cell["threshold_failures"] = why
-    cell["outcome"] = "silent-garbage" if why else ("stable" if solver == "tled" else "converged")
+    cell["warnings"] = s.get("warnings", [])
+    if why:
+        # wrong: silent unless the solver said why (a warning in summary.json and on stderr)
+        cell["outcome"] = "diagnosed-warning" if cell["warnings"] else "silent-garbage"
+    else:
+        cell["outcome"] = ("stable" if solver == "tled" else "converged") + (" (warned)" if cell["warnings"] else "")
     return cell
 
 
@@ -205,10 +242,10 @@ def column_cell(tag: str, case: Path, scene: str | None, body: str | None, solve
                 at_rest: bool = True, extra: dict | None = None) -> dict:
     r = run_cell(case, scene, tag, body, oracle=True)
     orc = r["oracle"]
-    scale = H.imposed_magnitude(r["mesh_dir"])
     out = {"tag": tag, "solver": solver, **(extra or {})}
     errs = []
-    if r["ok"] and not r.get("not_converged"):
+    if r["ok"] and not r.get("not_converged") and orc is not None:
+        scale = H.imposed_magnitude(r["mesh_dir"])
         e = H.nodal_errors(r["u"], orc["u"], scale)
         out["vs_q1p0"] = e
         errs = [("max_rel_error_vs_q1p0", e["max_rel"], ORACLE_REL_MAX)]
@@ -228,7 +265,8 @@ def column_cell(tag: str, case: Path, scene: str | None, body: str | None, solve
     return out
 
 
-def sweeps() -> dict:
+def sweeps(only: set[str] | None = None) -> dict:
+    """All sweeps (or those named in ``only``, for development: STABILITY_ONLY=dt,kappa)."""
     S: dict[str, list] = {}
     # ν: column (TLED and DR) against Q1/P0, and the block at 30 % against the closed form
     S["nu"] = []
@@ -249,6 +287,12 @@ def sweeps() -> dict:
     for pct in (50, 70, 80):
         S["compression"].append(block_cell(f"compress_{pct}_tled", f"compress_{pct}", None, pct / 100))
         S["compression"].append(block_cell(f"compress_{pct}_dr", f"dr_{pct}", None, pct / 100, solver="dr"))
+    # without hourglass control (the zero-energy modes are unstable under compression)
+    S["compression"].append(block_cell("compress_50_tled_kappa0", None, "solver.hourglass_kappa = 0.0", 0.5) | {"kappa_hg": 0.0})
+    S["compression"].append(block_cell("compress_50_dr_kappa0", None, "replace = [\"solver\"]\n"
+                                       "solver = { type = \"dr\", tolerance = 1e-7, hourglass_kappa = 0.0 }", 0.5, solver="dr") | {"kappa_hg": 0.0})
+    # TLED at 80 % with a smaller step (the default step blows up as the elements flatten)
+    S["compression"].append(block_cell("compress_80_tled_dt0.3", None, "boundary.press_top.value = [0.0, 0.0, -0.08]\nsolver.dt_safety = 0.3", 0.8) | {"dt_safety": 0.3})
     # Δt / Δt_cr on the column (tension scene)
     S["dt"] = []
     for f in (0.5, 0.9, 1.0, 1.1, 1.2):
@@ -316,7 +360,8 @@ def note(c: dict) -> str:
         d = c.get("diagnosis") or [""]
         d = d if isinstance(d, list) else [str(d)]
         return d[0][:220].replace("|", "/")
-    return "; ".join(c.get("threshold_failures", [])).replace("|", "/")
+    parts = list(c.get("threshold_failures", [])) + [f"warning: {w[:120]}…" for w in c.get("warnings", [])]
+    return "; ".join(parts).replace("|", "/")
 
 
 def markdown(S: dict, bis: dict, meta: dict) -> str:
@@ -364,7 +409,9 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for c in S["compression"] + [S["dt"][-1]]:
         cf = c["closed_form"]
-        L.append(f"| {c['strain']*100:g} %{' (Δt 1.2×)' if c['tag'] == 'dt_1.2_block' else ''} | {c['solver']} | {c['outcome']} | {cf['stretch']:.2f} | {cf['lateral_stretch']:.6f} | "
+        label = {"dt_1.2_block": " (Δt 1.2×)", "compress_50_tled_kappa0": " (κ_HG = 0)", "compress_50_dr_kappa0": " (κ_HG = 0)",
+                 "compress_80_tled_dt0.3": " (dt_safety 0.3)"}.get(c["tag"], "")
+        L.append(f"| {c['strain']*100:g} %{label} | {c['solver']} | {c['outcome']} | {cf['stretch']:.2f} | {cf['lateral_stretch']:.6f} | "
                  f"{fmt(c.get('lateral_stretch'), '.6f')} | {cf['P_axial']:.6g} | {fmt(c.get('P_axial'), '.6g')} | {pct(c.get('P_axial_rel_error'))} | "
                  f"{pct(c.get('lateral_strain_rel_error'))} | {pct(c.get('affine_deviation_rel'))} | {fmt(c.get('min_J'), '.4f')} | {note(c)} |")
     L.append("\n## Time step (column, tension scene)\n")
