@@ -239,9 +239,16 @@ def block_cell(tag: str, scene: str | None, body: str | None, strain: float, nu:
 
 
 def column_cell(tag: str, case: Path, scene: str | None, body: str | None, solver: str = "tled",
-                at_rest: bool = True, extra: dict | None = None) -> dict:
+                at_rest: bool = True, extra: dict | None = None, q2q1: bool = False) -> dict:
     r = run_cell(case, scene, tag, body, oracle=True)
     orc = r["oracle"]
+    if q2q1 and orc is not None:
+        # the higher-order reference: is TLED or Q1/P0 off? (one solve, cached by input hash)
+        o2 = H.run_oracle(r["mesh_dir"], "q2q1")
+        scale = H.imposed_magnitude(r["mesh_dir"])
+        extra = dict(extra or {}, q1p0_vs_q2q1=H.nodal_errors(orc["u"], o2["u"], scale))
+        if r["ok"] and not r.get("not_converged"):
+            extra["vs_q2q1"] = H.nodal_errors(r["u"], o2["u"], scale)
     out = {"tag": tag, "solver": solver, **(extra or {})}
     errs = []
     if r["ok"] and not r.get("not_converged") and orc is not None:
@@ -272,7 +279,8 @@ def sweeps(only: set[str] | None = None) -> dict:
     S["nu"] = []
     for nu in ("0.45", "0.49", "0.499", "0.4999"):
         t = nu.replace("0.", "0p")
-        S["nu"].append(column_cell(f"nu_{t}_column_tled", STIFF, f"nu_{t}", None, extra={"nu": float(nu), "model": "column"}))
+        S["nu"].append(column_cell(f"nu_{t}_column_tled", STIFF, f"nu_{t}", None, extra={"nu": float(nu), "model": "column"},
+                                   q2q1=nu == "0.4999"))
         S["nu"].append(column_cell(f"nu_{t}_column_dr", STIFF, f"dr_nu_{t}", None, solver="dr", extra={"nu": float(nu), "model": "column"}))
         S["nu"].append(block_cell(f"nu_{t}_block_tled", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]", 0.3, float(nu)))
         S["nu"].append(block_cell(f"nu_{t}_block_dr", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]\n"
@@ -449,7 +457,33 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
             model = f"column {c['cells']}"
         L.append(f"| {model} | {c['aspect_ratio']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps'))} | {err} | {note(c)} |")
     L.append("\n![stability](stability.png)\n")
-    L.append(meta.get("findings", ""))
+    L.append("Top: block compression against the closed form; ν and contrast sweeps on the column (error against "
+             "Q1/P0 on the same mesh). Bottom: time step, mass scaling, hourglass control.\n")
+    nu4 = next((c for c in S["nu"] if c["tag"] == "nu_0p4999_column_tled"), {})
+    if "vs_q2q1" in nu4:
+        L.append(f"Higher-order check at ν = 0.4999 (column, TLED): against Q2/Q1 the TLED error is "
+                 f"{nu4['vs_q2q1']['max_rel']*100:.2f} % max, Q1/P0's own is {nu4['q1p0_vs_q2q1']['max_rel']*100:.2f} %: "
+                 f"the hourglass control (∝ λ + 2μ) over-stiffens the column as κ → ∞ relative to μ.\n")
+    L.append("## Fixes made in the solver (this sweep)\n")
+    L.append("- **Warnings on hourglass-dominated or hourglass-polluted answers** (`integrator::result_warnings`, "
+             "`summary.json` `warnings`, `warning:` lines on stderr, TLED and DR). Before, these runs finished \"ok\" "
+             "with nothing to tell them from a good one: (1) hourglass control holding more than 10 % of the strain "
+             "energy (ν = 0.4999; 80 % compression past the surface instability, where DR converges onto a "
+             "mesh-scale branch), (2) a hex8_ui block with κ_HG = 0 whose hourglass modes would hold more than 10 % "
+             "of the strain energy at the default κ_HG (the zero-energy modes collapse under compression: the 50 % "
+             "block reaches a third of the closed-form stress with TLED, 0.1 % with DR; the column without control "
+             "is 11.7 % off). Tests: `solver/tests/stability.rs` (fail before: no warning), "
+             "`tests/cases/test_stability.py::test_compression_without_hourglass_control_is_not_silent`.")
+    L.append("- **`solver.mass_scaling`** (new, ALGORITHMS.md §2): selective mass scaling to the target "
+             "f × Δt_cr, added mass in `summary.json`; tests in `solver/tests/stability.rs` and "
+             "`tests/cases/test_stability.py`.\n")
+    bad = [c for cells in S.values() for c in cells if c["outcome"] in ("silent-garbage", "diagnosed-warning", "error")]
+    L.append("## Failure modes that still need a fix\n")
+    if not bad:
+        L.append("None: no cell is silent garbage.\n")
+    for c in bad:
+        L.append(f"- `{c['tag']}`: **{c['outcome']}** — {note(c)}")
+    L.append("")
     return "\n".join(L) + "\n"
 
 

@@ -95,11 +95,13 @@ fn mass_scaling_is_selective_adding_mass_only_where_the_step_is_short() {
 fn mass_scaling_out_of_range_or_on_dr_is_rejected_naming_the_field() {
     for bad in ["0.5", "0.0", "2000.0", "nan"] {
         let text = CASE.replace("damping = 20.0", &format!("damping = 20.0\nmass_scaling = {bad}"));
-        let e = load_str(&text, &file(), None).err().expect("rejected").to_string();
+        let Err(e) = load_str(&text, &file(), None) else { panic!("mass_scaling = {bad} accepted") };
+        let e = e.to_string();
         assert!(e.contains("solver.mass_scaling") && e.contains("/virtual/stability.toml"), "{e}");
     }
     let dr = CASE.replace("type = \"tled\"\nend_time = 3.0\ndamping = 20.0", "type = \"dr\"\nmass_scaling = 2.0");
-    let e = load_str(&dr, &file(), None).err().expect("rejected").to_string();
+    let Err(e) = load_str(&dr, &file(), None) else { panic!("mass_scaling accepted on DR") };
+    let e = e.to_string();
     assert!(e.contains("solver.mass_scaling is a TLED field"), "{e}");
 }
 
