@@ -180,3 +180,23 @@ fn hourglass_dominated_converged_state_gives_a_warning() {
     let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
     assert!(tled::integrator::result_warnings(&c.model, &r.u).is_empty());
 }
+
+/// 70 % compression at the default Δt: the elements flatten, their stable step falls below the Δt
+/// chosen in the reference configuration and the run blows up. The diagnosis must name that (it
+/// used to say "excessive local deformation … refine the mesh", which makes it worse), and the
+/// deformed-mesh bound must be below the reference one.
+#[test]
+fn blow_up_from_the_deformed_mesh_stable_step_is_named() {
+    let path = repo_case("cases/extreme/case.toml");
+    let c = tled::case::load(&path, Some("compress_70")).unwrap();
+    let Err(e) = run(&c.model, &c.tled, None) else { panic!("70 % compression at dt_safety 0.9 ran through") };
+    let msg = e.to_string();
+    assert!(msg.contains("stable limit of the deformed mesh") && msg.contains("lower solver.dt_safety"), "{msg}");
+    // the bound itself: a homogeneous 50 % compression of the block halves the height
+    let (dt0, _) = c.model.critical_dt();
+    let u: Vec<[f64; 3]> = c.model.nodes.iter().map(|x| [0.4 * x[0], 0.4 * x[1], -0.5 * x[2]]).collect();
+    let (dt_def, _) = tled::integrator::tled::current_critical_dt(&c.model, &u, 1.0);
+    assert!(dt_def < 0.8 * dt0, "{dt_def} vs {dt0}");
+    let (dt_same, _) = tled::integrator::tled::current_critical_dt(&c.model, &vec![[0.0; 3]; u.len()], 1.0);
+    assert!(dt_same < 1.05 * dt0 && dt_same > 0.5 * dt0, "{dt_same} vs {dt0}");
+}

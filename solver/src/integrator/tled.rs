@@ -132,6 +132,54 @@ pub fn scaled_mass(model: &Model, f: f64) -> (Vec<f64>, f64) {
     (mass, new_dt_cr)
 }
 
+/// The stable step of the mesh deformed to `u`, from the elements' current eigenvalue bounds
+/// ([`Block::current_eigenvalue_bound_coefficients`](crate::element::Block::current_eigenvalue_bound_coefficients);
+/// blocks without one keep their reference bound), with the same per-element mass scaling as
+/// [`scaled_mass`]. Returns (Δt_cr, element).
+pub fn current_critical_dt(model: &Model, u: &[[f64; 3]], mass_scaling: f64) -> (f64, usize) {
+    let target = mass_scaling * model.critical_dt().0;
+    let mut best = (f64::INFINITY, usize::MAX);
+    for b in &model.blocks {
+        let rho = b.material().elastic.density;
+        let (mut k_ref, mut k_cur) = (vec![0.0; b.len()], vec![0.0; b.len()]);
+        b.eigenvalue_bound_coefficients(&mut k_ref);
+        b.current_eigenvalue_bound_coefficients(u, &mut k_cur);
+        let dt_ref: Vec<f64> = k_ref.iter().map(|&k| 2.0 * (rho / k).sqrt()).collect();
+        let c_b = b.critical_dt().0 / dt_ref.iter().cloned().fold(f64::INFINITY, f64::min);
+        for (e, (&d_ref, &k)) in dt_ref.iter().zip(&k_cur).enumerate() {
+            // the element's mass scaling factor on its step (1 without scaling)
+            let s = (target / (c_b * d_ref)).max(1.0);
+            let d = c_b * 2.0 * (rho / k).sqrt() * s;
+            if d < best.0 {
+                best = (d, b.first_element() + e);
+            }
+        }
+    }
+    best
+}
+
+/// On a blow-up: if Δt is above the stable step of the mesh as it was at the last passed check
+/// (`u_check`, time `t_check`), that is the likely cause (elements compressed or stiffened since
+/// Δt was chosen in the reference configuration); None otherwise.
+fn deformed_dt_cause(model: &Model, u_check: &[[f64; 3]], t_check: f64, dt: f64, f: f64) -> Option<(String, String)> {
+    let dt_ref = f * model.critical_dt().0;
+    if dt > dt_ref {
+        return None; // above the reference bound already: `likely_cause` says so
+    }
+    let (dt_now, e) = current_critical_dt(model, u_check, f);
+    (dt > dt_now).then(|| {
+        (
+            format!(
+                "time step above the stable limit of the deformed mesh (at t = {t_check:.4e} s element {e}'s current bound gives Δt_cr = {dt_now:.4e} s < Δt = {dt:.4e} s; Δt_cr = {dt_ref:.4e} s in the reference configuration: elements compressed or stiffened since)"
+            ),
+            format!(
+                "lower solver.dt_safety to about {:.2} (0.9 × the deformed-mesh bound / the reference Δt_cr), or load less; refining the mesh makes it worse",
+                0.9 * dt_now / dt_ref
+            ),
+        )
+    })
+}
+
 /// Δt for these parameters, checked against Δt_cr.
 pub fn choose_dt(model: &Model, params: &TledParams) -> Result<(f64, f64, usize)> {
     let (dt_cr, elem) = model.critical_dt();
@@ -203,13 +251,25 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         1e-15 * model.blocks.iter().map(|b| b.material().elastic.p_modulus() * b.reference_volume()).sum::<f64>();
     let progress_every = (steps / 200).max(1);
     let mut progress = progress;
+    // The state at the last passed energy check (finite, J > 0): on a blow-up its deformed-mesh
+    // stable step tells whether Δt was above it (see `deformed_dt_cause`).
+    let mut u_check = u.clone();
+    let mut t_check = 0.0;
     let t0 = Instant::now();
 
     for step in 0..steps {
         let t = step as f64 * dt;
         let check = model.internal_forces_into(&u, &mut ws, &mut f);
         if !check.ok() {
-            return Err(Error::one(diagnose(model, &check, step, t, dt, dt_cr)));
+            let mut d = diagnose(model, &check, step, t, dt, dt_cr);
+            if let Some((cause, fix)) = deformed_dt_cause(model, &u_check, t_check, dt, params.mass_scaling) {
+                d = Diagnostic::new(format!(
+                    "{}; likely cause: {cause}",
+                    d.message.split("; likely cause:").next().unwrap_or("")
+                ))
+                .hint(fix);
+            }
+            return Err(Error::one(d));
         }
         // Central-difference update, fused with the kinetic energy of the free motion.
         let update = |c: usize, un: &mut [[f64; 3]]| -> (f64, f64) {
@@ -273,13 +333,18 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
             let stored = kinetic + en.strain;
             let input = (w_ext - d_damp).max(0.0);
             if !stored.is_finite() || (is_check && stored > 10.0 * input + energy_floor) {
-                let (cause, fix) = likely_cause(model, check.element, dt, dt_cr);
+                let (cause, fix) = deformed_dt_cause(model, &u_check, t_check, dt, params.mass_scaling)
+                    .unwrap_or_else(|| likely_cause(model, check.element, dt, dt_cr));
                 return Err(Error::one(
                     Diagnostic::new(format!(
                         "run stopped at step {step} (t = {t:.6e} s): energy grows without input (kinetic + strain = {stored:.3e} J against net work in {input:.3e} J): numerical instability; likely cause: {cause}"
                     ))
                     .hint(fix),
                 ));
+            }
+            if is_check {
+                u_check.copy_from_slice(&u);
+                t_check = t;
             }
         }
         if let Some(p) = progress.as_mut() {
