@@ -290,6 +290,14 @@ def sweeps(only: set[str] | None = None) -> dict:
     for c in (10, 100, 1000):
         S["contrast"].append(column_cell(f"contrast_{c}_tled", STIFF, f"contrast_{c}", None, extra={"contrast": c}))
         S["contrast"].append(column_cell(f"contrast_{c}_dr", STIFF, f"dr_contrast_{c}", None, solver="dr", extra={"contrast": c}))
+    # the fix direction for the hourglass over-stiffening: a lower κ_HG (DR: the same equilibrium as TLED, fast)
+    S["nu"].append(column_cell("nu_0p4999_column_dr_kappa0.005", STIFF, None, "replace = [\"solver\"]\nmaterials.hard.youngs_modulus = 3000.0\n"
+                               "materials.soft.poisson_ratio = 0.4999\nmaterials.hard.poisson_ratio = 0.4999\n"
+                               "solver = { type = \"dr\", tolerance = 1e-5, hourglass_kappa = 0.005 }", solver="dr",
+                               extra={"nu": 0.4999, "model": "column", "kappa_hg": 0.005}))
+    S["contrast"].append(column_cell("contrast_100_dr_kappa0.005", STIFF, None, "replace = [\"solver\"]\nmaterials.hard.youngs_modulus = 300000.0\n"
+                                     "solver = { type = \"dr\", tolerance = 1e-5, hourglass_kappa = 0.005 }", solver="dr",
+                                     extra={"contrast": 100, "kappa_hg": 0.005}))
     # compression against the closed form
     S["compression"] = []
     for pct in (50, 70, 80):
@@ -300,7 +308,9 @@ def sweeps(only: set[str] | None = None) -> dict:
     S["compression"].append(block_cell("compress_50_dr_kappa0", None, "replace = [\"solver\"]\n"
                                        "solver = { type = \"dr\", tolerance = 1e-7, hourglass_kappa = 0.0 }", 0.5, solver="dr") | {"kappa_hg": 0.0})
     # TLED at 80 % with a smaller step (the default step blows up as the elements flatten)
-    S["compression"].append(block_cell("compress_80_tled_dt0.3", None, "boundary.press_top.value = [0.0, 0.0, -0.08]\nsolver.dt_safety = 0.3", 0.8) | {"dt_safety": 0.3})
+    for pct in (70, 80):
+        S["compression"].append(block_cell(f"compress_{pct}_tled_dt0.3", None, f"boundary.press_top.value = [0.0, 0.0, -0.0{pct // 10}]\n"
+                                           "solver.dt_safety = 0.3", pct / 100) | {"dt_safety": 0.3})
     # Δt / Δt_cr on the column (tension scene)
     S["dt"] = []
     for f in (0.5, 0.9, 1.0, 1.1, 1.2):
@@ -404,13 +414,13 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         model = "column" if "column" in c["tag"] else "block 30 %"
         err = pct(c.get("max_rel_error_vs_q1p0")) + " vs Q1/P0" if model == "column" else (
             f"P {pct(c.get('P_axial_rel_error'))}, s {pct(c.get('lateral_strain_rel_error'))}" if "P_axial_rel_error" in c else "—")
-        L.append(f"| {model} | {c['solver']} | {c['nu']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
+        L.append(f"| {model} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['nu']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
                  f"{fmt(c.get('wall_seconds'))} | {err} | {note(c)} |")
     L.append("\n## Stiffness contrast (bi-material column, lower half E = 3000 Pa, upper half E × contrast)\n")
     L.append("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | note |")
     L.append("|---|---|---|---|---|---|---|---|---|")
     for c in S["contrast"]:
-        L.append(f"| 1:{c['contrast']} | {c['solver']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
+        L.append(f"| 1:{c['contrast']} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
                  f"{fmt(c.get('wall_seconds'))} | {pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('hourglass_energy_share'))} | {note(c)} |")
     L.append("\n## Compression of the block against the closed form\n")
     L.append("| strain | solver | outcome | λ | s closed form | s solver | P closed form [Pa] | P solver [Pa] | P error | s−1 error | affine dev. | min J | note |")
@@ -418,7 +428,8 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     for c in S["compression"] + [S["dt"][-1]]:
         cf = c["closed_form"]
         label = {"dt_1.2_block": " (Δt 1.2×)", "compress_50_tled_kappa0": " (κ_HG = 0)", "compress_50_dr_kappa0": " (κ_HG = 0)",
-                 "compress_80_tled_dt0.3": " (dt_safety 0.3)"}.get(c["tag"], "")
+                 "compress_80_tled_dt0.3": " (dt_safety 0.3)",
+                 "compress_70_tled_dt0.3": " (dt_safety 0.3)"}.get(c["tag"], "")
         L.append(f"| {c['strain']*100:g} %{label} | {c['solver']} | {c['outcome']} | {cf['stretch']:.2f} | {cf['lateral_stretch']:.6f} | "
                  f"{fmt(c.get('lateral_stretch'), '.6f')} | {cf['P_axial']:.6g} | {fmt(c.get('P_axial'), '.6g')} | {pct(c.get('P_axial_rel_error'))} | "
                  f"{pct(c.get('lateral_strain_rel_error'))} | {pct(c.get('affine_deviation_rel'))} | {fmt(c.get('min_J'), '.4f')} | {note(c)} |")
@@ -474,6 +485,12 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
              "block reaches a third of the closed-form stress with TLED, 0.1 % with DR; the column without control "
              "is 11.7 % off). Tests: `solver/tests/stability.rs` (fail before: no warning), "
              "`tests/cases/test_stability.py::test_compression_without_hourglass_control_is_not_silent`.")
+    L.append("- **Blow-ups from the deformed mesh's stable step are named** (`integrator::tled::current_critical_dt`, "
+             "`deformed_dt_cause`): TLED chooses Δt from the reference configuration; as elements flatten (70–80 % "
+             "compression, thin elements compressed across, the mass-scaled column swinging) their stable step "
+             "falls below it and the run ends in NaN. It was diagnosed, but as \"excessive local deformation … refine "
+             "the mesh\" (which makes it worse); now the diagnosis gives the deformed-mesh bound at the last passed "
+             "check and the dt_safety to use. Test: `solver/tests/stability.rs::blow_up_from_the_deformed_mesh_stable_step_is_named`.")
     L.append("- **`solver.mass_scaling`** (new, ALGORITHMS.md §2): selective mass scaling to the target "
              "f × Δt_cr, added mass in `summary.json`; tests in `solver/tests/stability.rs` and "
              "`tests/cases/test_stability.py`.\n")
