@@ -443,11 +443,12 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"\nMeasured limit by bisection (full column runs, damping α = 2 /s): stable up to Δt = {bis['stable_up_to']:.3f} × Δt_cr, "
                  f"diagnosed blow-up from {bis['unstable_from']:.3f} × Δt_cr ({len(bis['trials'])} runs). The solver's Δt_cr (the "
                  f"element eigenvalue bound) is conservative by this factor on this mesh.\n")
-    L.append("\n## Mass scaling (column, tension scene; masses × f², Δt × f)\n")
-    L.append("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    L.append("\n## Mass scaling (column, tension scene; selective to f × Δt_cr: on this uniform mesh every mass × f²)\n")
+    L.append("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | added / physical | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for c in S["mass_scaling"]:
-        L.append(f"| {c['mass_scaling']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | {fmt(c.get('added_mass_kg'))} | "
+        pm = (c["added_mass_kg"] / (c["total_mass_kg"] - c["added_mass_kg"])) if "added_mass_kg" in c else None
+        L.append(f"| {c['mass_scaling']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | {fmt(c.get('added_mass_kg'))} | {pct(pm)} | "
                  f"{fmt(c.get('total_mass_kg'))} | {fmt(c.get('ke_se_at_ramp_end'))} | {fmt(c.get('final_ke_se'))} | "
                  f"{pct(c.get('max_rel_error_vs_q1p0'))} | {note(c)} |")
     L.append("\n## Hourglass control κ_HG (column, tension scene)\n")
@@ -474,7 +475,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     if "vs_q2q1" in nu4:
         L.append(f"Higher-order check at ν = 0.4999 (column, TLED): against Q2/Q1 the TLED error is "
                  f"{nu4['vs_q2q1']['max_rel']*100:.2f} % max, Q1/P0's own is {nu4['q1p0_vs_q2q1']['max_rel']*100:.2f} %: "
-                 f"the hourglass control (∝ λ + 2μ) over-stiffens the column as κ → ∞ relative to μ.\n")
+                 f"the hourglass control (stiffness ∝ λ + 2μ) over-stiffens the column as the bulk modulus grows against μ (κ_HG = 0.005 brings the DR error against Q1/P0 down, table above).\n")
     L.append("## Fixes made in the solver (this sweep)\n")
     L.append("- **Warnings on hourglass-dominated or hourglass-polluted answers** (`integrator::result_warnings`, "
              "`summary.json` `warnings`, `warning:` lines on stderr, TLED and DR). Before, these runs finished \"ok\" "
@@ -494,17 +495,21 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     L.append("- **`solver.mass_scaling`** (new, ALGORITHMS.md §2): selective mass scaling to the target "
              "f × Δt_cr, added mass in `summary.json`; tests in `solver/tests/stability.rs` and "
              "`tests/cases/test_stability.py`.\n")
-    bad = [c for cells in S.values() for c in cells if c["outcome"] in ("silent-garbage", "diagnosed-warning", "error")]
-    L.append("## Failure modes that still need a fix\n")
+    bad = [c for cells in S.values() for c in cells if c["outcome"] in ("silent-garbage", "error")]
+    L.append("## Still silent garbage (needs a fix)\n")
     if not bad:
-        L.append("None: no cell is silent garbage.\n")
+        L.append("None.\n")
     for c in bad:
         L.append(f"- `{c['tag']}`: **{c['outcome']}** — {note(c)}")
+    warned = [c for cells in S.values() for c in cells if c["outcome"] == "diagnosed-warning"]
+    L.append("\n## Wrong answers that now carry a warning (the formulation limit itself remains)\n")
+    for c in warned:
+        L.append(f"- `{c['tag']}` — {note(c)}")
     L.append("")
     return "\n".join(L) + "\n"
 
 
-def plot(S: dict, path: Path) -> None:
+def plot(S: dict, bis: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -515,10 +520,15 @@ def plot(S: dict, path: Path) -> None:
     a = ax[0, 0]
     lam = np.linspace(0.18, 1.0, 200)
     a.plot(1 - lam, [-uniaxial_closed_form(l, 3000.0, 0.49)["P_axial"] for l in lam], "k-", label="closed form, ν = 0.49")
+    seen = set()
     for c in S["compression"]:
         if "P_axial" in c:
-            a.plot(c["strain"], -c["P_axial"], "o" if c["solver"] == "tled" else "x", color="C0" if c["solver"] == "tled" else "C3",
-                   label=f"{c['solver'].upper()}" if c["strain"] == 0.5 else None, ms=8)
+            right = c["outcome"].startswith(("stable", "converged"))
+            key = (c["solver"], right)
+            a.plot(c["strain"], -c["P_axial"], "o" if c["solver"] == "tled" else "x", color=("C0" if c["solver"] == "tled" else "C3"),
+                   mfc=None if right else "none", ms=8,
+                   label=None if key in seen else f"{c['solver'].upper()}" + ("" if right else " (wrong; warned)"))
+            seen.add(key)
     a.set_xlabel("engineering strain (compression)")
     a.set_ylabel("−P_axial [Pa]")
     a.set_title("uniaxial compression of the block")
@@ -526,7 +536,7 @@ def plot(S: dict, path: Path) -> None:
     # ν
     a = ax[0, 1]
     for solver, mk in (("tled", "o-"), ("dr", "x--")):
-        cs = [c for c in S["nu"] if "column" in c["tag"] and c["solver"] == solver and "max_rel_error_vs_q1p0" in c]
+        cs = [c for c in S["nu"] if "column" in c["tag"] and c["solver"] == solver and "max_rel_error_vs_q1p0" in c and "kappa_hg" not in c]
         a.semilogx([0.5 - c["nu"] for c in cs], [c["max_rel_error_vs_q1p0"] * 100 for c in cs], mk, label=f"column {solver.upper()}")
     a.set_xlabel("0.5 − ν")
     a.set_ylabel("max error vs Q1/P0 [% of imposed]")
@@ -535,7 +545,7 @@ def plot(S: dict, path: Path) -> None:
     # contrast
     a = ax[0, 2]
     for solver, mk in (("tled", "o-"), ("dr", "x--")):
-        cs = [c for c in S["contrast"] if c["solver"] == solver and "max_rel_error_vs_q1p0" in c]
+        cs = [c for c in S["contrast"] if c["solver"] == solver and "max_rel_error_vs_q1p0" in c and "kappa_hg" not in c]
         a.semilogx([c["contrast"] for c in cs], [c["max_rel_error_vs_q1p0"] * 100 for c in cs], mk, label=solver.upper())
     a.set_xlabel("stiffness contrast")
     a.set_ylabel("max error vs Q1/P0 [%]")
@@ -543,11 +553,16 @@ def plot(S: dict, path: Path) -> None:
     a.legend()
     # Δt
     a = ax[1, 0]
-    cs = [c for c in S["dt"][:-2]]
+    cs = [c for c in S["dt"] if c["tag"].startswith("dt_") and c.get("allow_unstable_dt", True) is not False or c["tag"] in ("dt_0.5", "dt_0.9", "dt_1.0")]
+    cs = [c for c in cs if "dt_factor" in c and c["tag"] != "dt_1.2_not_allowed"]
     for c in cs:
         y = c.get("max_rel_error_vs_q1p0")
-        a.plot(c["dt_factor"], (y if y is not None else 1.0) * 100, "o" if y is not None else "rX", ms=8)
-    a.axhline(ORACLE_REL_MAX * 100, color="gray", ls=":")
+        a.plot(c["dt_factor"], (y if y is not None else 1.0) * 100, "C0o" if y is not None else "rX", ms=8)
+    a.axhline(ORACLE_REL_MAX * 100, color="gray", ls=":", label="threshold")
+    if bis.get("stable_up_to"):
+        a.axvline(bis["stable_up_to"], color="C2", ls="--", label=f"measured limit {bis['stable_up_to']:.3f}")
+    a.legend()
+    a.set_xlim(0.4, max(1.5, (bis.get("unstable_from") or 1.4) + 0.1))
     a.set_xlabel("Δt / Δt_cr")
     a.set_ylabel("max error vs Q1/P0 [%] (red X: stopped)")
     a.set_title("time step (column)")
@@ -591,7 +606,7 @@ def main() -> dict:
     reports.mkdir(exist_ok=True)
     H.write_json_atomic(reports / "stability.json", json.loads(json.dumps(out, default=str)))
     H.write_text_atomic(reports / "stability.md", markdown(S, bis, meta))
-    plot(S, reports / "stability.png")
+    plot(S, bis, reports / "stability.png")
     H.log("wrote reports/stability.md, stability.json, stability.png")
     return out
 
