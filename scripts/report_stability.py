@@ -288,7 +288,7 @@ def sweeps(only: set[str] | None = None) -> dict:
     # stiffness contrast: bi-material column
     S["contrast"] = []
     for c in (10, 100, 1000):
-        S["contrast"].append(column_cell(f"contrast_{c}_tled", STIFF, f"contrast_{c}", None, extra={"contrast": c}))
+        S["contrast"].append(column_cell(f"contrast_{c}_tled", STIFF, f"contrast_{c}", None, extra={"contrast": c}, q2q1=c == 100))
         S["contrast"].append(column_cell(f"contrast_{c}_dr", STIFF, f"dr_contrast_{c}", None, solver="dr", extra={"contrast": c}))
     # the fix direction for the hourglass over-stiffening: a lower κ_HG (DR: the same equilibrium as TLED, fast)
     S["nu"].append(column_cell("nu_0p4999_column_dr_kappa0.005", STIFF, None, "replace = [\"solver\"]\nmaterials.hard.youngs_modulus = 3000.0\n"
@@ -471,11 +471,13 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     L.append("\n![stability](stability.png)\n")
     L.append("Top: block compression against the closed form; ν and contrast sweeps on the column (error against "
              "Q1/P0 on the same mesh). Bottom: time step, mass scaling, hourglass control.\n")
-    nu4 = next((c for c in S["nu"] if c["tag"] == "nu_0p4999_column_tled"), {})
-    if "vs_q2q1" in nu4:
-        L.append(f"Higher-order check at ν = 0.4999 (column, TLED): against Q2/Q1 the TLED error is "
-                 f"{nu4['vs_q2q1']['max_rel']*100:.2f} % max, Q1/P0's own is {nu4['q1p0_vs_q2q1']['max_rel']*100:.2f} %: "
-                 f"the hourglass control (stiffness ∝ λ + 2μ) over-stiffens the column as the bulk modulus grows against μ (κ_HG = 0.005 brings the DR error against Q1/P0 down, table above).\n")
+    for c in (c for cells in S.values() for c in cells if "vs_q2q1" in c):
+        L.append(f"Higher-order check, `{c['tag']}`: against FEniCSx Q2/Q1 on the same mesh the TLED error is "
+                 f"{c['vs_q2q1']['max_rel']*100:.2f} % max ({c['vs_q2q1']['mean_rel']*100:.2f} % mean), Q1/P0's own is "
+                 f"{c['q1p0_vs_q2q1']['max_rel']*100:.2f} % max.\n")
+    L.append("At ν = 0.4999 the hourglass control (stiffness ∝ λ + 2μ, ALGORITHMS.md §4) over-stiffens the column as the "
+             "bulk modulus grows against μ; κ_HG = 0.005 brings the error against Q1/P0 down (rows κ_HG 0.005 above), "
+             "as it does for the 1:100 contrast.\n")
     L.append("## Fixes made in the solver (this sweep)\n")
     L.append("- **Warnings on hourglass-dominated or hourglass-polluted answers** (`integrator::result_warnings`, "
              "`summary.json` `warnings`, `warning:` lines on stderr, TLED and DR). Before, these runs finished \"ok\" "
