@@ -390,8 +390,10 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
              f"run directories under `runs/stability/`.\n")
     L.append("Outcomes: **stable** (TLED finished, answer right), **converged** (DR converged, answer right), **refused** "
              "(input rejected before running, exit 2, message names the field), **diagnosed-failure** (stopped with a "
-             "diagnosis: exit 3 + failure.json, or DR exit 5 not converged), **silent-garbage** (finished without a "
-             "diagnosis but wrong). \"Right\" means: finite, every element J > 0, and\n")
+             "diagnosis: exit 3 + failure.json, or DR exit 5 not converged), **diagnosed-warning** (finished, wrong, and "
+             "the solver said why: `warnings` in summary.json and `warning:` on stderr), **stable (warned)** / "
+             "**converged (warned)** (right, but warned), **silent-garbage** (finished without a diagnosis but wrong). "
+             "\"Right\" means: finite, every element J > 0, and\n")
     L.append(f"- block (`cases/extreme`, homogeneous uniaxial compression): axial nominal stress and lateral strain within "
              f"{CF_REL_MAX*100:g} % of the closed form, displacement within {CF_REL_MAX*100:g} % (of the imposed) of the affine "
              f"closed-form field, TLED final KE/SE < {KE_SE_MAX:g};")
