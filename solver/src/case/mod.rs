@@ -536,8 +536,48 @@ fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector) -> DrParam
 }
 
 fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
+    build_with_mesh(spec, file, scene, None)
+}
+
+/// A case from an in-memory mesh and a case description in JSON: the case-file schema with
+/// `mesh` left out (the mesh is given). Used by the Python bindings (`Model.from_arrays`).
+/// Validation is the case file's, every message naming `label` (in place of a file) and the field.
+pub fn from_mesh_json(mesh: Mesh, spec_json: &str, label: &Path) -> Result<Case> {
+    let mut v: serde_json::Value = serde_json::from_str(spec_json)
+        .map_err(|e| Error::one(Diagnostic::new(format!("the case description is not valid JSON: {e}")).in_file(label)))?;
+    let Some(obj) = v.as_object_mut() else {
+        return Err(Diagnostic::new("the case description must be a JSON object").in_file(label).into());
+    };
+    if obj.contains_key("mesh") {
+        return Err(Diagnostic::new("`mesh` is given by the arrays; leave it out of the description")
+            .in_file(label)
+            .at("mesh")
+            .into());
+    }
+    // A placeholder that satisfies the schema; the given mesh replaces it.
+    obj.insert("mesh".into(), serde_json::json!({"type": "file", "path": label.display().to_string()}));
+    let spec: CaseFile = serde_path_to_error::deserialize(v).map_err(|e| {
+        let msg = e.inner().to_string();
+        let mut d = Diagnostic::new(msg.clone()).in_file(label);
+        let path = e.path().to_string();
+        if !path.is_empty() && path != "." {
+            d = d.at(path);
+        }
+        if let Some(h) = hint_for_serde_message(&msg) {
+            d = d.hint(h);
+        }
+        Error::one(d)
+    })?;
+    build_with_mesh(spec, label, None, Some(mesh))
+}
+
+/// [`build`], with the mesh given instead of read from `spec.mesh` when `given` is `Some`.
+fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Option<Mesh>) -> Result<Case> {
     let mut c = Collector::default();
-    let mesh = read_mesh(&spec.mesh, file, &mut c);
+    let mesh = match given {
+        Some(m) => Some(m),
+        None => read_mesh(&spec.mesh, file, &mut c),
+    };
     // Materials.
     let mut materials = BTreeMap::new();
     for (name, m) in &spec.materials {
