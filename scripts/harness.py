@@ -27,6 +27,21 @@ RUNS = ROOT / "runs"
 TLED = ROOT / "target" / "release" / "tled"
 
 
+def _bindings():
+    """The Python bindings (package ``tled``, built by scripts/setup.sh from solver/python), or
+    None: then the harness runs the CLI. ``TLED_HARNESS_CLI=1`` forces the CLI."""
+    if os.environ.get("TLED_HARNESS_CLI") == "1":
+        return None
+    try:
+        import tled  # noqa: PLC0415
+    except ImportError:
+        return None
+    return tled
+
+
+BINDINGS = _bindings()
+
+
 def log(msg: str) -> None:
     print(f"[harness {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
@@ -63,10 +78,36 @@ def read_vtu_points(path: Path, field: str) -> np.ndarray:
     return np.asarray(m.point_data[field], dtype=float)
 
 
+def run_solver_inprocess(case_toml: Path, scene: str | None, out_dir: Path, threads: int | None = None) -> dict:
+    """As :func:`run_solver` through the Python bindings (same outputs written to ``out_dir``, the
+    arrays taken from memory instead of result.vtu). "stderr" holds the error message, if any;
+    "returncode" is the CLI's exit status for the same outcome; "result" the bindings' Result."""
+    tled = BINDINGS
+    t0 = time.perf_counter()
+    try:
+        model = tled.load(case_toml, scene)
+        r = model.run(out=out_dir, threads=threads)
+    except tled.TledError as e:
+        res = {"ok": False, "stderr": str(e), "returncode": e.exit_status, "process_seconds": time.perf_counter() - t0,
+               "bindings": True}
+        f = out_dir / "failure.json"
+        res["failure"] = json.loads(f.read_text()) if e.exit_status == 3 and f.exists() else {"diagnosis": [str(e)]}
+        return res
+    converged = r.status != "not_converged"
+    res = {"ok": converged, "stderr": "", "returncode": 0 if converged else 5,
+           "process_seconds": time.perf_counter() - t0, "bindings": True,
+           "summary": r.summary, "u": np.asarray(r.u, dtype=float), "result": r}
+    if not converged:
+        res["not_converged"] = True
+        res["stderr"] = r.summary.get("warning") or "not converged"
+    return res
+
+
 def run_solver(case_toml: Path, scene: str | None, out_dir: Path, threads: int | None = None,
-               case_text: str | None = None) -> dict:
+               case_text: str | None = None, cli: bool | None = None) -> dict:
     """``tled run``. Returns {"summary", "u" (N×3), "ok", "stderr"}; on a stopped run ok=False and
-    the diagnosis is in "failure"."""
+    the diagnosis is in "failure". In-process through the bindings when they are importable
+    (``cli=True`` or ``TLED_HARNESS_CLI=1``: the CLI in a subprocess)."""
     if case_text is not None:
         # a variant of the case (e.g. a changed iteration limit), written next to the original so
         # that relative mesh paths still resolve
@@ -74,9 +115,11 @@ def run_solver(case_toml: Path, scene: str | None, out_dir: Path, threads: int |
         variant = case_toml.parent / f".variant-{os.getpid()}-{out_dir.name}.toml"
         variant.write_text(case_text)
         try:
-            return run_solver(variant, scene, out_dir, threads)
+            return run_solver(variant, scene, out_dir, threads, cli=cli)
         finally:
             variant.unlink(missing_ok=True)
+    if BINDINGS is not None and not cli:
+        return run_solver_inprocess(case_toml, scene, out_dir, threads)
     args = ["run", str(case_toml), "--out", str(out_dir)]
     if scene:
         args += ["--scene", scene]
