@@ -9,6 +9,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import report_column  # noqa: E402
 import report_ellipsoid  # noqa: E402
 import report_cylinder  # noqa: E402
+import report_index  # noqa: E402
 
 REPORTS = {"column": report_column.main, "ellipsoid": report_ellipsoid.main, "cylinder": report_cylinder.main}
 
@@ -18,3 +19,5 @@ if __name__ == "__main__":
         if name not in REPORTS:
             sys.exit(f"unknown report '{name}' (known: {', '.join(REPORTS)})")
         REPORTS[name]()
+    # Last, whatever ran: reports/index.md links every report and plot now in reports/.
+    report_index.main()

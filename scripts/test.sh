@@ -6,6 +6,8 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
 echo "[test] Rust tests"
+# the bindings crate (solver/python) builds for the interpreter setup.sh built them for (no pyo3 rebuild)
+export PYO3_PYTHON="$root/.venv/bin/python"
 if cargo nextest --version >/dev/null 2>&1; then
   cargo nextest run --workspace --no-fail-fast
 else

@@ -1,0 +1,84 @@
+"""CI regression baselines (tests/baselines/*.json, written only by scripts/make_baselines.py):
+each case is re-run and compared (scripts/baselines.py: tolerances and their reasons there); the
+cheap oracles are re-solved, the others taken from the baseline if their input hash is unchanged.
+The last tests show that an injected regression fails the comparison with a clear message."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import baselines as B
+import harness as H
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("baselines")
+
+
+_measured: dict = {}
+
+
+def measured(name, work):
+    if name not in _measured:
+        _measured[name] = B.measure(name, work, baseline=B.load(name))
+    return _measured[name]
+
+
+@pytest.mark.parametrize("name", list(B.CASES))
+def test_baseline(name, work):
+    base = B.load(name)
+    cur = measured(name, work)
+    fail, notes = B.compare(base, cur)
+    for n in notes:
+        print(n)
+    assert not fail, "\n".join(fail)
+
+
+def test_injected_regressions_fail(work):
+    """The comparison catches a perturbed displacement, a 2× error, a drifted reaction force, a
+    changed step count and a changed oracle input hash, each with a message saying what and how
+    to update the baseline."""
+    base = B.load("column_tension")
+    cur = measured("column_tension", work)
+    assert B.compare(base, cur)[0] == []
+
+    # a displacement perturbed by 1 mm at the top nodes (a solver regression)
+    bad = copy.deepcopy({k: v for k, v in cur.items() if not k.startswith("_")})
+    u = cur["_u"].copy()
+    u[u[:, 2].argsort()[-16:]] += 1e-3
+    bad["error"] = H.nodal_errors(u, cur["_u_ref"], cur["imposed_magnitude_m"])
+    fail, _ = B.compare(base, bad)
+    assert any("max error against q1p0 grew" in f and "make_baselines.py column_tension" in f for f in fail), fail
+
+    bad = copy.deepcopy(bad)
+    bad["error"] = dict(cur["error"], max_m=2 * cur["error"]["max_m"])
+    fail, _ = B.compare(base, bad)
+    assert any("grew" in f and "2.000×" in f for f in fail), fail
+
+    bad = copy.deepcopy(bad)
+    bad["error"] = cur["error"]
+    bad["figures"]["reaction_forces"]["top"] = list(np.asarray(base["figures"]["reaction_forces"]["top"]) * (1 + 1e-4))
+    bad["figures"]["steps"] += 1
+    fail, _ = B.compare(base, bad)
+    assert any("reaction force on 'top'" in f and "drifted by 1.00e-04" in f for f in fail), fail
+    assert any("steps = " in f for f in fail), fail
+
+    bad = copy.deepcopy(bad)
+    bad["oracle"]["input_hash"] = "0" * 16
+    fail, _ = B.compare(base, bad)
+    assert len(fail) == 1 and "stale" in fail[0] and "rerun `python scripts/make_baselines.py column_tension`" in fail[0]
+
+
+def test_stale_stored_oracle_is_detected(work):
+    """A stored oracle whose inputs no longer match (here: the baseline's hash altered, as after a
+    change of mesh, physics or oracle code) is not used: the measurement marks it stale and the
+    comparison fails."""
+    base = copy.deepcopy(B.load("cylinder_hexa_coarse"))
+    base["oracle"]["input_hash"] = "f" * 16
+    rec = B.measure("cylinder_hexa_coarse", work / "stale", baseline=base)
+    assert rec["oracle"]["source"] == "stale" and "error" not in rec
+    fail, _ = B.compare(base, rec)
+    assert fail and "stale" in fail[0]
