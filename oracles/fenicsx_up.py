@@ -84,7 +84,36 @@ class OracleError(RuntimeError):
 
 
 def log(msg: str) -> None:
-    print(f"[fenicsx_up] {msg}", file=sys.stderr, flush=True)
+    if MPI.COMM_WORLD.rank == 0:        # under mpirun, rank 0 speaks for all
+        print(f"[fenicsx_up] {msg}", file=sys.stderr, flush=True)
+
+
+# ==============================================================================================
+# MPI: `mpirun -n N python oracles/fenicsx_up.py ...` distributes the mesh (dolfinx's graph
+# partitioner), assembles and solves in parallel (MUMPS is MPI-parallel) and gathers the results
+# on rank 0, which alone writes them. Every rank reads the (small) problem files; the maps of
+# section 2 hold each rank's local (owned + ghost) entities; norms and sums are reduced over the
+# ranks, so every decision (convergence, halving) is the same on all of them.
+# ==============================================================================================
+
+def gnorm(a: np.ndarray, comm=MPI.COMM_WORLD) -> float:
+    """The 2-norm of a vector distributed over the ranks (each passing its owned entries)."""
+    return float(np.sqrt(comm.allreduce(float(np.dot(a, a)), op=MPI.SUM)))
+
+
+def gather_by_index(n: int, idx: np.ndarray, vals: np.ndarray, what: str, comm=MPI.COMM_WORLD) -> np.ndarray:
+    """Assemble an input-ordered array of n rows from each rank's (input index, value) pairs (ghost
+    duplicates carry the same value); every rank gets the whole array."""
+    parts = comm.allgather((np.asarray(idx, dtype=np.int64), np.asarray(vals)))
+    shape = (n,) + np.asarray(vals).shape[1:]
+    out = np.full(shape, np.nan)
+    seen = np.zeros(n, dtype=bool)
+    for i, v in parts:
+        out[i] = v
+        seen[i] = True
+    if not seen.all():
+        raise OracleError(f"internal: {what}: {np.count_nonzero(~seen)} of {n} entries on no rank")
+    return out
 
 
 # ==============================================================================================
@@ -132,15 +161,15 @@ VTK_TO_DOLFINX_HEX = np.array([0, 1, 3, 2, 4, 5, 7, 6])
 @dataclass
 class MeshMaps:
     """Maps between the input (VTU) numbering and dolfinx's reordered numbering."""
-    node_to_geom: np.ndarray     # input node i -> dolfinx geometry node
-    node_to_vertex: np.ndarray   # input node i -> dolfinx topology vertex
-    cell_to_input: np.ndarray    # dolfinx cell c -> input cell index
+    node_to_geom: np.ndarray     # input node i -> dolfinx geometry node (-1: not on this rank)
+    node_to_vertex: np.ndarray   # input node i -> dolfinx topology vertex (-1: not on this rank)
+    cell_to_input: np.ndarray    # dolfinx cell c -> input cell index (this rank's cells, ghosts last)
     block: np.ndarray            # dolfinx cell c -> element-set index
+    geom_input: np.ndarray = None  # dolfinx geometry node g -> input node index (this rank's)
+    num_input_cells: int = 0       # cells of the whole input mesh
 
 
 def build_mesh(P: Problem, comm=MPI.COMM_WORLD):
-    if comm.size != 1:
-        raise OracleError("the oracle runs in serial (the input-order bookkeeping assumes one process)")
     if P.cell_type == "hexahedron":
         ufl_cell, cells = ufl.hexahedron, P.cells[:, VTK_TO_DOLFINX_HEX]
     else:
@@ -151,12 +180,15 @@ def build_mesh(P: Problem, comm=MPI.COMM_WORLD):
         raise OracleError(f"{np.count_nonzero(~used)} input nodes belong to no cell "
                           f"(first: {np.flatnonzero(~used)[:5].tolist()}); the oracle needs every node in a cell")
     domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl_cell, 1))
-    mesh = dolfinx.mesh.create_mesh(comm, cells, P.points, domain)
+    points = P.points
+    if comm.rank != 0:   # rank 0 hands the whole mesh to the partitioner, which distributes it
+        cells, points = np.zeros((0, cells.shape[1]), dtype=cells.dtype), np.zeros((0, 3))
+    mesh = dolfinx.mesh.create_mesh(comm, cells, points, domain)
 
     tdim = mesh.topology.dim
     npc = cells.shape[1]
     geom_input = np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)
-    node_to_geom = np.empty(P.num_nodes, dtype=np.int64)
+    node_to_geom = np.full(P.num_nodes, -1, dtype=np.int64)
     node_to_geom[geom_input] = np.arange(len(geom_input))
     mesh.topology.create_connectivity(tdim, 0)
     c2v = mesh.topology.connectivity(tdim, 0).array.reshape(-1, npc)
@@ -167,13 +199,16 @@ def build_mesh(P: Problem, comm=MPI.COMM_WORLD):
     cell_to_input = np.asarray(mesh.topology.original_cell_index, dtype=np.int64)
 
     # Sanity checks of the bookkeeping (cheap, and the whole oracle depends on them).
-    if not np.array_equal(mesh.geometry.x[node_to_geom], P.points):
+    if not np.array_equal(mesh.geometry.x, P.points[geom_input]):
         raise OracleError("internal: geometry nodes do not match the input points after reordering")
-    input_cells_as_vertices = vertex_of_geom[node_to_geom][P.cells[cell_to_input]]
+    input_cells_as_vertices = vertex_of_geom[node_to_geom[P.cells[cell_to_input]]]
     if not np.array_equal(np.sort(input_cells_as_vertices, axis=1), np.sort(c2v, axis=1)):
         raise OracleError("internal: cell-vertex map does not match the input cells after reordering")
-    maps = MeshMaps(node_to_geom=node_to_geom, node_to_vertex=vertex_of_geom[node_to_geom],
-                    cell_to_input=cell_to_input, block=P.block[cell_to_input])
+    node_to_vertex = np.full(P.num_nodes, -1, dtype=np.int64)
+    node_to_vertex[geom_input] = vertex_of_geom
+    maps = MeshMaps(node_to_geom=node_to_geom, node_to_vertex=node_to_vertex,
+                    cell_to_input=cell_to_input, block=P.block[cell_to_input], geom_input=geom_input,
+                    num_input_cells=P.num_cells)
     return mesh, maps
 
 
@@ -243,14 +278,15 @@ def discretise(P: Problem, element: str, quadrature_degree: int | None = None) -
 
     # Materials per cell from the `block` cell data: one integration subdomain per element set.
     ncell = mesh.topology.index_map(3).size_local
-    tags = dolfinx.mesh.meshtags(mesh, 3, np.arange(ncell, dtype=np.int32), maps.block.astype(np.int32))
+    tags = dolfinx.mesh.meshtags(mesh, 3, np.arange(ncell, dtype=np.int32), maps.block[:ncell].astype(np.int32))
     dx = ufl.Measure("dx", domain=mesh, subdomain_data=tags, metadata={"quadrature_degree": qdeg})
 
     Pi = 0
     materials = []
     for es in P.element_sets:
         idx = int(es["index"])
-        if not np.any(maps.block == idx):
+        ncells_set = mesh.comm.allreduce(int(np.count_nonzero(maps.block[:ncell] == idx)), op=MPI.SUM)
+        if ncells_set == 0:
             continue
         m = es["material"]
         mu_, lam_, kappa_ = lame_from_E_nu(float(m["E"]), float(m["nu"]))
@@ -264,7 +300,7 @@ def discretise(P: Problem, element: str, quadrature_degree: int | None = None) -
         Pi = Pi + psi * dx(idx)
         materials.append({"set": es.get("name"), "index": idx, "model": m["model"], "E": float(m["E"]),
                           "nu": float(m["nu"]), "mu": mu_, "kappa": kappa_, "lambda": lam_,
-                          "cells": int(np.count_nonzero(maps.block == idx))})
+                          "cells": ncells_set})
 
     R = ufl.derivative(Pi, w, ufl.TestFunction(W))          # internal virtual work (and constraint)
     K = ufl.derivative(R, w, ufl.TrialFunction(W))          # consistent tangent
@@ -290,24 +326,26 @@ def discretise(P: Problem, element: str, quadrature_degree: int | None = None) -
 
 def set_entities(d: Discretisation, nodes: np.ndarray) -> dict:
     mesh = d.mesh
-    verts = np.unique(d.maps.node_to_vertex[nodes]).astype(np.int32)
+    verts = d.maps.node_to_vertex[nodes]
+    verts = np.unique(verts[verts >= 0]).astype(np.int32)   # this rank's vertices of the set
     ents = {0: verts}
     if d.element.u_degree >= 2:
-        inset = np.zeros(mesh.topology.index_map(0).size_local, dtype=bool)
+        im0 = mesh.topology.index_map(0)
+        inset = np.zeros(im0.size_local + im0.num_ghosts, dtype=bool)
         inset[verts] = True
         mesh.topology.create_connectivity(2, 3)
         ext_f = np.asarray(dolfinx.mesh.exterior_facet_indices(mesh.topology), dtype=np.int32)
         mesh.topology.create_connectivity(2, 0)
         f2v = mesh.topology.connectivity(2, 0)
         nvf = len(f2v.links(0))
-        nf = mesh.topology.index_map(2).size_local
+        nf = len(f2v.offsets) - 1
         facets = ext_f[inset[f2v.array.reshape(nf, nvf)[ext_f]].all(axis=1)]
         mesh.topology.create_connectivity(2, 1)
         mesh.topology.create_connectivity(1, 0)
         f2e, e2v = mesh.topology.connectivity(2, 1), mesh.topology.connectivity(1, 0)
         nvf_e = len(f2e.links(0))
         ext_edges = np.unique(f2e.array.reshape(nf, nvf_e)[ext_f])
-        ne = mesh.topology.index_map(1).size_local
+        ne = len(e2v.offsets) - 1
         edges = ext_edges[inset[e2v.array.reshape(ne, 2)[ext_edges]].all(axis=1)]
         ents[2], ents[1] = facets.astype(np.int32), edges.astype(np.int32)
     return ents
@@ -317,8 +355,11 @@ def locate_set_dofs(d: Discretisation, nodes: np.ndarray, comp: int):
     """(W dofs, collapsed-space dofs) of displacement component `comp` on the node set."""
     Wc = d.W.sub(0).sub(comp)
     Vc, _ = Wc.collapse()
-    pairs = [dolfinx.fem.locate_dofs_topological((Wc, Vc), dim, e) for dim, e in set_entities(d, nodes).items()
-             if len(e)]   # each: [W dofs, collapsed-space dofs]
+    # every rank calls locate_dofs_topological for every dimension (it communicates), empty or not
+    pairs = [dolfinx.fem.locate_dofs_topological((Wc, Vc), dim, e) for dim, e in set_entities(d, nodes).items()]
+    pairs = [(a, b) for a, b in pairs if len(a)]   # each: [W dofs, collapsed-space dofs]
+    if not pairs:
+        return np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int32), Vc
     both = np.unique(np.concatenate([np.stack([np.asarray(a), np.asarray(b)], axis=1) for a, b in pairs]), axis=0)
     return both[:, 0].astype(np.int32), both[:, 1].astype(np.int32), Vc
 
@@ -384,15 +425,16 @@ class Newton:
         opts[prefix + "pc_factor_mat_solver_type"] = "mumps"
         self.ksp.setFromOptions()
         n = d.W.dofmap.index_map.size_local * d.W.dofmap.index_map_bs
+        # masks over this rank's owned rows (located dofs may include ghosts: index >= n)
         bc_mask = np.zeros(n, dtype=bool)
         for b in bcs:
-            bc_mask[b.dofs_W] = True
+            bc_mask[b.dofs_W[b.dofs_W < n]] = True
         self.bc_mask = bc_mask
         self.u_free = np.zeros(n, dtype=bool)
-        self.u_free[d.u_dofs] = True
+        self.u_free[d.u_dofs[d.u_dofs < n]] = True
         self.u_free &= ~bc_mask
         self.p_rows = np.zeros(n, dtype=bool)
-        self.p_rows[d.p_dofs] = True
+        self.p_rows[d.p_dofs[d.p_dofs < n]] = True
 
     def residual(self):
         d, b, x = self.d, self.b, self.d.w.vector
@@ -404,8 +446,7 @@ class Newton:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         dolfinx.fem.petsc.set_bc(b, bcs, x, -1.0)
         a = b.array
-        return (np.linalg.norm(a[self.u_free]), np.linalg.norm(a[self.p_rows]),
-                np.linalg.norm(a[self.bc_mask]) if self.bc_mask.any() else 0.0)
+        return gnorm(a[self.u_free]), gnorm(a[self.p_rows]), gnorm(a[self.bc_mask])
 
     def solve(self, verbose=False):
         d = self.d
@@ -499,11 +540,13 @@ def vertex_values(d: Discretisation, f) -> np.ndarray:
     vdm = V.dofmap.list.array.reshape(gdm.shape[0], -1)
     dof_of_geom = np.empty(d.mesh.geometry.x.shape[0], dtype=np.int64)
     dof_of_geom[gdm.ravel()] = vdm[:, :nv].ravel()
-    dofs = dof_of_geom[d.maps.node_to_geom]
+    dofs = dof_of_geom    # this rank's geometry nodes (owned and ghost), in geometry order
     xd = V.tabulate_dof_coordinates()[dofs]
-    if not np.allclose(xd, d.mesh.geometry.x[d.maps.node_to_geom], rtol=0, atol=1e-12 * max(1.0, np.abs(xd).max())):
+    if not np.allclose(xd, d.mesh.geometry.x, rtol=0, atol=1e-12 * max(1.0, np.abs(xd).max(initial=0.0))):
         raise OracleError("internal: vertex dofs do not sit at the input nodes")
-    return f.x.array.reshape(-1, bs)[dofs].squeeze()
+    vals = f.x.array.reshape(-1, bs)[dofs]
+    n = d.maps.node_to_geom.size
+    return gather_by_index(n, d.maps.geom_input, vals, "vertex values").squeeze()
 
 
 def displacement_at_nodes(d: Discretisation) -> np.ndarray:
@@ -515,9 +558,8 @@ def pressure_output(d: Discretisation):
     ph = d.w.sub(1).collapse()
     if d.element.p_degree == 0:
         dm = ph.function_space.dofmap.list.array
-        vals = np.empty(d.maps.cell_to_input.size)
-        vals[d.maps.cell_to_input] = ph.x.array[dm]
-        return "cell", vals
+        return "cell", gather_by_index(d.maps.num_input_cells, d.maps.cell_to_input, ph.x.array[dm],
+                                       "cell pressures")
     return "point", vertex_values(d, ph)
 
 
@@ -529,11 +571,16 @@ def reaction_forces(d: Discretisation, P: Problem) -> dict:
     along the stretch."""
     b = dolfinx.fem.petsc.assemble_vector(d.R_form)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-    r = b.array.copy()
+    r = b.array.copy()          # this rank's owned rows
     out = {}
+    comm = d.mesh.comm
     for name in P.loaded_sets:
         nodes = P.node_sets[name]
-        out[name] = [float(r[locate_set_dofs(d, nodes, c)[0]].sum()) for c in range(3)]
+        sums = []
+        for c in range(3):
+            dofs = locate_set_dofs(d, nodes, c)[0]
+            sums.append(comm.allreduce(float(r[dofs[dofs < r.size]].sum()), op=MPI.SUM))
+        out[name] = sums
     return out
 
 
@@ -544,8 +591,8 @@ def min_jacobian(d: Discretisation) -> float:
     X = basix.geometry(ct)
     X = np.vstack([X, X.mean(axis=0)])
     expr = dolfinx.fem.Expression(d.J_expr, X)
-    vals = expr.eval(np.arange(d.maps.cell_to_input.size, dtype=np.int32))
-    return float(np.min(vals))
+    vals = expr.eval(np.arange(d.mesh.topology.index_map(3).size_local, dtype=np.int32))
+    return float(d.mesh.comm.allreduce(float(np.min(vals, initial=np.inf)), op=MPI.MIN))
 
 
 def stability(d: Discretisation, bcs: list, max_dofs=6000) -> dict:
@@ -554,6 +601,9 @@ def stability(d: Discretisation, bcs: list, max_dofs=6000) -> dict:
     inertia of the full (u, p) tangent from a MUMPS LDL^T factorisation (Sylvester: the number of
     negative eigenvalues of S = negatives of the saddle matrix - pressure dofs) as a cross-check."""
     import scipy.sparse as sp
+    if d.mesh.comm.size > 1:
+        raise OracleError("--stability runs in serial only (it condenses the whole tangent on one process); "
+                          "run it without mpirun")
     A = dolfinx.fem.petsc.assemble_matrix(d.K_form)
     A.assemble()
     ia, ja, va = A.getValuesCSR()
@@ -657,7 +707,9 @@ def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quad
     Emax = max(m["E"] for m in d.materials)
     ext = P.points.max(axis=0) - P.points.min(axis=0)
     L = float(np.linalg.norm(ext))
-    ndofs = d.W.dofmap.index_map.size_local * d.W.dofmap.index_map_bs
+    ndofs = d.W.dofmap.index_map.size_global * d.W.dofmap.index_map_bs
+    comm = d.mesh.comm
+    root = comm.rank == 0
     log(f"{ndofs} dofs ({len(d.u_dofs)} u, {len(d.p_dofs)} p), quadrature degree {d.quadrature_degree}, "
         f"{len(bcs)} constrained components, setup {t_setup:.1f} s")
 
@@ -668,15 +720,17 @@ def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quad
               "newton": {"rtol": rtol, "max_iterations": max_it, "max_halvings": max_halvings},
               "linear_solver": "MUMPS LU (PETSc ksp preonly, pc lu, pc_factor_mat_solver_type mumps)",
               "num_dofs": ndofs, "num_nodes": P.num_nodes, "num_cells": P.num_cells,
-              "materials": d.materials, "versions": versions(), "converged": False}
-    os.makedirs(out_dir, exist_ok=True)
+              "materials": d.materials, "versions": versions(), "mpi_ranks": comm.size, "converged": False}
+    if root:
+        os.makedirs(out_dir, exist_ok=True)
     try:
         steps, t_solve = solve_static(d, bcs, increments=increments, rtol=rtol, max_it=max_it,
                                       max_halvings=max_halvings, verbose=verbose,
                                       force_scale=Emax * L ** 2, vol_scale=float(np.prod(ext)))
     except OracleError as e:
         result.update({"error": str(e), "wall_time_total_s": time.perf_counter() - t0})
-        atomic_write_json(os.path.join(out_dir, "result.json"), result)
+        if root:
+            atomic_write_json(os.path.join(out_dir, "result.json"), result)
         raise
 
     u = displacement_at_nodes(d)
@@ -710,11 +764,13 @@ def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quad
         mark = np.zeros(P.num_nodes, dtype=np.uint8)
         mark[nodes] = 1
         pdata[f"set_{name}"] = mark
-    atomic_write_npy(os.path.join(out_dir, "displacement.npy"), u)
-    write_vtu(os.path.join(out_dir, "oracle.vtu"), P.points, P.cells, P.cell_type, point_data=pdata,
-              cell_data=cdata)
     result["wall_time_total_s"] = time.perf_counter() - t0
-    atomic_write_json(os.path.join(out_dir, "result.json"), result)
+    if root:   # the gathered results, written once
+        atomic_write_npy(os.path.join(out_dir, "displacement.npy"), u)
+        write_vtu(os.path.join(out_dir, "oracle.vtu"), P.points, P.cells, P.cell_type, point_data=pdata,
+                  cell_data=cdata)
+        atomic_write_json(os.path.join(out_dir, "result.json"), result)
+    comm.Barrier()
     for name, f in result["reaction_forces"].items():
         log(f"reaction on {name}: ({f[0]:.9g}, {f[1]:.9g}, {f[2]:.9g}) N")
     log(f"done: {len(steps)} increments, {result['newton_iterations_total']} Newton iterations, "

@@ -159,16 +159,46 @@ def oracle_key(problem_dir: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def run_oracle(problem_dir: Path, element: str, extra: list[str] | None = None, force: bool = False) -> dict:
-    """Solve with the FEniCSx u-p oracle (cached by input hash). Returns result.json plus "u"."""
+def oracle_ranks() -> int:
+    """MPI ranks for oracle solves: ``TLED_ORACLE_RANKS`` (default 1: serial, no mpirun)."""
+    v = os.environ.get("TLED_ORACLE_RANKS", "1")
+    try:
+        n = int(v)
+    except ValueError:
+        raise ValueError(f"TLED_ORACLE_RANKS = {v!r} is not an integer") from None
+    if n < 1:
+        raise ValueError(f"TLED_ORACLE_RANKS = {n} must be >= 1")
+    return n
+
+
+def oracle_cmd(problem_dir: Path, element: str, out: Path, extra: list[str] | None = None,
+               ranks: int | None = None) -> tuple[list[str], dict]:
+    """The oracle's command line and environment; with ranks > 1 under ``mpirun -n ranks`` (dolfinx
+    distributes the mesh, rank 0 gathers and writes the result, the same as serial within the
+    solver tolerance: tests/oracle/test_mpi.py)."""
+    ranks = oracle_ranks() if ranks is None else ranks
+    cmd = [sys.executable, str(ROOT / "oracles" / "fenicsx_up.py"), str(problem_dir), "--element", element,
+           "--out", str(out)] + list(extra or [])
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    if ranks > 1:
+        # Open MPI (Debian's): more ranks than cores allowed; CI runs as root
+        cmd = ["mpirun", "-n", str(ranks), "--oversubscribe"] + cmd
+        env.update({"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1", "OMPI_MCA_rmaps_base_oversubscribe": "1"})
+    return cmd, env
+
+
+def run_oracle(problem_dir: Path, element: str, extra: list[str] | None = None, force: bool = False,
+               ranks: int | None = None) -> dict:
+    """Solve with the FEniCSx u-p oracle (cached by input hash). Returns result.json plus "u".
+    ``ranks`` (default ``TLED_ORACLE_RANKS``, 1) > 1 solves under mpirun; the cache key does not
+    include it (the result is the same)."""
     key = oracle_key(problem_dir)
     tag = element + ("-" + "-".join(a.strip("-") for a in extra) if extra else "")
     out = RUNS / "oracle_cache" / key / tag
     if force or not (out / "result.json").exists():
         log(f"oracle {element} on {problem_dir} -> {out}")
-        cmd = [sys.executable, str(ROOT / "oracles" / "fenicsx_up.py"), str(problem_dir), "--element", element, "--out", str(out)]
-        cmd += extra or []
-        p = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        cmd, env = oracle_cmd(problem_dir, element, out, extra, ranks)
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if p.returncode != 0:
             raise RuntimeError(f"oracle failed ({' '.join(cmd)}):\n{p.stderr[-4000:]}")
     else:
