@@ -137,7 +137,10 @@ fn case_from_arrays(
                 if v < 0 || v as usize >= n {
                     return Err(invalid(
                         py,
-                        at(field.clone(), format!("cell {ci} has node index {v}, outside [0, {n}) (nodes has {n} rows)")),
+                        at(
+                            field.clone(),
+                            format!("cell {ci} has node index {v}, outside [0, {n}) (nodes has {n} rows)"),
+                        ),
                     ));
                 }
                 flat.push(v as usize);
@@ -200,7 +203,15 @@ fn dr_outcome(r: tled::integrator::dr::DrResult, summary: serde_json::Value) -> 
         .history
         .iter()
         .map(|s| {
-            vec![s.iteration as f64, s.a0, s.rho, s.error_estimate, s.max_du, s.rayleigh_quotient, s.raised_elements as f64]
+            vec![
+                s.iteration as f64,
+                s.a0,
+                s.rho,
+                s.error_estimate,
+                s.max_du,
+                s.rayleigh_quotient,
+                s.raised_elements as f64,
+            ]
         })
         .collect();
     Outcome {

@@ -543,8 +543,9 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
 /// `mesh` left out (the mesh is given). Used by the Python bindings (`Model.from_arrays`).
 /// Validation is the case file's, every message naming `label` (in place of a file) and the field.
 pub fn from_mesh_json(mesh: Mesh, spec_json: &str, label: &Path) -> Result<Case> {
-    let mut v: serde_json::Value = serde_json::from_str(spec_json)
-        .map_err(|e| Error::one(Diagnostic::new(format!("the case description is not valid JSON: {e}")).in_file(label)))?;
+    let mut v: serde_json::Value = serde_json::from_str(spec_json).map_err(|e| {
+        Error::one(Diagnostic::new(format!("the case description is not valid JSON: {e}")).in_file(label))
+    })?;
     let Some(obj) = v.as_object_mut() else {
         return Err(Diagnostic::new("the case description must be a JSON object").in_file(label).into());
     };
