@@ -45,13 +45,18 @@ def test_injected_regressions_fail(work):
     cur = measured("column_tension", work)
     assert B.compare(base, cur)[0] == []
 
-    # a displacement perturbed by 1 mm at the top nodes (a solver regression)
+    # a perturbed displacement field: the solver 10 % further from the oracle everywhere (a
+    # regression of the element, say), error recomputed from the perturbed field
     bad = copy.deepcopy({k: v for k, v in cur.items() if not k.startswith("_")})
-    u = cur["_u"].copy()
-    u[u[:, 2].argsort()[-16:]] += 1e-3
+    u = cur["_u"] + 0.10 * (cur["_u"] - cur["_u_ref"])
     bad["error"] = H.nodal_errors(u, cur["_u_ref"], cur["imposed_magnitude_m"])
     fail, _ = B.compare(base, bad)
-    assert any("max error against q1p0 grew" in f and "make_baselines.py column_tension" in f for f in fail), fail
+    assert any("max error against q1p0 grew" in f and "(1.100×" in f and "make_baselines.py column_tension" in f
+               for f in fail), fail
+    # 3 % further: within the stated 5 % tolerance, passes
+    ok = dict(bad, error=H.nodal_errors(cur["_u"] + 0.03 * (cur["_u"] - cur["_u_ref"]), cur["_u_ref"],
+                                                cur["imposed_magnitude_m"]))
+    assert B.compare(base, ok)[0] == []
 
     bad = copy.deepcopy(bad)
     bad["error"] = dict(cur["error"], max_m=2 * cur["error"]["max_m"])
