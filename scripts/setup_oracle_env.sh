@@ -8,7 +8,7 @@
 #     liblapack.so.3 through the alternatives system; the reference BLAS is far slower).
 #   - venv <repo>/.venv made with /usr/bin/python3 --system-site-packages, so dolfinx, petsc4py,
 #     scipy, meshio and pytest from Debian are visible in it; pip installs only what is missing
-#     (scikit-fem).
+#     (scikit-fem; dask[distributed], the task engine of scripts/study.py).
 # Run as root (or with sudo available) on a fresh Debian 12 machine:
 #   bash scripts/setup_oracle_env.sh
 set -euo pipefail
@@ -18,7 +18,7 @@ VENV="$REPO_ROOT/.venv"
 SYSPY=/usr/bin/python3
 APT_PKGS=(python3-dolfinx python3-venv libopenblas0-pthread python3-gmsh python3-meshio
           python3-matplotlib python3-pytest python3-scipy)
-PIP_PKGS=(scikit-fem)
+PIP_PKGS=(scikit-fem "dask[distributed]")
 
 log() { echo "[setup_oracle_env] $*"; }
 
@@ -74,6 +74,7 @@ fi
 # 4. pip packages, only those missing ----------------------------------------------------------
 for p in "${PIP_PKGS[@]}"; do
     mod="${p//-/_}"; [ "$p" = "scikit-fem" ] && mod="skfem"
+    [ "$p" = "dask[distributed]" ] && mod="distributed"
     if "$VENV/bin/python" -c "import $mod" >/dev/null 2>&1; then
         log "python package $p present"
     else

@@ -1,0 +1,279 @@
+"""The mesh-refinement and solver-tolerance studies shared by report_convergence.py and
+report_error_vs_time.py: which runs (jobs for scripts/study.py), and the errors, quantities of
+interest and wall times measured on them. Both reports call ``collect()``; every run is cached
+(study.py), so the second report re-reads what the first ran.
+
+What "h" is: the mean length of the unique cell edges of the level's undeformed mesh
+(orders.mesh_h), the same definition for hexahedra and tetrahedra.
+
+Errors: nodal, d_i = |u(X_i) − u_ref(X_i)| over all nodes of the level's mesh, max and RMS, in m.
+u_ref is (a) the converged reference, the finest oracle solve of the case (its vertex values'
+trilinear interpolant on its hex mesh, scripts/meshinterp.py, evaluated at X_i), or (b) the oracle
+on the same mesh (same nodes: no interpolation; for tet levels P2/P1 vertex values, where run).
+
+Levels (defaults = what the main job runs; env vars add the costly ones):
+- column (TLED, scene tension): n × n × 10n hex8, n in $CONV_COLUMN_LEVELS (default 2,3,4,6);
+  formulations hex8_ui (κ_HG 0.075) and hex8_full; oracles Q1/P0 on every level, Q2/Q1
+  (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 2,3); reference Q2/Q1 on
+  n = $CONV_COLUMN_REF (default 4).
+- ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 5/1,10/2,15/3,20/4),
+  hex8_ui with κ_HG 0.075 and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the ε = 1e-7 runs
+  are the convergence study's); oracles Q1/P0 on every level but the reference, Q2/Q1 (degree 6)
+  on 5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4).
+- cylinder (TLED): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium; also fine,
+  reference) with Hexa (hex8_full) on the hex mesh and Tet4, ANP, IANP on the tet mesh of the
+  level; oracles Q1/P0 on each hex mesh, P2/P1 on the tet meshes in $CONV_CYLINDER_P2P1_LEVELS
+  (default xcoarse,coarse); reference Q1/P0 on the reference hex mesh (13161 nodes). xcoarse and
+  fine meshes are made here with scripts/make_cylinder_meshes.py's generators into runs/study/meshes.
+
+Timing: every job runs with one worker (one run at a time) and the solver with one thread, the
+oracle serial (OMP_NUM_THREADS=1, one MPI rank): per-core costs, compared like for like.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness as H  # noqa: E402
+import meshinterp as MI  # noqa: E402
+import orders as O  # noqa: E402
+import study as S  # noqa: E402
+
+THREADS = 1
+EPS = [1e-4, 1e-5, 1e-6, 1e-7]
+ORACLE_INC = ["--increments", "10"]
+CYL_ORACLE = ["--increments", "10"]  # as report_cylinder.py: the same cache entries
+
+
+def env_list(name: str, default: str) -> list[str]:
+    return [s.strip() for s in os.environ.get(name, default).split(",") if s.strip()]
+
+
+# ----------------------------------------------------------------------------------- job lists
+def column_jobs() -> dict:
+    ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
+    full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
+    q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "2,3")]
+    ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
+    mesh = lambda n: f"mesh.cells = [{n}, {n}, {10 * n}]"  # noqa: E731
+    form = {"hex8_ui": ("", ui),
+            "hex8_full": ('\nelement_sets = [{ name = "column", material = "tissue", formulation = "hex8_full" }]', full)}
+    q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
+    jobs = []
+    for n in sorted(set(ui) | set(full)):
+        jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "scene_body": mesh(n), "element": "q1p0",
+                     "extra": ORACLE_INC, "level": n, "formulation": "oracle_q1p0"})
+        for f, (body, levels) in form.items():
+            if n in levels:
+                jobs.append({"kind": "tled", "case": "column", "variant": f"n{n}_{f}", "scene_body": mesh(n) + body,
+                             "threads": THREADS, "level": n, "formulation": f})
+        if n in q2 and n != ref:
+            jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "scene_body": mesh(n), "element": "q2q1",
+                         "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
+    jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "scene_body": mesh(ref), "element": "q2q1",
+                 "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True})
+    return {"case": "column", "levels": sorted(set(ui) | set(full)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
+            "point_comp": 0, "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
+            "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
+
+
+def ellipsoid_jobs() -> dict:
+    levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_LEVELS", "3/1,5/1,10/2,15/3")]
+    ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "15/3").split("/"))
+    mesh = lambda lv: f"mesh.n_core = {lv[0]}\nmesh.n_shell = {lv[1]}"  # noqa: E731
+    jobs = []
+    for lv in levels:
+        tag = f"c{lv[0]}s{lv[1]}"
+        for kappa in (0.075, 0.005):
+            for eps in EPS:
+                jobs.append({"kind": "tled", "case": "ellipsoid", "variant": f"{tag}_k{kappa:g}_e{eps:g}",
+                             "scene_body": mesh(lv) + f"\nsolver.hourglass_kappa = {kappa}\nsolver.tolerance = {eps}",
+                             "threads": THREADS, "level": lv, "formulation": f"hex8_ui_k{kappa:g}", "eps": eps})
+        if lv != ref:
+            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "scene_body": mesh(lv), "element": "q1p0",
+                         "extra": ORACLE_INC, "level": lv, "formulation": "oracle_q1p0"})
+    lv = (5, 1)
+    if lv in levels and lv != ref:
+        jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "scene_body": mesh(lv), "element": "q2q1",
+                     "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
+    jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
+                 "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True})
+    return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.0], "point_comp": 2,
+            "point_name": "u_z at the ellipsoid's centre X = (0, 0, 0) (the FE field's interpolant there)",
+            "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
+
+
+CYL_HEX_EXTRA = {"xcoarse": dict(n=2, m=1, layers=8), "fine": dict(n=8, m=4, layers=32)}
+CYL_TET_EXTRA = {"xcoarse": dict(lc=0.025), "fine": dict(lc=0.0065)}
+CYL_SCENES = {"coarse": "_coarse", "medium": "_medium", "reference": ""}
+CYL_FORMS = {"hexa": "hex8_full", "tet4": "tet4", "anp": "tet4_anp", "ianp": "tet4_ianp"}
+
+
+def cylinder_mesh(kind: str, level: str) -> Path:
+    import make_cylinder_meshes as M
+
+    p = S.STUDY_RUNS / "meshes" / f"cyl_{kind}_{level}.vtu"
+    if not p.exists():
+        if kind == "hex":
+            X, C, T = M.hex_mesh(**CYL_HEX_EXTRA[level])
+        else:
+            X, C, T = M.tet_mesh(**CYL_TET_EXTRA[level])
+        assert M.check(X, C) > 0, f"{p}: non-positive Jacobian"
+        M.write_vtu(p, X, C, T)
+    return p
+
+
+def cylinder_jobs() -> dict:
+    levels = env_list("CONV_CYLINDER_LEVELS", "xcoarse,coarse,medium")
+    p2 = env_list("CONV_CYLINDER_P2P1_LEVELS", "xcoarse,coarse")
+    jobs = []
+    for lv in levels + (["reference"] if "reference" not in levels else []):
+        solve = lv in levels
+        for el, f in CYL_FORMS.items():
+            if lv in CYL_SCENES:
+                base = {"scene": el + CYL_SCENES[lv], "variant": el + CYL_SCENES[lv]}
+            else:
+                mp = cylinder_mesh("hex" if el == "hexa" else "tet", lv)
+                body = f'mesh.path = "{mp}"\nelement_sets = [\n' + "".join(
+                    f'  {{ name = "{n}", material = "{m}", formulation = "{f}", cells = {{ tags = [{t}] }} }},\n'
+                    for n, m, t in [("material1", "soft", 1), ("material2", "stiff", 2)]) + "]"
+                base = {"scene_body": body, "variant": f"{el}_{lv}"}
+            common = {"case": "cylinder", "level": lv, **base}
+            if solve:
+                jobs.append({"kind": "tled", "threads": THREADS, "formulation": el, **common})
+            if el == "hexa":
+                jobs.append({"kind": "oracle", "element": "q1p0", "extra": CYL_ORACLE, "formulation": "oracle_q1p0",
+                             "reference": lv == "reference", **common})
+            if el == "tet4" and lv in p2 and solve:
+                jobs.append({"kind": "oracle", "element": "p2p1", "extra": CYL_ORACLE, "formulation": "oracle_p2p1", **common})
+    return {"case": "cylinder", "levels": levels, "jobs": jobs, "loaded": "top_half", "point": [0.0, 0.0, 0.125], "point_comp": 2,
+            "point_name": "u_z on the axis at X = (0, 0, 0.125) m (inside the third section)",
+            "h_note": "the mean cell edge (hex and tet meshes alike)", "reference_note": "Q1/P0 on the reference hex mesh (13161 nodes, 12000 cells)"}
+
+
+STUDIES = {"column": column_jobs, "cylinder": cylinder_jobs, "ellipsoid": ellipsoid_jobs}
+
+
+# ----------------------------------------------------------------------------------- analysis
+def read_mesh(d: Path) -> tuple[np.ndarray, np.ndarray]:
+    import meshio
+
+    m = meshio.read(Path(d) / "mesh.vtu")
+    return np.asarray(m.points, float), np.asarray(m.cells[0].data)
+
+
+def interp_at(X: np.ndarray, C: np.ndarray, u: np.ndarray, P: np.ndarray) -> np.ndarray:
+    if C.shape[1] == 8:
+        return MI.HexInterpolant(X, C)(u, np.atleast_2d(P))[0]
+    return O.tet_interpolate(X, C, u, np.atleast_2d(P))
+
+
+def errors(u: np.ndarray, ref: np.ndarray) -> dict:
+    d = np.linalg.norm(u - ref, axis=1)
+    return {"max_m": float(d.max()), "rms_m": float(np.sqrt((d**2).mean())), "mean_m": float(d.mean())}
+
+
+def run_time(r: dict) -> dict:
+    if r["job"]["kind"] == "tled":
+        s = r["summary"]
+        return {"wall_seconds": s["wall_seconds"], "date": s.get("date"), "steps": s.get("steps"), "iterations": s.get("iterations"),
+                "threads": s.get("threads", r["job"].get("threads"))}
+    return {"wall_seconds": r.get("solve_wall_time_s"), "total_seconds": r.get("wall_time_total_s"), "newton_iterations": r.get("newton_iterations_total"),
+            "num_dofs": r.get("num_dofs"), "increments": r.get("increments")}
+
+
+def reaction(r: dict, loaded: str) -> list[float] | None:
+    f = (r["summary"]["reaction_forces"] if r["job"]["kind"] == "tled" else r.get("reaction_forces", {})).get(loaded)
+    return None if f is None else [float(c) for c in f]
+
+
+def collect(cases: list[str] | None = None, n_workers: int = 1) -> dict:
+    """Run (or read back) every study's jobs through the Dask engine, one worker, and measure."""
+    specs = {c: STUDIES[c]() for c in (cases or list(STUDIES))}
+    all_jobs = [j for s in specs.values() for j in s["jobs"]]
+    H.log(f"studies: {len(all_jobs)} jobs ({', '.join(c + ' ' + str(len(s['jobs'])) for c, s in specs.items())})")
+    results = S.run_jobs(all_jobs, n_workers=n_workers)
+    out = {}
+    k = 0
+    for c, spec in specs.items():
+        res = results[k:k + len(spec["jobs"])]
+        k += len(spec["jobs"])
+        out[c] = analyse(spec, res)
+    return out
+
+
+def lvkey(level) -> str:
+    return "/".join(map(str, level)) if isinstance(level, (tuple, list)) else str(level)
+
+
+def analyse(spec: dict, res: list[dict]) -> dict:
+    import hashlib
+
+    ref = next(r for r in res if r["job"].get("reference"))
+    XR, CR = read_mesh(ref["problem_dir"])
+    ref_interp = MI.HexInterpolant(XR, CR)
+    meshes: dict[str, tuple] = {}
+    same: dict[tuple, dict] = {}  # (level, cell nodes) -> same-mesh oracle result
+    for r in res:
+        j = r["job"]
+        X, C = meshes.setdefault(r["problem_dir"], read_mesh(r["problem_dir"]))
+        if j["kind"] == "oracle" and j["formulation"] in ("oracle_q1p0", "oracle_p2p1"):
+            same[(lvkey(j["level"]), C.shape[1])] = r
+    P = np.array(spec["point"])
+    memo: dict[str, tuple] = {}  # mesh digest -> (reference at its nodes, outside, interpolant of the mesh)
+    rows = []
+    for r in res:
+        j = r["job"]
+        X, C = meshes[r["problem_dir"]]
+        u = r["u"]
+        dig = hashlib.sha256(X.tobytes() + C.tobytes()).hexdigest()
+        if dig not in memo:
+            memo[dig] = (*ref_interp(ref["u"], X), MI.HexInterpolant(X, C) if C.shape[1] == 8 else None)
+        u_ref, outside, own = memo[dig]
+        pv = own(u, P[None, :])[0] if own is not None else O.tet_interpolate(X, C, u, P[None, :])
+        row = {"formulation": j["formulation"], "level": lvkey(j["level"]),
+               "kind": j["kind"], "eps": j.get("eps"), "reference": bool(j.get("reference")), "variant": j["variant"],
+               "h_m": O.mesh_h(X, C), "nodes": int(len(X)), "cells": int(len(C)), "cell_nodes": int(C.shape[1]),
+               "vs_reference": errors(u, u_ref), "reference_interp_outside_max": float(outside.max()),
+               "reaction_N": reaction(r, spec["loaded"]), "point_value_m": float(pv[0, spec["point_comp"]]),
+               "time": {**run_time(r), "loadavg_before": r.get("loadavg_before"), "loadavg_after": r.get("loadavg_after")},
+               "cached": r.get("cached"), "ok": r.get("ok", True),
+               "not_converged": bool(r.get("not_converged"))}
+        if j["kind"] == "tled":
+            s = r["summary"]
+            row["final_ke_over_se"] = (s["final_kinetic_energy"] / s["final_strain_energy"]) if s.get("final_strain_energy") else None
+            row["dr_final_error_estimate_m"] = s.get("final_error_estimate")
+        o = same.get((row["level"], C.shape[1]))
+        if o is not None and o is not r and len(o["u"]) == len(u):
+            row["vs_same_mesh_oracle"] = errors(u, o["u"])
+            row["same_mesh_oracle"] = o["job"]["formulation"]
+        rows.append(row)
+    return {"case": spec["case"], "point_name": spec["point_name"], "loaded_set": spec["loaded"], "h_note": spec["h_note"],
+            "reference_note": spec["reference_note"],
+            "reference": {"element": ref["job"]["element"], "level": rows[res.index(ref)]["level"], "nodes": int(len(XR)),
+                          "cells": int(len(CR)), "h_m": O.mesh_h(XR, CR), "solve_seconds": ref.get("solve_wall_time_s"),
+                          "reaction_N": reaction(ref, spec["loaded"]), "point_value_m": rows[res.index(ref)]["point_value_m"]},
+            "rows": rows}
+
+
+def sequences(study: dict, eps: float | None = None) -> dict:
+    """formulation -> rows of the convergence sequence (coarse to fine), the reference left out;
+    DR rows only at tolerance ``eps`` (default: the tightest)."""
+    seq: dict[str, list] = {}
+    tight = min((r["eps"] for r in study["rows"] if r["eps"] is not None), default=None)
+    for r in study["rows"]:
+        if r["reference"] or (r["eps"] is not None and r["eps"] != (eps or tight)):
+            continue
+        seq.setdefault(r["formulation"], []).append(r)
+    for f in seq:
+        seq[f].sort(key=lambda r: -r["h_m"])
+    return seq
+
+
+def dump(obj, path: Path) -> None:
+    H.write_json_atomic(path, json.loads(json.dumps(obj, default=float)))

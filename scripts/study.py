@@ -1,0 +1,230 @@
+"""Study runner: independent solver and oracle runs dispatched through Dask's distributed scheduler.
+
+A study is a list of jobs; each job is a plain dict (JSON-serialisable, so it travels to any
+worker):
+
+    {"kind": "tled", "case": "column", "variant": "n4_ui", "scene_body": "mesh.cells = [4, 4, 40]",
+     "threads": 1}
+    {"kind": "oracle", "case": "column", "variant": "n4", "scene_body": "...", "element": "q1p0",
+     "extra": ["--increments", "10"]}
+
+``scene_body`` is TOML (the body of a scene table) appended to the case file as a new scene
+``study_<variant>`` (or ``scene`` names an existing scene): the variant file is written next to the
+case file, so relative mesh paths resolve, and removed afterwards. A job's problem directory is
+``runs/study/<case>/<variant>/`` (``mesh.vtu`` + ``mesh.json`` from ``tled mesh``).
+
+Caching: oracle results through harness.run_oracle (runs/oracle_cache, keyed by the hash of the
+oracle's inputs and code). Solver runs in ``runs/study_cache/<key>/``, keyed by the SHA-256 of the
+tled binary, the variant case text, the scene, the mesh files it names and the thread count: a
+rebuilt solver or a changed case reruns, an unchanged one is read back (with the wall time and
+date of the run that made it, recorded in its summary).
+
+Engine: ``run_jobs(jobs)`` submits ``execute(job)`` for every job to a dask.distributed Client.
+The scheduler is the one at ``$TLEDBENCH_DASK_SCHEDULER`` (e.g. ``tcp://head:8786``: a cluster,
+unchanged code; its workers must see this repository at the same path, i.e. a shared file system,
+and have the same environment) or else a LocalCluster started here with ``n_workers`` worker
+processes of one thread each (default ``$TLEDBENCH_STUDY_WORKERS`` or the number of logical CPUs).
+Timing studies pass n_workers=1 so that runs never overlap and each wall time is one run alone
+(on a 2-core machine two concurrent runs would share the cores and inflate each other's times).
+
+CLI (a smoke test of the engine): ``python scripts/study.py --workers 2 column:n2:q1p0 ...``
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import harness as H  # noqa: E402
+
+STUDY_RUNS = H.RUNS / "study"
+SOLVER_CACHE = H.RUNS / "study_cache"
+SCHEDULER_ENV = "TLEDBENCH_DASK_SCHEDULER"
+WORKERS_ENV = "TLEDBENCH_STUDY_WORKERS"
+
+
+def case_path(case: str) -> Path:
+    return H.ROOT / "cases" / case / "case.toml"
+
+
+def variant_text(job: dict) -> tuple[str, str | None]:
+    """(case text, scene) of a job: the case file with the job's scene appended, or the case as it is."""
+    text = case_path(job["case"]).read_text()
+    if job.get("scene_body") is not None:
+        name = "study_" + re.sub(r"[^A-Za-z0-9_-]", "_", job["variant"])
+        return text + f"\n\n[scenes.{name}]\ndescription = \"study variant {job['variant']}\"\n{job['scene_body']}\n", name
+    return text, job.get("scene")
+
+
+def _write_variant(job: dict) -> tuple[Path, str | None]:
+    text, scene = variant_text(job)
+    p = case_path(job["case"]).parent / f".variant-study-{os.getpid()}-{job['variant']}.toml"
+    p.write_text(text)
+    return p, scene
+
+
+def problem_dir(job: dict) -> Path:
+    return STUDY_RUNS / job["case"] / job["variant"]
+
+
+def _tled_binary_hash() -> str:
+    st = H.TLED.stat()
+    memo = SOLVER_CACHE / ".binary_hash.json"
+    try:
+        m = json.loads(memo.read_text())
+        if m["mtime"] == st.st_mtime and m["size"] == st.st_size:
+            return m["sha256"]
+    except (OSError, ValueError, KeyError):
+        pass
+    h = hashlib.sha256(H.TLED.read_bytes()).hexdigest()
+    SOLVER_CACHE.mkdir(parents=True, exist_ok=True)
+    H.write_json_atomic(memo, {"mtime": st.st_mtime, "size": st.st_size, "sha256": h})
+    return h
+
+
+def solver_key(job: dict) -> str:
+    text, scene = variant_text(job)
+    h = hashlib.sha256()
+    h.update(_tled_binary_hash().encode())
+    h.update(text.encode())
+    h.update(str(scene).encode())
+    h.update(str(job.get("threads")).encode())
+    for rel in sorted(set(re.findall(r'path = "([^"]+)"', text))):
+        f = case_path(job["case"]).parent / rel
+        if f.exists():
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def export(job: dict) -> Path:
+    d = problem_dir(job)
+    if (d / "mesh.json").exists() and (d / ".variant_sha").exists() and \
+            (d / ".variant_sha").read_text() == hashlib.sha256("".join(map(str, variant_text(job))).encode()).hexdigest():
+        return d
+    p, scene = _write_variant(job)
+    try:
+        H.export_mesh(p, scene, d)
+    finally:
+        p.unlink(missing_ok=True)
+    H.write_text_atomic(d / ".variant_sha", hashlib.sha256("".join(map(str, variant_text(job))).encode()).hexdigest())
+    return d
+
+
+def _run_tled(job: dict) -> dict:
+    key = solver_key(job)
+    out = SOLVER_CACHE / key
+    if (out / "summary.json").exists() and ((out / "result.vtu").exists() or (out / "not_converged.vtu").exists()):
+        H.log(f"study {job['case']}/{job['variant']}: cached solver run {out}")
+        res = {"ok": True, "summary": json.loads((out / "summary.json").read_text()), "cached": True}
+        vtu = out / "result.vtu"
+        if not vtu.exists():
+            vtu, res["not_converged"] = out / "not_converged.vtu", True
+        res["u"] = H.read_vtu_points(vtu, "displacement")
+    else:
+        p, scene = _write_variant(job)
+        tmp = SOLVER_CACHE / f".{key}.tmp-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
+            res = H.run_solver(p, scene, tmp, threads=job.get("threads"))
+        finally:
+            p.unlink(missing_ok=True)
+        if "summary" in res:
+            shutil.rmtree(out, ignore_errors=True)
+            os.replace(tmp, out)
+        res["cached"] = False
+    res["run_dir"] = str(out)
+    res["key"] = key
+    return res
+
+
+def execute(job: dict) -> dict:
+    """Run one job (on whichever worker it lands). Returns a dict with the result and "job"."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    t0 = time.perf_counter()
+    if job["kind"] == "noop":  # the engine's smoke test: no solver involved
+        return {"job": job, "ok": True, "pid": os.getpid(), "value": sum(job.get("values", []))}
+    d = export(job)
+    load0 = os.getloadavg()[0]
+    if job["kind"] == "tled":
+        res = _run_tled(job)
+    elif job["kind"] == "oracle":
+        res = H.run_oracle(d, job["element"], job.get("extra"))
+        res["ok"] = bool(res.get("converged", True))
+    else:
+        raise ValueError(f"job kind '{job['kind']}' (expected tled, oracle or noop)")
+    res["job"] = job
+    res["loadavg_before"], res["loadavg_after"] = load0, os.getloadavg()[0]
+    res["problem_dir"] = str(d)
+    res["job_seconds"] = time.perf_counter() - t0
+    res["worker_pid"] = os.getpid()
+    return res
+
+
+def client(n_workers: int | None = None):
+    """A dask.distributed Client: the scheduler at $TLEDBENCH_DASK_SCHEDULER, or a LocalCluster."""
+    from distributed import Client, LocalCluster
+
+    address = os.environ.get(SCHEDULER_ENV)
+    if address:
+        H.log(f"study: connecting to the Dask scheduler at {address}")
+        return Client(address)
+    n = n_workers or int(os.environ.get(WORKERS_ENV, 0)) or os.cpu_count() or 1
+    # workers import this module: put scripts/ on their path
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent), *filter(None, [os.environ.get("PYTHONPATH")])])
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40)
+    H.log(f"study: LocalCluster with {n} worker process(es), 1 thread each")
+    return Client(cluster)
+
+
+def run_jobs(jobs: list[dict], n_workers: int | None = None, c=None) -> list[dict]:
+    """Run every job through the Dask scheduler; results in the order of ``jobs``. A failed job
+    raises here with its job named."""
+    own = c is None
+    c = c or client(n_workers)
+    try:
+        futures = c.map(execute, jobs, pure=False)
+        out = []
+        for job, fut in zip(jobs, futures):
+            try:
+                out.append(fut.result())
+            except Exception as e:  # noqa: BLE001
+                raise RuntimeError(f"study job {job.get('case')}/{job.get('variant')} ({job['kind']}) failed: {e}") from e
+        return out
+    finally:
+        if own:
+            cluster = getattr(c, "cluster", None)
+            c.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def main(argv: list[str]) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("jobs", nargs="*", help="noop:N (a trivial job), or CASE:SCENE:tled|q1p0|q2q1|p2p1")
+    a = ap.parse_args(argv)
+    jobs = []
+    for s in a.jobs or ["noop:1", "noop:2"]:
+        parts = s.split(":")
+        if parts[0] == "noop":
+            jobs.append({"kind": "noop", "case": "-", "variant": s, "values": [int(parts[1])]})
+        else:
+            case, scene, what = parts
+            job = {"case": case, "variant": scene, "scene": scene}
+            job.update({"kind": "tled"} if what == "tled" else {"kind": "oracle", "element": what})
+            jobs.append(job)
+    for r in run_jobs(jobs, a.workers):
+        print(json.dumps({k: v for k, v in r.items() if k in ("job", "ok", "pid", "worker_pid", "value", "job_seconds")}, default=str))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
