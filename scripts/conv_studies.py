@@ -11,7 +11,8 @@ u_ref is (a) the converged reference, the finest oracle solve of the case (its v
 trilinear interpolant on its hex mesh, scripts/meshinterp.py, evaluated at X_i), or (b) the oracle
 on the same mesh (same nodes: no interpolation; for tet levels P2/P1 vertex values, where run).
 
-Levels (defaults = what the main job runs; env vars add the costly ones):
+Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_CASES restricts the
+cases, default column,cylinder,ellipsoid):
 - column (TLED, scene tension): n × n × 10n hex8, n in $CONV_COLUMN_LEVELS (default 2,3,4,6);
   formulations hex8_ui (κ_HG 0.075) and hex8_full; oracles Q1/P0 on every level, Q2/Q1
   (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 2,3); reference Q2/Q1 on
@@ -78,7 +79,7 @@ def column_jobs() -> dict:
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "scene_body": mesh(ref), "element": "q2q1",
                  "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True})
     return {"case": "column", "levels": sorted(set(ui) | set(full)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
-            "point_comp": 0, "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
+            "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
 
 
@@ -103,7 +104,7 @@ def ellipsoid_jobs() -> dict:
                      "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
                  "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True})
-    return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.0], "point_comp": 2,
+    return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.0], "point_comp": 2, "point_short": "u_z(0, 0, 0)",
             "point_name": "u_z at the ellipsoid's centre X = (0, 0, 0) (the FE field's interpolant there)",
             "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
@@ -151,7 +152,7 @@ def cylinder_jobs() -> dict:
                              "reference": lv == "reference", **common})
             if el == "tet4" and lv in p2 and solve:
                 jobs.append({"kind": "oracle", "element": "p2p1", "extra": CYL_ORACLE, "formulation": "oracle_p2p1", **common})
-    return {"case": "cylinder", "levels": levels, "jobs": jobs, "loaded": "top_half", "point": [0.0, 0.0, 0.125], "point_comp": 2,
+    return {"case": "cylinder", "levels": levels, "jobs": jobs, "loaded": "top_half", "point": [0.0, 0.0, 0.125], "point_comp": 2, "point_short": "u_z(0, 0, 0.125)",
             "point_name": "u_z on the axis at X = (0, 0, 0.125) m (inside the third section)",
             "h_note": "the mean cell edge (hex and tet meshes alike)", "reference_note": "Q1/P0 on the reference hex mesh (13161 nodes, 12000 cells)"}
 
@@ -194,7 +195,8 @@ def reaction(r: dict, loaded: str) -> list[float] | None:
 
 def collect(cases: list[str] | None = None, n_workers: int = 1) -> dict:
     """Run (or read back) every study's jobs through the Dask engine, one worker, and measure."""
-    specs = {c: STUDIES[c]() for c in (cases or list(STUDIES))}
+    cases = cases or env_list("CONV_CASES", ",".join(STUDIES))
+    specs = {c: STUDIES[c]() for c in cases}
     all_jobs = [j for s in specs.values() for j in s["jobs"]]
     H.log(f"studies: {len(all_jobs)} jobs ({', '.join(c + ' ' + str(len(s['jobs'])) for c, s in specs.items())})")
     results = S.run_jobs(all_jobs, n_workers=n_workers)
@@ -253,7 +255,7 @@ def analyse(spec: dict, res: list[dict]) -> dict:
             row["vs_same_mesh_oracle"] = errors(u, o["u"])
             row["same_mesh_oracle"] = o["job"]["formulation"]
         rows.append(row)
-    return {"case": spec["case"], "point_name": spec["point_name"], "loaded_set": spec["loaded"], "h_note": spec["h_note"],
+    return {"case": spec["case"], "point_name": spec["point_name"], "point_short": spec["point_short"], "loaded_set": spec["loaded"], "h_note": spec["h_note"],
             "reference_note": spec["reference_note"],
             "reference": {"element": ref["job"]["element"], "level": rows[res.index(ref)]["level"], "nodes": int(len(XR)),
                           "cells": int(len(CR)), "h_m": O.mesh_h(XR, CR), "solve_seconds": ref.get("solve_wall_time_s"),

@@ -11,7 +11,8 @@ Conventions (scripts/report_convergence.py, scripts/report_error_vs_time.py):
   extrapolated value f_ext = (r21^p f1 − f2) / (r21^p − 1) and the fine-grid GCI,
   1.25 |f1 − f2| / (r21^p − 1): the estimated discretisation error of f1 (absolute, in f's unit; a
   95 % band in Roache's sense when the levels are in the asymptotic range). Oscillatory convergence
-  (f2 − f1 and f3 − f2 of opposite signs) is flagged; p then comes from |ε32/ε21| alone.
+  (f2 − f1 and f3 − f2 of opposite signs) is flagged, and so are differences that grow with
+refinement (|f2 − f1| ≥ |f3 − f2|: "diverging", no asymptotic range).
 """
 from __future__ import annotations
 
@@ -70,7 +71,7 @@ def richardson(h, f, safety: float = 1.25, max_iter: int = 200) -> dict:
     out.update({"order": float(p), "order_iteration_converged": converged, "extrapolated": float(f_ext),
                 "gci_abs": float(gci), "gci_rel": float(gci / abs(f1)) if f1 else None,
                 "error_estimate_fine": float(abs(f1 - f_ext)), "oscillatory": s < 0,
-                "monotone": s > 0 and ratio < 1})
+                "monotone": s > 0 and ratio > 1, "diverging": ratio <= 1})
     return out
 
 
@@ -95,7 +96,7 @@ def tet_interpolate(points: np.ndarray, cells: np.ndarray, values: np.ndarray, P
 
     X, C = np.asarray(points, float), np.asarray(cells)
     P = np.atleast_2d(np.asarray(P, float))
-    _, cand = cKDTree(X[C].mean(axis=1)).query(P, k=k)
+    _, cand = cKDTree(X[C].mean(axis=1)).query(P, k=min(k, len(C)))
     out = np.empty((len(P),) + np.asarray(values).shape[1:])
     for i, p in enumerate(P):
         best, best_o = None, np.inf

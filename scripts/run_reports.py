@@ -9,8 +9,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import report_column  # noqa: E402
 import report_ellipsoid  # noqa: E402
 import report_cylinder  # noqa: E402
+import report_convergence  # noqa: E402
+import report_error_vs_time  # noqa: E402
 
 REPORTS = {"column": report_column.main, "ellipsoid": report_ellipsoid.main, "cylinder": report_cylinder.main}
+# mesh-convergence and error-vs-time studies (one set of cached runs, scripts/conv_studies.py)
+REPORTS.update({"convergence": report_convergence.main, "error_vs_time": report_error_vs_time.main})
 
 if __name__ == "__main__":
     wanted = sys.argv[1:] or list(REPORTS)

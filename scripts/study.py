@@ -150,6 +150,8 @@ def execute(job: dict) -> dict:
     t0 = time.perf_counter()
     if job["kind"] == "noop":  # the engine's smoke test: no solver involved
         return {"job": job, "ok": True, "pid": os.getpid(), "value": sum(job.get("values", []))}
+    if job["kind"] not in ("tled", "oracle"):
+        raise ValueError(f"job kind '{job['kind']}' (expected tled, oracle or noop)")
     d = export(job)
     load0 = os.getloadavg()[0]
     if job["kind"] == "tled":
@@ -178,7 +180,7 @@ def client(n_workers: int | None = None):
     n = n_workers or int(os.environ.get(WORKERS_ENV, 0)) or os.cpu_count() or 1
     # workers import this module: put scripts/ on their path
     os.environ["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent), *filter(None, [os.environ.get("PYTHONPATH")])])
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
     H.log(f"study: LocalCluster with {n} worker process(es), 1 thread each")
     return Client(cluster)
 

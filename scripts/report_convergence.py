@@ -1,0 +1,210 @@
+"""Mesh-convergence studies of every case: error against h, the observed order, and Richardson-
+extrapolated quantities of interest with their estimated discretisation error (GCI).
+
+Writes reports/convergence.md, reports/convergence.json and reports/convergence.png. The runs are
+those of scripts/conv_studies.py (levels, references, env vars: see its docstring), dispatched
+through the Dask study runner (scripts/study.py) and cached; report_error_vs_time.py reads the same
+runs.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import conv_studies as CS  # noqa: E402
+import harness as H  # noqa: E402
+import orders as O  # noqa: E402
+
+LABEL = {"hex8_ui": "TLED hex8_ui (κ_HG 0.075)", "hex8_full": "TLED Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
+         "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "TLED Hexa (hex8_full)", "tet4": "TLED Tet4",
+         "anp": "TLED ANP", "ianp": "TLED IANP", "hex8_ui_k0.075": "DR hex8_ui κ_HG 0.075", "hex8_ui_k0.005": "DR hex8_ui κ_HG 0.005"}
+
+
+def ref_nodal_spacing(study: dict) -> float:
+    """Node spacing of the reference: h for a linear element, h/2 for Q2/Q1."""
+    r = study["reference"]
+    return r["h_m"] / (2 if r["element"] == "q2q1" else 1)
+
+
+def fits(study: dict) -> dict:
+    out = {}
+    hr = ref_nodal_spacing(study)
+    for f, rows in CS.sequences(study).items():
+        e = {"formulation": f, "levels": [r["level"] for r in rows]}
+        usable = [r for r in rows if r["h_m"] > hr * 1.0001 and r["vs_reference"]["rms_m"] > 0]
+        e["fit_levels"] = [r["level"] for r in usable]
+        for key in ("rms_m", "max_m"):
+            if len(usable) >= 2:
+                h = [r["h_m"] for r in usable]
+                v = [r["vs_reference"][key] for r in usable]
+                e[f"vs_reference_{key}"] = {**O.fit_order(h, v), "pairwise": O.pairwise_orders(h, v)}
+            same = [r for r in rows if r.get("vs_same_mesh_oracle") and r["vs_same_mesh_oracle"][key] > 0]
+            if len(same) >= 2:
+                h = [r["h_m"] for r in same]
+                v = [r["vs_same_mesh_oracle"][key] for r in same]
+                e[f"vs_same_mesh_{key}"] = {**O.fit_order(h, v), "pairwise": O.pairwise_orders(h, v),
+                                            "levels": [r["level"] for r in same], "oracle": same[0]["same_mesh_oracle"]}
+        qoi = {}
+        if len(rows) >= 3:
+            h = [r["h_m"] for r in rows]
+            if all(r["reaction_N"] for r in rows):
+                qoi["reaction_magnitude_N"] = O.richardson(h, [float(np.linalg.norm(r["reaction_N"])) for r in rows])
+            qoi["point_value_m"] = O.richardson(h, [r["point_value_m"] for r in rows])
+        e["richardson"] = qoi
+        out[f] = e
+    return out
+
+
+def plot(data: dict, F: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = list(data)
+    fig, axes = plt.subplots(2, len(cases), figsize=(5.6 * len(cases), 9.5), squeeze=False)
+    for j, c in enumerate(cases):
+        st = data[c]
+        ax, axq = axes[0, j], axes[1, j]
+        seq = CS.sequences(st)
+        for i, (f, rows) in enumerate(seq.items()):
+            h = np.array([r["h_m"] for r in rows])
+            e = np.array([r["vs_reference"]["rms_m"] for r in rows])
+            ok = e > 0
+            style = "s--" if f.startswith("oracle") else "o-"
+            fo = F[c][f].get("vs_reference_rms_m")
+            lab = LABEL.get(f, f) + (f" (p = {fo['order']:.2f})" if fo else "")
+            ax.loglog(h[ok], e[ok], style, color=f"C{i}", label=lab, ms=5)
+            q = F[c][f]["richardson"].get("point_value_m")
+            axq.plot(h, [r["point_value_m"] * 1e3 for r in rows], style, color=f"C{i}", label=LABEL.get(f, f), ms=5)
+            if q and q.get("order") is not None:
+                axq.errorbar([0], [q["extrapolated"] * 1e3], yerr=[(q["gci_abs"] or 0) * 1e3], fmt="*", color=f"C{i}", ms=10, capsize=3)
+        ref = st["reference"]
+        axq.axhline(ref["point_value_m"] * 1e3, color="k", lw=0.8, ls=":", label="reference oracle")
+        hh = np.array(ax.get_xlim())
+        y0 = ax.get_ylim()[0]
+        for p in (1, 2):
+            ax.loglog(hh, y0 * 3 * (hh / hh[0]) ** p, color="0.7", lw=0.8, ls="-.")
+            ax.text(hh[1], y0 * 3 * (hh[1] / hh[0]) ** p, f" h^{p}", color="0.5", fontsize=7)
+        ax.set_title(f"{c}: RMS nodal error vs the reference\n({st['reference_note']})", fontsize=9)
+        ax.set_xlabel("h = mean cell edge [m]")
+        ax.set_ylabel("RMS |u − u_ref| [m]")
+        ax.legend(fontsize=7)
+        axq.set_title(f"{c}: {st['point_short']} [mm]\n(stars at h = 0: Richardson value ± GCI)", fontsize=9)
+        axq.set_xlabel("h [m]")
+        axq.set_ylabel("[mm]")
+        axq.set_xlim(left=-0.002)
+        axq.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=95)
+    tmp.replace(path)
+
+
+def g(v, f="{:.3g}") -> str:
+    return "—" if v is None else f.format(v)
+
+
+def markdown(data: dict, F: dict, meta: dict) -> str:
+    m = meta["machine"]
+    L = ["# Mesh convergence: error against h, observed orders, Richardson extrapolation\n",
+         f"Generated by `scripts/report_convergence.py` (main job) on {meta['date']} on {m['hostname']} ({m['cpu']}, "
+         f"{m['logical_cpus']} logical CPUs, shared). Runs: `scripts/conv_studies.py` through the Dask study runner "
+         "(`scripts/study.py`, a LocalCluster of one worker), cached; the same runs feed `reports/error_vs_time.md`. "
+         f"Levels run: {meta['levels']} (env vars in `scripts/conv_studies.py`).\n",
+         "**What h is**: the mean length of the unique cell edges of the level's undeformed mesh (hexahedra and tetrahedra "
+         "alike). **Errors**: nodal, |u(X_i) − u_ref(X_i)| over all nodes of the level, RMS and max, in m; u_ref is "
+         "(a) the *reference*, the finest oracle solve of the case, its vertex values' trilinear interpolant on its hex "
+         "mesh (`scripts/meshinterp.py`) evaluated at X_i, or (b) the oracle on the *same mesh* (same nodes; for tet "
+         "levels P2/P1 where run). **Observed order** p: least-squares slope of log e against log h over the levels "
+         "coarser than the reference's node spacing (the *fit levels*), and between consecutive levels (*pairwise*). "
+         "**Richardson**: from the three finest levels of each sequence (Celik et al. 2008, unequal refinement ratios), "
+         "the observed order of the quantity itself, the extrapolated value f_ext and the fine-level GCI = "
+         "1.25 |f1 − f2| / (r21^p − 1), the estimated discretisation error of the finest level's value (in the unit of f); "
+         "*osc.* marks oscillatory convergence, where the estimate is not reliable.\n",
+         "DR runs (ellipsoid) enter with ε = 1e-7 m, so that the iteration error (≤ 1e-7 m) is far below the "
+         "discretisation error. TLED runs end at rest (damped; final KE/SE in the JSON).\n"]
+    for c, st in data.items():
+        ref = st["reference"]
+        L.append(f"## {c}\n")
+        L.append(f"Reference: {st['reference_note']} ({ref['nodes']} nodes, h = {ref['h_m']:.4g} m; solve {g(ref['solve_seconds'], '{:.0f}')} s). "
+                 f"h: {st['h_note']}. Quantities of interest: ‖F‖, the magnitude of the reaction resultant on `{st['loaded_set']}` "
+                 f"(reference {np.linalg.norm(ref['reaction_N']):.5g} N), and {st['point_name']} (reference {ref['point_value_m'] * 1e3:.5g} mm).\n")
+        L.append("| formulation | level | nodes | h [m] | RMS vs ref [m] | max vs ref [m] | RMS vs same-mesh oracle [m] | max [m] | ‖F‖ [N] | point value [mm] |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|")
+        for f, rows in CS.sequences(st).items():
+            for r in rows:
+                s = r.get("vs_same_mesh_oracle") or {}
+                L.append(f"| {LABEL.get(f, f)} | {r['level']} | {r['nodes']} | {r['h_m']:.4g} | {r['vs_reference']['rms_m']:.3e} | "
+                         f"{r['vs_reference']['max_m']:.3e} | {g(s.get('rms_m'), '{:.3e}')} | {g(s.get('max_m'), '{:.3e}')} | "
+                         f"{np.linalg.norm(r['reaction_N']):.5g} | {r['point_value_m'] * 1e3:.5g} |")
+        L.append("\n**Observed orders** (slope of log error against log h):\n")
+        L.append("| formulation | fit levels | p (RMS vs ref) | pairwise | p (max vs ref) | p (RMS vs same-mesh oracle) | pairwise |")
+        L.append("|---|---|---|---|---|---|---|")
+        for f, e in F[c].items():
+            a, b, s = e.get("vs_reference_rms_m"), e.get("vs_reference_max_m"), e.get("vs_same_mesh_rms_m")
+            L.append(f"| {LABEL.get(f, f)} | {', '.join(e['fit_levels'])} | {g(a and a['order'], '{:.2f}')} | "
+                     f"{', '.join(f'{p:.2f}' for p in a['pairwise']) if a else '—'} | {g(b and b['order'], '{:.2f}')} | "
+                     f"{g(s and s['order'], '{:.2f}')} | {', '.join(f'{p:.2f}' for p in s['pairwise']) if s else '—'} |")
+        L.append("\n**Richardson extrapolation** (three finest levels of each sequence):\n")
+        L.append("| formulation | quantity | finest value | p observed | extrapolated | GCI (est. error of finest) | reference oracle | note |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for f, e in F[c].items():
+            for q, unit, scale, refv in [("reaction_magnitude_N", "N", 1.0, float(np.linalg.norm(ref["reaction_N"]))),
+                                         ("point_value_m", "mm", 1e3, ref["point_value_m"])]:
+                r = e["richardson"].get(q)
+                if not r:
+                    continue
+                name = "‖F‖ [N]" if q.startswith("reaction") else "point value [mm]"
+                note = "osc." if r.get("oscillatory") else ("not converging: ‖f2 − f1‖ ≥ ‖f3 − f2‖" if r.get("diverging") else "")
+                L.append(f"| {LABEL.get(f, f)} | {name} | {r['f'][0] * scale:.5g} | {g(r.get('order'), '{:.2f}')} | "
+                         f"{r['extrapolated'] * scale:.5g} | {g(r.get('gci_abs') and r['gci_abs'] * scale, '{:.2g}')} "
+                         f"({g(r.get('gci_rel') and r['gci_rel'] * 100, '{:.2g}')} %) | {refv * scale:.5g} | {note} |")
+        L.append("")
+    L.append("![convergence](convergence.png)\n")
+    L.append("Top: RMS nodal error against the reference vs h (log–log; grey: slopes 1 and 2). Bottom: the point quantity "
+             "vs h with the Richardson value at h = 0 (± GCI); dotted: the reference oracle's value.\n")
+    L.append(meta["notes"])
+    return "\n".join(L) + "\n"
+
+
+def notes(data: dict, F: dict) -> str:
+    out = ["## Notes\n"]
+    for c, st in data.items():
+        hr = ref_nodal_spacing(st)
+        fine = [r for r in st["rows"] if not r["reference"] and r["h_m"] <= hr * 1.0001]
+        if fine:
+            out.append(f"- {c}: levels at or below the reference's node spacing ({hr:.3g} m) are shown but not fitted: "
+                       + ", ".join(sorted({f"{r['formulation']} {r['level']}" for r in fine})) + ".")
+    out.append("- The same-mesh comparison isolates the solver's own formulation error from the discretisation error the oracle "
+               "shares with it: a consistent formulation converges to the oracle on the same mesh as h → 0; for Hexa against "
+               "Q1/P0 (the same element, mean dilatation) the difference is the end state of a dynamic run against a static "
+               "Newton solve.")
+    out.append("- Times and the costs of each run: `reports/error_vs_time.md`.")
+    return "\n".join(out) + "\n"
+
+
+def main() -> dict:
+    t0 = time.time()
+    data = CS.collect()
+    F = {c: fits(st) for c, st in data.items()}
+    levels = "; ".join(f"{c}: " + ", ".join(dict.fromkeys(r["level"] for r in st["rows"])) for c, st in data.items())
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "levels": levels,
+            "report_seconds": time.time() - t0}
+    meta["notes"] = notes(data, F)
+    out = {"meta": meta, "studies": data, "fits": F}
+    reports = H.ROOT / "reports"
+    reports.mkdir(exist_ok=True)
+    CS.dump(out, reports / "convergence.json")
+    H.write_text_atomic(reports / "convergence.md", markdown(data, F, meta))
+    plot(data, F, reports / "convergence.png")
+    H.log("wrote reports/convergence.md, convergence.json, convergence.png")
+    return out
+
+
+if __name__ == "__main__":
+    main()
