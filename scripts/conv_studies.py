@@ -13,14 +13,17 @@ on the same mesh (same nodes: no interpolation; for tet levels P2/P1 vertex valu
 
 Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_CASES restricts the
 cases, default column,cylinder,ellipsoid):
-- column (TLED, scene tension): n × n × 10n hex8, n in $CONV_COLUMN_LEVELS (default 2,3,4,6);
-  formulations hex8_ui (κ_HG 0.075) and hex8_full; oracles Q1/P0 on every level, Q2/Q1
-  (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 2,3); reference Q2/Q1 on
-  n = $CONV_COLUMN_REF (default 4).
-- ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 5/1,10/2,15/3,20/4),
-  hex8_ui with κ_HG 0.075 and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the ε = 1e-7 runs
-  are the convergence study's); oracles Q1/P0 on every level but the reference, Q2/Q1 (degree 6)
-  on 5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4).
+- column (TLED, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
+  $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
+  1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here); oracles Q1/P0 on every
+  level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 2,3); reference Q2/Q1 on
+  n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
+- ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,10/2,15/3), hex8_ui
+  with κ_HG 0.075 (the case's) and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
+  ε = 1e-7 runs are the convergence study's); oracles Q1/P0 on every level, Q2/Q1 (degree 6) on
+  5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 15/3, the finest level: its solver error is
+  the same-mesh error, and it is left out of the order fits; 20/4, 57000 dofs, is about 30 min of
+  oracle here).
 - cylinder (TLED): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium; also fine,
   reference) with Hexa (hex8_full) on the hex mesh and Tet4, ANP, IANP on the tet mesh of the
   level; oracles Q1/P0 on each hex mesh, P2/P1 on the tet meshes in $CONV_CYLINDER_P2P1_LEVELS
@@ -77,7 +80,7 @@ def column_jobs() -> dict:
             jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "scene_body": mesh(n), "element": "q2q1",
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "scene_body": mesh(ref), "element": "q2q1",
-                 "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True})
+                 "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
     return {"case": "column", "levels": sorted(set(ui) | set(full)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
@@ -103,7 +106,7 @@ def ellipsoid_jobs() -> dict:
         jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "scene_body": mesh(lv), "element": "q2q1",
                      "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
-                 "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True})
+                 "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
     return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.0], "point_comp": 2, "point_short": "u_z(0, 0, 0)",
             "point_name": "u_z at the ellipsoid's centre X = (0, 0, 0) (the FE field's interpolant there)",
             "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
@@ -149,7 +152,7 @@ def cylinder_jobs() -> dict:
                 jobs.append({"kind": "tled", "threads": THREADS, "formulation": el, **common})
             if el == "hexa":
                 jobs.append({"kind": "oracle", "element": "q1p0", "extra": CYL_ORACLE, "formulation": "oracle_q1p0",
-                             "reference": lv == "reference", **common})
+                             "reference": lv == "reference", "timed": lv != "reference", **common})
             if el == "tet4" and lv in p2 and solve:
                 jobs.append({"kind": "oracle", "element": "p2p1", "extra": CYL_ORACLE, "formulation": "oracle_p2p1", **common})
     return {"case": "cylinder", "levels": levels, "jobs": jobs, "loaded": "top_half", "point": [0.0, 0.0, 0.125], "point_comp": 2, "point_short": "u_z(0, 0, 0.125)",
@@ -182,10 +185,11 @@ def errors(u: np.ndarray, ref: np.ndarray) -> dict:
 def run_time(r: dict) -> dict:
     if r["job"]["kind"] == "tled":
         s = r["summary"]
-        return {"wall_seconds": s["wall_seconds"], "date": s.get("date"), "steps": s.get("steps"), "iterations": s.get("iterations"),
-                "threads": s.get("threads", r["job"].get("threads"))}
-    return {"wall_seconds": r.get("solve_wall_time_s"), "total_seconds": r.get("wall_time_total_s"), "newton_iterations": r.get("newton_iterations_total"),
-            "num_dofs": r.get("num_dofs"), "increments": r.get("increments")}
+        return {"wall_seconds": s["wall_seconds"], "cpu_seconds": r.get("cpu_seconds"), "process_seconds": r.get("process_seconds"),
+                "date": s.get("date"), "steps": s.get("steps"), "iterations": s.get("iterations"),
+                "threads": r["job"].get("threads")}
+    return {"wall_seconds": r.get("solve_wall_time_s"), "cpu_seconds": r.get("cpu_seconds"), "process_seconds": r.get("wall_time_total_s"),
+            "newton_iterations": r.get("newton_iterations_total"), "num_dofs": r.get("num_dofs"), "increments": r.get("increments")}
 
 
 def reaction(r: dict, loaded: str) -> list[float] | None:

@@ -6,10 +6,12 @@ scripts/conv_studies.py (shared with report_convergence.py, cached), one at a ti
 Dask study runner with one worker; the solver with one thread, the oracle serial.
 
 Error: RMS (and max) nodal |u − u_ref| against the case's reference (the finest oracle solve,
-interpolated to the level's nodes; see conv_studies.py). Time: the solve's own wall time — TLED/DR
-summary.json "wall_seconds" (the time loop or the DR iterations, without mesh generation and
-output), the oracle's "solve_wall_time_s" (all load increments and Newton iterations, assembly and
-MUMPS, without the form compilation); both also recorded whole-process in the JSON where known.
+interpolated to the level's nodes; see conv_studies.py). Time (the x axis): the CPU time (user +
+system) of the whole process that made the result — `tled run` with one thread, or the serial
+oracle (start-up, form compilation from the JIT cache, all load increments and Newton iterations)
+— measured by the study runner (getrusage). On this shared 2-core machine the wall time grows with
+the other jobs' load; the CPU time is the cost of the run on one core. The solve wall times
+(TLED/DR summary "wall_seconds", the oracle's "solve_wall_time_s") are in the tables and the JSON.
 """
 from __future__ import annotations
 
@@ -41,7 +43,9 @@ def points(study: dict) -> list[dict]:
             continue
         out.append({"config": config_name(r), "formulation": r["formulation"], "eps": r["eps"], "level": r["level"],
                     "h_m": r["h_m"], "nodes": r["nodes"], "oracle": r["kind"] == "oracle",
-                    "seconds": float(r["time"]["wall_seconds"]), "error_rms_m": r["vs_reference"]["rms_m"],
+                    "seconds": float(r["time"]["cpu_seconds"] if r["time"].get("cpu_seconds") is not None else r["time"]["wall_seconds"]),
+                    "cpu_measured": r["time"].get("cpu_seconds") is not None, "wall_seconds": float(r["time"]["wall_seconds"]),
+                    "error_rms_m": r["vs_reference"]["rms_m"],
                     "error_max_m": r["vs_reference"]["max_m"], "date": r["time"].get("date"), "cached": r.get("cached"),
                     "loadavg_before": r["time"].get("loadavg_before")})
     return out
@@ -86,8 +90,8 @@ def plot(data: dict, P: dict, path: Path) -> None:
         ax.loglog([p["seconds"] for p in fr], [p["error_rms_m"] for p in fr], "-", color="k", lw=2.2, alpha=0.35, zorder=0,
                   label="Pareto front")
         ax.loglog([p["seconds"] for p in fr], [p["error_rms_m"] for p in fr], "o", mfc="none", mec="k", ms=9)
-        ax.set_title(f"{c}: error vs wall time\n(reference: {data[c]['reference_note']})", fontsize=9)
-        ax.set_xlabel("solve wall time [s] (one core, one run at a time)")
+        ax.set_title(f"{c}: error vs run time\n(reference: {data[c]['reference_note']})", fontsize=9)
+        ax.set_xlabel("CPU time of the run [s] (one core, one run at a time)")
         ax.set_ylabel("RMS nodal |u − u_ref| [m]")
         ax.legend(fontsize=6.5, ncol=1 if len(configs) < 8 else 2)
     fig.tight_layout()
@@ -108,28 +112,31 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
          "and only comparisons within a factor of ~2 are significant. Runs read back from the cache keep the time of the run "
          "that made them (dates in the JSON).\n",
          "Error: RMS nodal |u(X_i) − u_ref(X_i)| over all nodes of the level against the case's reference (the finest oracle "
-         "solve, interpolated to the level's nodes). Time: the solve's own wall time — the solver's `wall_seconds` (time loop "
-         "or DR iterations), the oracle's `solve_wall_time_s` (load increments, Newton iterations, assembly and MUMPS LU; "
-         "form compilation excluded). TLED runs are dynamic runs to rest (damped); DR runs stop at ε; the oracle is static "
-         "Newton. h: mean cell edge.\n"]
+         "solve, interpolated to the level's nodes). **Time: the CPU time (user + system) of the whole process** that made "
+         "the result — `tled run --threads 1` (mesh, time loop or DR iterations, output) or the serial oracle (Python "
+         "start-up, forms from the JIT cache, all load increments and Newton iterations with MUMPS LU) — measured by the study "
+         "runner with getrusage: on a machine shared with other jobs it is the cost of the run on one core, where the wall "
+         "time grows with the load. The solve wall times (solver `wall_seconds`, oracle `solve_wall_time_s`) are listed too. "
+         "TLED runs are dynamic runs to rest (damped); DR runs stop at ε; the oracle is static Newton. h: mean cell edge.\n"]
     for c, pts in P.items():
         st = data[c]
         L.append(f"## {c}\n")
         L.append(f"Reference: {st['reference_note']}.\n")
-        L.append("| configuration | level | nodes | h [m] | wall [s] | RMS error [m] | max error [m] | on the Pareto front |")
-        L.append("|---|---|---|---|---|---|---|---|")
+        L.append("| configuration | level | nodes | h [m] | CPU [s] | solve wall [s] | RMS error [m] | max error [m] | on the Pareto front |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
         fr = pareto(pts)
         ids = {id(p) for p in fr}
         for p in sorted(pts, key=lambda p: (p["config"], -p["h_m"])):
-            L.append(f"| {p['config']} | {p['level']} | {p['nodes']} | {p['h_m']:.4g} | {p['seconds']:.3g} | {p['error_rms_m']:.3e} | "
+            cpu = f"{p['seconds']:.3g}" + ("" if p["cpu_measured"] else " (wall: CPU not measured)")
+            L.append(f"| {p['config']} | {p['level']} | {p['nodes']} | {p['h_m']:.4g} | {cpu} | {p['wall_seconds']:.3g} | {p['error_rms_m']:.3e} | "
                      f"{p['error_max_m']:.3e} | {'**yes**' if id(p) in ids else ''} |")
         L.append("\n**Pareto front** (fastest first; each point is more accurate than every faster run):\n")
-        L.append("| wall [s] | RMS error [m] | configuration | level |")
+        L.append("| CPU [s] | RMS error [m] | configuration | level |")
         L.append("|---|---|---|---|")
         for p in fr:
             L.append(f"| {p['seconds']:.3g} | {p['error_rms_m']:.3e} | {p['config']} | {p['level']} |")
         L.append("\n**Which configuration buys a given accuracy fastest** (the fastest run with RMS error ≤ target):\n")
-        L.append("| target RMS error [m] | fastest configuration | level | wall [s] | fastest oracle solve reaching it [s] |")
+        L.append("| target RMS error [m] | fastest configuration | level | CPU [s] | fastest oracle solve reaching it, CPU [s] |")
         L.append("|---|---|---|---|---|")
         for t in targets(pts):
             best = fastest_for(pts, t)

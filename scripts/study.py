@@ -13,6 +13,12 @@ worker):
 case file, so relative mesh paths resolve, and removed afterwards. A job's problem directory is
 ``runs/study/<case>/<variant>/`` (``mesh.vtu`` + ``mesh.json`` from ``tled mesh``).
 
+CPU time: a job records the CPU time (user + system) of the processes it ran (getrusage of the
+children), in ``cpu.json`` beside the cached result; on a shared machine it is the cost of the run
+on one core, whatever the load (wall times grow with the load). A job with "timed" (default true)
+whose cached result has no ``cpu.json`` (made by another script) is run again to measure it; a job
+with "timed": false (e.g. a reference solve) takes any cached result.
+
 Caching: oracle results through harness.run_oracle (runs/oracle_cache, keyed by the hash of the
 oracle's inputs and code). Solver runs in ``runs/study_cache/<key>/``, keyed by the SHA-256 of the
 tled binary, the variant case text, the scene, the mesh files it names and the thread count: a
@@ -35,6 +41,7 @@ import hashlib
 import json
 import os
 import re
+import resource
 import shutil
 import sys
 import time
@@ -116,26 +123,38 @@ def export(job: dict) -> Path:
     return d
 
 
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _run_tled(job: dict) -> dict:
     key = solver_key(job)
     out = SOLVER_CACHE / key
-    if (out / "summary.json").exists() and ((out / "result.vtu").exists() or (out / "not_converged.vtu").exists()):
+    timed = (out / "cpu.json").exists() or not job.get("timed", True)
+    if timed and (out / "summary.json").exists() and ((out / "result.vtu").exists() or (out / "not_converged.vtu").exists()):
         H.log(f"study {job['case']}/{job['variant']}: cached solver run {out}")
         res = {"ok": True, "summary": json.loads((out / "summary.json").read_text()), "cached": True}
         vtu = out / "result.vtu"
         if not vtu.exists():
             vtu, res["not_converged"] = out / "not_converged.vtu", True
         res["u"] = H.read_vtu_points(vtu, "displacement")
+        if (out / "cpu.json").exists():
+            res.update({k: v for k, v in json.loads((out / "cpu.json").read_text()).items() if k.endswith("seconds")})
     else:
         p, scene = _write_variant(job)
         tmp = SOLVER_CACHE / f".{key}.tmp-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         try:
             H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
+            c0 = _children_cpu()
             res = H.run_solver(p, scene, tmp, threads=job.get("threads"))
+            res["cpu_seconds"] = _children_cpu() - c0
         finally:
             p.unlink(missing_ok=True)
         if "summary" in res:
+            H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "process_seconds": res["process_seconds"],
+                                                   "loadavg": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
             shutil.rmtree(out, ignore_errors=True)
             os.replace(tmp, out)
         res["cached"] = False
@@ -157,7 +176,19 @@ def execute(job: dict) -> dict:
     if job["kind"] == "tled":
         res = _run_tled(job)
     elif job["kind"] == "oracle":
-        res = H.run_oracle(d, job["element"], job.get("extra"))
+        cached = H.RUNS / "oracle_cache" / H.oracle_key(d) / "-".join([job["element"], *(a.strip("-") for a in job.get("extra") or [])])
+        # a timed job needs the CPU time of its own solve: a cached result without it is solved again
+        pre = (cached / "result.json").exists()
+        force = job.get("timed", True) and pre and not (cached / "cpu.json").exists()
+        c0 = _children_cpu()
+        res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
+        ran = force or not pre
+        if ran and job.get("timed", True):
+            H.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _children_cpu() - c0, "loadavg": os.getloadavg()[0],
+                                                                "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
+        cj = Path(res["dir"]) / "cpu.json"
+        if cj.exists():
+            res["cpu_seconds"] = json.loads(cj.read_text())["cpu_seconds"]
         res["ok"] = bool(res.get("converged", True))
     else:
         raise ValueError(f"job kind '{job['kind']}' (expected tled, oracle or noop)")
