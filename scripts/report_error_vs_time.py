@@ -88,7 +88,7 @@ def plot(data: dict, P: dict, path: Path) -> None:
                       label=cfg, alpha=0.9)
         fr = pareto(pts)
         ax.loglog([p["seconds"] for p in fr], [p["error_rms_m"] for p in fr], "-", color="k", lw=2.2, alpha=0.35, zorder=0,
-                  label="Pareto front")
+                  drawstyle="steps-post", label="Pareto front")
         ax.loglog([p["seconds"] for p in fr], [p["error_rms_m"] for p in fr], "o", mfc="none", mec="k", ms=9)
         ax.set_title(f"{c}: error vs run time\n(reference: {data[c]['reference_note']})", fontsize=9)
         ax.set_xlabel("CPU time of the run [s] (one core, one run at a time)")
