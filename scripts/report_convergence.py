@@ -160,7 +160,8 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
                 if not r:
                     continue
                 name = "‖F‖ [N]" if q.startswith("reaction") else "point value [mm]"
-                note = "osc." if r.get("oscillatory") else ("not converging: ‖f2 − f1‖ ≥ ‖f3 − f2‖" if r.get("diverging") else "")
+                note = "osc." if r.get("oscillatory") else ("p < 0.5: not in the asymptotic range" if (r.get("order") or 0) < 0.5
+                                                           else ("" if r.get("order_iteration_converged", True) else "p iteration not converged"))
                 L.append(f"| {LABEL.get(f, f)} | {name} | {r['f'][0] * scale:.5g} | {g(r.get('order'), '{:.2f}')} | "
                          f"{r['extrapolated'] * scale:.5g} | {g(r.get('gci_abs') and r['gci_abs'] * scale, '{:.2g}')} "
                          f"({g(r.get('gci_rel') and r['gci_rel'] * 100, '{:.2g}')} %) | {refv * scale:.5g} | {note} |")
@@ -172,9 +173,30 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def reference_error(st: dict, F: dict) -> dict | None:
+    """The reference's own discretisation error, estimated from the same oracle one level coarser:
+    its RMS difference from the reference scaled by (h_ref / h)^p, p the oracle's observed order
+    (2 when it has none)."""
+    f = "oracle_" + st["reference"]["element"]
+    rows = [r for r in st["rows"] if r["formulation"] == f and not r["reference"]]
+    if not rows:
+        return None
+    r = min(rows, key=lambda r: r["h_m"])
+    fo = F.get(f, {}).get("vs_reference_rms_m")
+    p = fo["order"] if fo and fo["order"] > 0.5 else 2.0
+    return {"from_level": r["level"], "order": p, "coarser_rms_m": r["vs_reference"]["rms_m"],
+            "estimate_rms_m": r["vs_reference"]["rms_m"] * (st["reference"]["h_m"] / r["h_m"]) ** p}
+
+
 def notes(data: dict, F: dict) -> str:
     out = ["## Notes\n"]
     for c, st in data.items():
+        e = reference_error(st, F[c])
+        if e:
+            out.append(f"- {c}: the reference's own error, estimated from the same oracle at level {e['from_level']} "
+                       f"(RMS {e['coarser_rms_m']:.2e} m from the reference) scaled by (h_ref/h)^{e['order']:.2f}: about "
+                       f"{e['estimate_rms_m']:.1e} m RMS. Errors against the reference below a few times this are not resolved "
+                       "(pairwise orders of the finest levels fall off there).")
         hr = ref_nodal_spacing(st)
         fine = [r for r in st["rows"] if not r["reference"] and r["h_m"] <= hr * 1.0001]
         if fine:
