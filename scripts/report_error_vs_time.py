@@ -152,7 +152,11 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
 
 
 def notes(P: dict) -> str:
+    import os
+
     out = ["## Summary\n"]
+    if os.environ.get("CONV_RUN_NOTE"):  # how the committed run was made, when it departs from the above
+        out.append(f"- This run: {os.environ['CONV_RUN_NOTE']}")
     for c, pts in P.items():
         fr = pareto(pts)
         solver = [p for p in fr if not p["oracle"]]
