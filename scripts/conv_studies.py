@@ -107,8 +107,9 @@ def ellipsoid_jobs() -> dict:
                      "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
                  "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
-    return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.0], "point_comp": 2, "point_short": "u_z(0, 0, 0)",
-            "point_name": "u_z at the ellipsoid's centre X = (0, 0, 0) (the FE field's interpolant there)",
+    return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.06, 0.0, 0.0], "point_comp": 0, "point_short": "u_x(0.06, 0, 0)",
+            "point_name": "u_x at X = (0.06, 0, 0) m, on the long axis 15 mm inside the surface: the lateral bulge (the FE field's "
+                          "interpolant there; the centre's u_z is −10 mm by symmetry on every mesh, no test)",
             "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
 
@@ -246,13 +247,15 @@ def analyse(spec: dict, res: list[dict]) -> dict:
                "kind": j["kind"], "eps": j.get("eps"), "reference": bool(j.get("reference")), "variant": j["variant"],
                "h_m": O.mesh_h(X, C), "nodes": int(len(X)), "cells": int(len(C)), "cell_nodes": int(C.shape[1]),
                "vs_reference": errors(u, u_ref), "reference_interp_outside_max": float(outside.max()),
-               "reaction_N": reaction(r, spec["loaded"]), "point_value_m": float(pv[0, spec["point_comp"]]),
+               "reaction_N": reaction(r, spec["loaded"]),
+               "loaded_nodes": len(json.loads((Path(r["problem_dir"]) / "mesh.json").read_text())["node_sets"][spec["loaded"]]), "point_value_m": float(pv[0, spec["point_comp"]]),
                "time": {**run_time(r), "loadavg_before": r.get("loadavg_before"), "loadavg_after": r.get("loadavg_after")},
                "cached": r.get("cached"), "ok": r.get("ok", True),
                "not_converged": bool(r.get("not_converged"))}
         if j["kind"] == "tled":
             s = r["summary"]
-            row["final_ke_over_se"] = (s["final_kinetic_energy"] / s["final_strain_energy"]) if s.get("final_strain_energy") else None
+            row["final_ke_over_se"] = (s["final_kinetic_energy"] / s["final_strain_energy"]) \
+                if s.get("final_strain_energy") and s.get("final_kinetic_energy") is not None else None
             row["dr_final_error_estimate_m"] = s.get("final_error_estimate")
         o = same.get((row["level"], C.shape[1]))
         if o is not None and o is not r and len(o["u"]) == len(u):

@@ -160,8 +160,11 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
                 if not r:
                     continue
                 name = "‖F‖ [N]" if q.startswith("reaction") else "point value [mm]"
-                note = "osc." if r.get("oscillatory") else ("p < 0.5: not in the asymptotic range" if (r.get("order") or 0) < 0.5
-                                                           else ("" if r.get("order_iteration_converged", True) else "p iteration not converged"))
+                p = r.get("order") or 0
+                note = ("osc." if r.get("oscillatory") else "") + (
+                    " p < 0.5: not in the asymptotic range" if p < 0.5 else
+                    (" p > 4, far above the elements' order: the levels' differences are not asymptotic, the estimate is unreliable"
+                     if p > 4 else ("" if r.get("order_iteration_converged", True) else " p iteration not converged")))
                 L.append(f"| {LABEL.get(f, f)} | {name} | {r['f'][0] * scale:.5g} | {g(r.get('order'), '{:.2f}')} | "
                          f"{r['extrapolated'] * scale:.5g} | {g(r.get('gci_abs') and r['gci_abs'] * scale, '{:.2g}')} "
                          f"({g(r.get('gci_rel') and r['gci_rel'] * 100, '{:.2g}')} %) | {refv * scale:.5g} | {note} |")
@@ -202,6 +205,15 @@ def notes(data: dict, F: dict) -> str:
         if fine:
             out.append(f"- {c}: levels at or below the reference's node spacing ({hr:.3g} m) are shown but not fitted: "
                        + ", ".join(sorted({f"{r['formulation']} {r['level']}" for r in fine})) + ".")
+    for c, st in data.items():
+        seq = CS.sequences(st)
+        f0 = next(iter(seq))
+        out.append(f"- {c}: nodes in the loaded set `{st['loaded_set']}` per level: "
+                   + ", ".join(f"{r['level']} {r['loaded_nodes']}" for r in seq[f0])
+                   + ("; on the tet meshes: " + ", ".join(f"{r['level']} {r['loaded_nodes']}" for r in seq["tet4"]) if "tet4" in seq else "")
+                   + ("; the caps are the surface nodes beyond |z| = 0.045 m, so on the coarse meshes the indented area is set by "
+                      "a few nodes and changes with the mesh, not only its resolution: the coarse ellipsoid levels are not a clean "
+                      "refinement sequence, and errors and reactions there are not monotone in h." if c == "ellipsoid" else "."))
     out.append("- The same-mesh comparison isolates the solver's own formulation error from the discretisation error the oracle "
                "shares with it: a consistent formulation converges to the oracle on the same mesh as h → 0; for Hexa against "
                "Q1/P0 (the same element, mean dilatation) the difference is the end state of a dynamic run against a static "
