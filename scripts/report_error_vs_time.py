@@ -37,9 +37,14 @@ def config_name(r: dict) -> str:
 
 
 def points(study: dict) -> list[dict]:
+    """Every run but the reference, and but the runs on the reference's own mesh or finer (their error
+    against the reference is a same-mesh difference, not comparable: listed apart)."""
+    from report_convergence import ref_nodal_spacing
+
+    hr = ref_nodal_spacing(study)
     out = []
     for r in study["rows"]:
-        if r["reference"] or r["time"]["wall_seconds"] is None:
+        if r["reference"] or r["time"]["wall_seconds"] is None or r["h_m"] <= hr * 1.0001:
             continue
         out.append({"config": config_name(r), "formulation": r["formulation"], "eps": r["eps"], "level": r["level"],
                     "h_m": r["h_m"], "nodes": r["nodes"], "oracle": r["kind"] == "oracle",
@@ -51,11 +56,13 @@ def points(study: dict) -> list[dict]:
     return out
 
 
-def pareto(pts: list[dict], key: str = "error_rms_m") -> list[dict]:
-    """Points no other point beats in both time and error (ties: the faster), fastest first."""
+def pareto(pts: list[dict], key: str = "error_rms_m", gain: float = 0.99) -> list[dict]:
+    """Points no faster point matches in error, fastest first; a point joins the front only when it
+    improves on the best faster error by at least 1 % (smaller differences are below what the
+    reference and the runs resolve)."""
     front, best = [], np.inf
     for p in sorted(pts, key=lambda p: (p["seconds"], p[key])):
-        if p[key] < best:
+        if p[key] < best * gain:
             front.append(p)
             best = p[key]
     return front
@@ -107,8 +114,8 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
          f"{m['logical_cpus']} logical CPUs). Runs: `scripts/conv_studies.py` (levels and env vars there; shared with "
          "`reports/convergence.md`), dispatched through the Dask study runner with **one worker, so one run at a time**; "
          "the TLED/DR solver with one thread (`--threads 1`), the oracle serial (one MPI rank, OMP_NUM_THREADS = 1): per-core "
-         "costs, like for like. The machine is shared by other jobs: the 1-min load average before each run is in the JSON "
-         f"(median {meta['loadavg_median']:.1f} over the runs on 2 cores), so times are inflated by an unknown, varying factor "
+         "costs, like for like. The machine is shared by other jobs: the 1-min load average at each run is in the JSON "
+         f"(2 cores), so wall times are inflated by an unknown, varying factor "
          "and only comparisons within a factor of ~2 are significant. Runs read back from the cache keep the time of the run "
          "that made them (dates in the JSON).\n",
          "Error: RMS nodal |u(X_i) − u_ref(X_i)| over all nodes of the level against the case's reference (the finest oracle "
@@ -121,7 +128,13 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
     for c, pts in P.items():
         st = data[c]
         L.append(f"## {c}\n")
-        L.append(f"Reference: {st['reference_note']}.\n")
+        from report_convergence import ref_nodal_spacing
+
+        apart = [r for r in st["rows"] if not r["reference"] and r["h_m"] <= ref_nodal_spacing(st) * 1.0001]
+        L.append(f"Reference: {st['reference_note']}."
+                 + (" Runs on the reference's mesh (" + ", ".join(sorted({config_name(r) for r in apart}))
+                    + f", level {apart[0]['level']}) are left out: their error against the reference is a same-mesh "
+                    "difference (in `reports/convergence.md`)." if apart else "") + "\n")
         L.append("| configuration | level | nodes | h [m] | CPU [s] | solve wall [s] | RMS error [m] | max error [m] | on the Pareto front |")
         L.append("|---|---|---|---|---|---|---|---|---|")
         fr = pareto(pts)
@@ -130,7 +143,7 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
             cpu = f"{p['seconds']:.3g}" + ("" if p["cpu_measured"] else " (wall: CPU not measured)")
             L.append(f"| {p['config']} | {p['level']} | {p['nodes']} | {p['h_m']:.4g} | {cpu} | {p['wall_seconds']:.3g} | {p['error_rms_m']:.3e} | "
                      f"{p['error_max_m']:.3e} | {'**yes**' if id(p) in ids else ''} |")
-        L.append("\n**Pareto front** (fastest first; each point is more accurate than every faster run):\n")
+        L.append("\n**Pareto front** (fastest first; each point is at least 1 % more accurate than every faster run):\n")
         L.append("| CPU [s] | RMS error [m] | configuration | level |")
         L.append("|---|---|---|---|")
         for p in fr:
