@@ -5,6 +5,8 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
+# The GPU parity tests (solver/tests/gpu.rs) must find an adapter (lavapipe) in CI, not skip.
+export TLED_REQUIRE_GPU=1
 echo "[test] Rust tests"
 if cargo nextest --version >/dev/null 2>&1; then
   cargo nextest run --workspace --no-fail-fast

@@ -79,3 +79,103 @@ pub fn run(n: usize, steps: usize, threads: &[usize], repeats: usize) -> serde_j
         "rows": rows,
     })
 }
+
+/// One `tled bench --backend gpu` row: the same model and iteration count on the CPU (f64, all
+/// threads) and on the GPU backend (f32), in the same run.
+#[cfg(feature = "gpu")]
+fn gpu_row(
+    gpu: &crate::gpu::Gpu,
+    name: &str,
+    model: &Model,
+    solver: Solver,
+    iterations: usize,
+    repeats: usize,
+) -> serde_json::Value {
+    let ne = model.num_elements();
+    if let Some(why) = crate::gpu::unsupported(model) {
+        return json!({"case": name, "elements": ne, "nodes": model.num_nodes(), "gpu_refused": why});
+    }
+    // Returns (ms per iteration, ns per element-iteration) of one run's loop.
+    let time = |on_gpu: bool| -> std::result::Result<(f64, f64), String> {
+        let (secs, iters) = match &solver {
+            Solver::Tled(p) => {
+                let (dt0, _, _) = tled::choose_dt(model, p).map_err(|e| e.to_string())?;
+                let params = TledParams { end_time: dt0 * iterations as f64, ..p.clone() };
+                let r = if on_gpu {
+                    crate::gpu::tled_run(gpu, model, &params, None)
+                } else {
+                    tled::run(model, &params, None)
+                }
+                .map_err(|e| e.to_string())?;
+                (r.wall_seconds, r.steps)
+            }
+            Solver::Dr(p) => {
+                let params = crate::integrator::dr::DrParams { max_iterations: iterations, ..p.clone() };
+                let r = if on_gpu {
+                    crate::gpu::dr_run(gpu, model, &params, None)
+                } else {
+                    crate::integrator::dr::run(model, &params, None)
+                }
+                .map_err(|e| e.to_string())?;
+                (r.wall_seconds, r.iterations)
+            }
+        };
+        Ok((secs * 1e3 / iters as f64, secs * 1e9 / (iters as f64 * ne as f64)))
+    };
+    let mut cpu = Vec::new();
+    let mut dev = Vec::new();
+    for _ in 0..repeats {
+        match (time(false), time(true)) {
+            (Ok(c), Ok(g)) => {
+                cpu.push(c);
+                dev.push(g);
+            }
+            (Err(e), _) | (_, Err(e)) => return json!({"case": name, "elements": ne, "error": e}),
+        }
+    }
+    let med = |v: &[(f64, f64)], k: usize| median(v.iter().map(|x| if k == 0 { x.0 } else { x.1 }).collect());
+    json!({
+        "case": name, "solver": match solver { Solver::Tled(_) => "tled", Solver::Dr(_) => "dr" },
+        "elements": ne, "nodes": model.num_nodes(), "iterations": iterations,
+        "cpu_ms_per_iteration": med(&cpu, 0), "cpu_ns_per_element_step": med(&cpu, 1),
+        "gpu_ms_per_iteration": med(&dev, 0), "gpu_ns_per_element_step": med(&dev, 1),
+    })
+}
+
+#[cfg(feature = "gpu")]
+enum Solver {
+    Tled(TledParams),
+    Dr(crate::integrator::dr::DrParams),
+}
+
+/// `tled bench --backend gpu`: for each case (its own solver and parameters) and for the n³
+/// block (TLED), ms per iteration and ns per element-step of the solver loop on the CPU and the
+/// GPU backend, side by side in one run (medians of `repeats`).
+#[cfg(feature = "gpu")]
+pub fn run_gpu(
+    cases: &[std::path::PathBuf],
+    n: usize,
+    iterations: usize,
+    repeats: usize,
+) -> crate::error::Result<serde_json::Value> {
+    let gpu = crate::gpu::Gpu::new().map_err(crate::error::Error::msg)?;
+    let mut rows = Vec::new();
+    for path in cases {
+        let case = crate::case::load(path, None)?;
+        let solver = if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
+            Solver::Dr(case.dr.clone())
+        } else {
+            Solver::Tled(case.tled.clone())
+        };
+        rows.push(gpu_row(&gpu, &case.label(), &case.model, solver, iterations, repeats));
+    }
+    let block = block_model(n);
+    rows.push(gpu_row(&gpu, &format!("block {n}³"), &block, Solver::Tled(TledParams::default()), iterations, repeats));
+    Ok(json!({
+        "benchmark": "solver loop, CPU (f64, all threads) vs GPU backend (f32, wgpu)",
+        "gpu_adapter": gpu.describe(), "cpu_adapter": gpu.is_cpu(),
+        "threads": rayon::current_num_threads(), "repeats": repeats, "statistic": "median",
+        "machine": crate::run::machine(), "date": crate::run::timestamp(),
+        "rows": rows,
+    }))
+}

@@ -9,6 +9,8 @@ pub mod bench;
 pub mod case;
 pub mod element;
 pub mod error;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 pub mod integrator;
 pub mod io;
 pub mod material;

@@ -33,6 +33,10 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Where the iterations run: cpu (f64) or gpu (f32 compute shaders via wgpu; cases using
+        /// a feature it lacks are refused with exit status 2).
+        #[arg(long, value_enum, default_value_t = tled::run::Backend::Cpu)]
+        backend: tled::run::Backend,
     },
     /// Write the case's mesh and node sets (FILE.vtu) and the resolved problem (FILE.json).
     Mesh {
@@ -59,6 +63,13 @@ enum Command {
         /// Also write the table as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// gpu: time the solver loop of each --case and of the block on the CPU and the GPU
+        /// backend side by side (ms per iteration, ns per element-step).
+        #[arg(long, value_enum, default_value_t = tled::run::Backend::Cpu)]
+        backend: tled::run::Backend,
+        /// Cases for --backend gpu (comma-separated case files).
+        #[arg(long, value_delimiter = ',')]
+        cases: Vec<PathBuf>,
     },
 }
 
@@ -70,7 +81,7 @@ fn fail(e: &tled::error::Error, code: u8) -> ExitCode {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { case, out, scene, threads } => {
+        Command::Run { case, out, scene, threads, backend } => {
             if let Some(t) = threads {
                 if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
                     eprintln!("error: cannot start {t} threads: {e}");
@@ -81,6 +92,14 @@ fn main() -> ExitCode {
                 Ok(c) => c,
                 Err(e) => return fail(&e, 2),
             };
+            let gpu = match tled::run::open_backend(backend, &case) {
+                Ok(g) => g,
+                Err(e) => return fail(&e, 2),
+            };
+            #[cfg(feature = "gpu")]
+            if let Some(g) = &gpu {
+                eprintln!("backend: GPU, {} (f32)", g.gpu.describe());
+            }
             let dr = case.spec.solver.kind == tled::case::schema::SolverKind::Dr;
             if dr {
                 eprintln!(
@@ -113,7 +132,7 @@ fn main() -> ExitCode {
                 }
             };
             if dr {
-                let result = tled::run::run_dr_case(&case, &out, Some(&mut cb));
+                let result = tled::run::run_dr_case_backend(&case, &out, Some(&mut cb), gpu.as_ref());
                 if let Some(b) = bar {
                     b.finish_and_clear();
                 }
@@ -147,7 +166,7 @@ fn main() -> ExitCode {
                     Err(e) => fail(&e, 3),
                 };
             }
-            let result = tled::run::run_case(&case, &out, Some(&mut cb));
+            let result = tled::run::run_case_backend(&case, &out, Some(&mut cb), gpu.as_ref());
             if let Some(b) = bar {
                 b.finish_and_clear();
             }
@@ -233,7 +252,10 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&e, 2),
         },
-        Command::Bench { cells, steps, threads, repeats, json } => {
+        Command::Bench { cells, steps, threads, repeats, json, backend, cases } => {
+            if backend == tled::run::Backend::Gpu {
+                return bench_gpu(&cases, cells, steps, repeats, json);
+            }
             let table = tled::bench::run(cells, steps, &threads, repeats);
             println!("{}", table["benchmark"].as_str().unwrap_or(""));
             println!("block {cells}³ = {} elements, median of {repeats} × {steps} steps", table["elements"]);
@@ -255,4 +277,47 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
     }
+}
+
+/// `tled bench --backend gpu`: the CPU-vs-GPU table.
+#[cfg(feature = "gpu")]
+fn bench_gpu(cases: &[PathBuf], cells: usize, steps: usize, repeats: usize, json: Option<PathBuf>) -> ExitCode {
+    let table = match tled::bench::run_gpu(cases, cells, steps, repeats) {
+        Ok(t) => t,
+        Err(e) => return fail(&e, 2),
+    };
+    println!("{}", table["benchmark"].as_str().unwrap_or(""));
+    println!("GPU adapter: {}; CPU threads: {}; median of {repeats}", table["gpu_adapter"].as_str().unwrap_or(""), table["threads"]);
+    println!("case | solver | elements | iterations | CPU ms/iter | CPU ns/elem-step | GPU ms/iter | GPU ns/elem-step");
+    for r in table["rows"].as_array().into_iter().flatten() {
+        let f = |k: &str| r[k].as_f64().map_or("-".to_string(), |v| format!("{v:.3}"));
+        if let Some(why) = r.get("gpu_refused").or(r.get("error")) {
+            println!("{} | - | {} | - | GPU: {}", r["case"].as_str().unwrap_or(""), r["elements"], why.as_str().unwrap_or(""));
+            continue;
+        }
+        println!(
+            "{} | {} | {} | {} | {} | {} | {} | {}",
+            r["case"].as_str().unwrap_or(""),
+            r["solver"].as_str().unwrap_or(""),
+            r["elements"],
+            r["iterations"],
+            f("cpu_ms_per_iteration"),
+            f("cpu_ns_per_element_step"),
+            f("gpu_ms_per_iteration"),
+            f("gpu_ns_per_element_step")
+        );
+    }
+    if let Some(p) = json {
+        if let Err(e) = tled::io::write_json(&p, &table) {
+            eprintln!("error: {}: {e}", p.display());
+            return ExitCode::from(4);
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+#[cfg(not(feature = "gpu"))]
+fn bench_gpu(_: &[PathBuf], _: usize, _: usize, _: usize, _: Option<PathBuf>) -> ExitCode {
+    eprintln!("error: --backend gpu: this tled was built without the `gpu` cargo feature");
+    ExitCode::from(2)
 }

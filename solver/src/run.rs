@@ -166,11 +166,21 @@ pub fn run_case(
     out_dir: &Path,
     progress: Option<crate::integrator::Progress>,
 ) -> Result<(TledResult, serde_json::Value)> {
+    run_case_with(case, out_dir, || tled::run(&case.model, &case.tled, progress), backend_json(None))
+}
+
+/// [`run_case`] with the solve supplied (CPU or GPU backend); `backend` is merged into the summary.
+fn run_case_with(
+    case: &Case,
+    out_dir: &Path,
+    solve: impl FnOnce() -> Result<TledResult>,
+    backend: serde_json::Value,
+) -> Result<(TledResult, serde_json::Value)> {
     prepare_out_dir(out_dir)?;
     let t0 = Instant::now();
-    let result = tled::run(&case.model, &case.tled, progress).map_err(|e| write_failure(case, out_dir, "tled", e))?;
+    let result = solve().map_err(|e| write_failure(case, out_dir, "tled", e))?;
     let total = t0.elapsed().as_secs_f64();
-    let summary = summary_json(case, &result, total);
+    let summary = merged_value(summary_json(case, &result, total), backend);
     write_fields(case, &out_dir.join("result.vtu"), &result.u, &result.f_int)?;
     write_csv(
         &out_dir.join("energy.csv"),
@@ -262,11 +272,21 @@ pub fn run_dr_case(
     out_dir: &Path,
     progress: Option<crate::integrator::Progress>,
 ) -> Result<(DrResult, serde_json::Value)> {
+    run_dr_case_with(case, out_dir, || dr::run(&case.model, &case.dr, progress), backend_json(None))
+}
+
+/// [`run_dr_case`] with the solve supplied (CPU or GPU backend).
+fn run_dr_case_with(
+    case: &Case,
+    out_dir: &Path,
+    solve: impl FnOnce() -> Result<DrResult>,
+    backend: serde_json::Value,
+) -> Result<(DrResult, serde_json::Value)> {
     prepare_out_dir(out_dir)?;
     let t0 = Instant::now();
-    let result = dr::run(&case.model, &case.dr, progress).map_err(|e| write_failure(case, out_dir, "dr", e))?;
+    let result = solve().map_err(|e| write_failure(case, out_dir, "dr", e))?;
     let total = t0.elapsed().as_secs_f64();
-    let summary = dr_summary_json(case, &result, total);
+    let summary = merged_value(dr_summary_json(case, &result, total), backend);
     let name = if result.converged() { "result.vtu" } else { "not_converged.vtu" };
     write_fields(case, &out_dir.join(name), &result.u, &result.f_int)?;
     write_csv(
@@ -328,4 +348,107 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
         "history": r.history,
     });
     merged(summary_head(case, "dr"), [summary, dr])
+}
+
+/// `value` (an object) followed by the fields of `extra` (an object).
+fn merged_value(value: serde_json::Value, extra: serde_json::Value) -> serde_json::Value {
+    match value {
+        serde_json::Value::Object(m) => merged(m, [extra]),
+        other => other,
+    }
+}
+
+/// Which backend runs the iterations (`tled run --backend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Backend {
+    /// f64 on the CPU threads (rayon).
+    #[default]
+    Cpu,
+    /// f32 compute shaders through wgpu (solver::gpu), on any adapter wgpu finds.
+    Gpu,
+}
+
+/// An opened GPU device for [`run_case_backend`] (cannot be built without the `gpu` feature).
+pub struct GpuHandle {
+    #[cfg(feature = "gpu")]
+    pub gpu: crate::gpu::Gpu,
+}
+
+/// Summary fields naming the backend (and the adapter).
+fn backend_json(gpu: Option<&GpuHandle>) -> serde_json::Value {
+    match gpu {
+        None => json!({"backend": "cpu", "precision": "f64"}),
+        #[cfg(feature = "gpu")]
+        Some(g) => json!({"backend": "gpu", "gpu_adapter": g.gpu.describe(), "precision": "f32"}),
+        #[cfg(not(feature = "gpu"))]
+        Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
+    }
+}
+
+/// Open `backend` for `case`: None for the CPU; for the GPU, an error naming the missing feature
+/// when the case uses something the GPU backend does not implement, or when no adapter exists
+/// (both are invalid input for this backend: exit status 2).
+pub fn open_backend(backend: Backend, case: &Case) -> Result<Option<GpuHandle>> {
+    match backend {
+        Backend::Cpu => Ok(None),
+        #[cfg(feature = "gpu")]
+        Backend::Gpu => {
+            if let Some(why) = crate::gpu::unsupported(&case.model) {
+                return Err(Error::one(
+                    crate::error::Diagnostic::new(format!("--backend gpu cannot run this case: {why}"))
+                        .in_file(&case.path)
+                        .hint("run it with --backend cpu"),
+                ));
+            }
+            let gpu = crate::gpu::Gpu::new().map_err(Error::msg)?;
+            Ok(Some(GpuHandle { gpu }))
+        }
+        #[cfg(not(feature = "gpu"))]
+        Backend::Gpu => {
+            let _ = case;
+            Err(Error::msg("--backend gpu: this tled was built without the `gpu` cargo feature"))
+        }
+    }
+}
+
+/// [`run_case`] on the chosen backend (None: CPU).
+pub fn run_case_backend(
+    case: &Case,
+    out_dir: &Path,
+    progress: Option<crate::integrator::Progress>,
+    gpu: Option<&GpuHandle>,
+) -> Result<(TledResult, serde_json::Value)> {
+    match gpu {
+        None => run_case(case, out_dir, progress),
+        #[cfg(feature = "gpu")]
+        Some(g) => run_case_with(
+            case,
+            out_dir,
+            || crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, progress),
+            backend_json(gpu),
+        ),
+        #[cfg(not(feature = "gpu"))]
+        Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
+    }
+}
+
+/// [`run_dr_case`] on the chosen backend (None: CPU).
+pub fn run_dr_case_backend(
+    case: &Case,
+    out_dir: &Path,
+    progress: Option<crate::integrator::Progress>,
+    gpu: Option<&GpuHandle>,
+) -> Result<(DrResult, serde_json::Value)> {
+    match gpu {
+        None => run_dr_case(case, out_dir, progress),
+        #[cfg(feature = "gpu")]
+        Some(g) => run_dr_case_with(
+            case,
+            out_dir,
+            || crate::gpu::dr_run(&g.gpu, &case.model, &case.dr, progress),
+            backend_json(gpu),
+        ),
+        #[cfg(not(feature = "gpu"))]
+        Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
+    }
 }

@@ -199,7 +199,7 @@ pub fn initial_a0(am: f64) -> f64 {
 }
 
 /// Lowest A0 the guard accepts, as a share of Am.
-const A0_FLOOR: f64 = 1e-12;
+pub(crate) const A0_FLOOR: f64 = 1e-12;
 /// Density headroom of the re-check.
 const RECHECK_HEADROOM: f64 = 1.1;
 /// Watchdog: growth ratio per iteration, the shortest run, and the total growth that trigger it.
@@ -295,7 +295,7 @@ impl FictitiousMass {
 }
 
 /// Pseudo time of iteration n for the load curves (module docs) and the loading length L.
-fn load_schedule(model: &Model, params: &DrParams) -> (f64, usize) {
+pub(crate) fn load_schedule(model: &Model, params: &DrParams) -> (f64, usize) {
     let t_load = model.constraints.curve.iter().map(|c| c.duration()).fold(0.0, f64::max);
     if t_load > 0.0 && params.load_iterations > 0 {
         (t_load / params.load_iterations as f64, params.load_iterations)

@@ -1,0 +1,121 @@
+// hex8_ui + TL hourglass control + neo-Hookean: per-element nodal forces into the element's own
+// slots (element::hex8 forces_kernel, in f32). One thread per element; all loops fixed-size.
+
+struct CtrlA {
+    iter: u32,
+    stop: u32,
+    hold: u32,
+    growth_run: u32,
+    bad: atomic<u32>,
+};
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var<storage, read> conn: array<u32>;
+// 10 vec4 per element: dh rows (6), X0ᵀΓ rows (3), (V0, k_HG, μ, κ).
+@group(0) @binding(2) var<storage, read> pre: array<vec4<f32>>;
+// Three displacement sections of 3 n values: u^n is section iter % 3.
+@group(0) @binding(3) var<storage, read> u: array<f32>;
+@group(0) @binding(4) var<storage, read_write> slots: array<f32>;
+@group(0) @binding(5) var<storage, read_write> ctrl: CtrlA;
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = gid.x + gid.y * nwg.x * 64u;
+    if (e >= P.n_elems || ctrl.stop != 0u) {
+        return;
+    }
+    let base = (ctrl.iter % 3u) * 3u * P.n_nodes;
+    var dh: array<array<f32, 8>, 3>;
+    var ue: array<array<f32, 8>, 3>;
+    var xg: array<array<f32, 4>, 3>;
+    for (var j = 0u; j < 3u; j++) {
+        let lo = pre[10u * e + 2u * j];
+        let hi = pre[10u * e + 2u * j + 1u];
+        dh[j] = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
+        let g = pre[10u * e + 6u + j];
+        xg[j] = array<f32, 4>(g.x, g.y, g.z, g.w);
+    }
+    let m = pre[10u * e + 9u];
+    let v0 = m.x;
+    let k_hg = m.y;
+    let mu = m.z;
+    let kappa = m.w;
+    for (var a = 0u; a < 8u; a++) {
+        let node = conn[8u * e + a];
+        for (var i = 0u; i < 3u; i++) {
+            ue[i][a] = u[base + 3u * node + i];
+        }
+    }
+    // F = I + Σ_a u_a ⊗ ∂h_a/∂X.
+    var f: array<array<f32, 3>, 3>;
+    for (var i = 0u; i < 3u; i++) {
+        for (var j = 0u; j < 3u; j++) {
+            var s = select(0.0, 1.0, i == j);
+            for (var a = 0u; a < 8u; a++) {
+                s += ue[i][a] * dh[j][a];
+            }
+            f[i][j] = s;
+        }
+    }
+    // Neo-Hookean P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3).
+    var cof: array<array<f32, 3>, 3>;
+    cof[0][0] = f[1][1] * f[2][2] - f[1][2] * f[2][1];
+    cof[0][1] = f[1][2] * f[2][0] - f[1][0] * f[2][2];
+    cof[0][2] = f[1][0] * f[2][1] - f[1][1] * f[2][0];
+    cof[1][0] = f[0][2] * f[2][1] - f[0][1] * f[2][2];
+    cof[1][1] = f[0][0] * f[2][2] - f[0][2] * f[2][0];
+    cof[1][2] = f[0][1] * f[2][0] - f[0][0] * f[2][1];
+    cof[2][0] = f[0][1] * f[1][2] - f[0][2] * f[1][1];
+    cof[2][1] = f[0][2] * f[1][0] - f[0][0] * f[1][2];
+    cof[2][2] = f[0][0] * f[1][1] - f[0][1] * f[1][0];
+    let jac = f[0][0] * cof[0][0] + f[0][1] * cof[0][1] + f[0][2] * cof[0][2];
+    var tr_c = 0.0;
+    for (var i = 0u; i < 3u; i++) {
+        for (var j = 0u; j < 3u; j++) {
+            tr_c += f[i][j] * f[i][j];
+        }
+    }
+    let ca = mu * pow(max(jac, 1e-30), -2.0 / 3.0);
+    let cb = kappa * (jac - 1.0) - ca * tr_c / (3.0 * jac);
+    var fe: array<array<f32, 8>, 3>;
+    for (var i = 0u; i < 3u; i++) {
+        let p0 = v0 * (ca * f[i][0] + cb * cof[i][0]);
+        let p1 = v0 * (ca * f[i][1] + cb * cof[i][1]);
+        let p2 = v0 * (ca * f[i][2] + cb * cof[i][2]);
+        for (var a = 0u; a < 8u; a++) {
+            fe[i][a] = p0 * dh[0][a] + p1 * dh[1][a] + p2 * dh[2][a];
+        }
+    }
+    if (k_hg != 0.0) {
+        // γ_α = Γ_α − Σ_i ∂h/∂X_i (X0ᵀΓ)_iα; q_αi = γ_α · u_i; f_a += k Σ_α γ_aα q_α.
+        var g: array<array<f32, 8>, 4>;
+        for (var al = 0u; al < 4u; al++) {
+            for (var a = 0u; a < 8u; a++) {
+                g[al][a] = GAMMA_ROWS[al][a] - (dh[0][a] * xg[0][al] + dh[1][a] * xg[1][al] + dh[2][a] * xg[2][al]);
+            }
+        }
+        for (var i = 0u; i < 3u; i++) {
+            var q: array<f32, 4>;
+            for (var al = 0u; al < 4u; al++) {
+                var s = 0.0;
+                for (var a = 0u; a < 8u; a++) {
+                    s += g[al][a] * ue[i][a];
+                }
+                q[al] = k_hg * s;
+            }
+            for (var a = 0u; a < 8u; a++) {
+                fe[i][a] += q[0] * g[0][a] + q[1] * g[1][a] + q[2] * g[2][a] + q[3] * g[3][a];
+            }
+        }
+    }
+    var sum = 0.0;
+    for (var a = 0u; a < 8u; a++) {
+        for (var i = 0u; i < 3u; i++) {
+            slots[24u * e + 3u * a + i] = fe[i][a];
+            sum += fe[i][a];
+        }
+    }
+    if (!(jac > 0.0) || !is_finite(sum) || !is_finite(jac)) {
+        atomicMin(&ctrl.bad, e);
+    }
+}

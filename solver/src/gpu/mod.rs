@@ -1,0 +1,869 @@
+//! GPU backend (wgpu compute shaders, WGSL): the whole TLED step or DR iteration on the device
+//! (ALGORITHMS.md §6), for models of hex8_ui (with or without hourglass control) + neo-Hookean.
+//!
+//! Per iteration, all on the device and recorded into one command buffer per batch:
+//! 1. `hex8.wgsl`: per-element nodal forces into the element's own slots (one thread per element);
+//! 2. `update.wgsl`: per node, the gather of its slots through the model's node → slot
+//!    incidence (CSR, fixed order: no atomics, deterministic), the displacement update (TLED
+//!    central difference with mass-proportional damping, or the DR update), the prescribed DOFs
+//!    (curve values computed on the device from the iteration count) and workgroup partial
+//!    reductions (TLED: kinetic energy, largest velocity, support work; DR: ‖Δu‖∞, Δu^{n+1}·Δu^n);
+//! 3. `reduce.wgsl`: a tree of 256-wide levels down to one value (fixed-size loops only: lavapipe
+//!    stops a shader loop after 65535 iterations, so no loop depends on the problem size);
+//! 4. `control.wgsl`: one thread with the scalar loop logic (TLED energy sums; DR termination
+//!    estimate, hold count and growth watchdog), which stops the rest of the batch when needed.
+//!
+//! The three displacement states u^{n−1}, u^n, u^{n+1} live in one buffer and rotate with the
+//! iteration count (section `iter % 3` is u^n), so nothing is swapped or allocated in the loop.
+//! Host read-backs: a 96-byte control block after every batch (progress, stop reason), and the
+//! displacement at TLED energy checks (every `check_every` steps; strain energy evaluated on the
+//! host in f64), at DR refreshes (every `refresh_every` iterations: the Rayleigh quotient, the
+//! fixed point and the eigenvalue-bound re-check run on the host in f64, exactly as in
+//! integrator::dr, from the device's displacement) and at the end (reactions and outputs from
+//! f64 forces of the device's final displacement).
+//!
+//! Precision: f32 on the device (as the reference's CUDA code). SHADER_F64 is not used yet.
+//! Unsupported (refused, naming the feature): other element formulations, St Venant–Kirchhoff,
+//! more than 16 distinct load curves, meshes whose buffers exceed the adapter's binding limit.
+
+use std::borrow::Cow;
+use std::time::Instant;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::element::{Block, ElementCheck, MaterialLaw};
+use crate::error::{Diagnostic, Error, Result};
+use crate::integrator::dr::{self, A0Mode, DrParams, DrResult, DrSample, FictitiousMass, MassReport};
+use crate::integrator::tled::{choose_dt, EnergySample, TledParams, TledResult};
+use crate::integrator::{Progress, Status};
+use crate::model::{Curve, Model};
+
+const COMMON: &str = include_str!("common.wgsl");
+const HEX8: &str = include_str!("hex8.wgsl");
+const UPDATE: &str = include_str!("update.wgsl");
+const REDUCE: &str = include_str!("reduce.wgsl");
+const CONTROL: &str = include_str!("control.wgsl");
+
+/// Most distinct load curves a model may use on the device (the uniform table's size).
+pub const MAX_CURVES: usize = 16;
+const FORCE_WG: u32 = 64;
+const NODE_WG: u32 = 256;
+const NO_ELEMENT: u32 = u32::MAX;
+
+/// An adapter and its device, requested with the adapter's own limits.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+}
+
+impl Gpu {
+    /// The first adapter wgpu finds (high-performance preference; `WGPU_BACKEND` etc. respected).
+    /// Err with a message when there is none (no driver: install e.g. mesa-vulkan-drivers).
+    pub fn new() -> std::result::Result<Gpu, String> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        }))
+        .map_err(|e| {
+            format!(
+                "no GPU adapter found ({e}); the GPU backend needs a Vulkan, Metal or DX12 driver (on Debian: apt-get install mesa-vulkan-drivers libvulkan1 for the CPU adapter lavapipe)"
+            )
+        })?;
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("tled"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| format!("GPU adapter '{}' refused a device: {e}", info.name))?;
+        Ok(Gpu { device, queue, info, limits })
+    }
+
+    /// "name (backend, device type)".
+    pub fn describe(&self) -> String {
+        format!("{} ({:?}, {:?}, driver {} {})", self.info.name, self.info.backend, self.info.device_type, self.info.driver, self.info.driver_info)
+    }
+
+    /// True for a CPU (software) adapter such as lavapipe.
+    pub fn is_cpu(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+}
+
+/// Why the GPU backend cannot run this model (the missing feature), or None.
+pub fn unsupported(model: &Model) -> Option<String> {
+    for b in &model.blocks {
+        match b {
+            Block::Hex8Ui(h) => {
+                if !matches!(h.material.law, MaterialLaw::NeoHookean(_)) {
+                    return Some(format!(
+                        "element set '{}': material law St Venant–Kirchhoff is not implemented on the GPU backend (only neo-Hookean)",
+                        h.name
+                    ));
+                }
+            }
+            other => {
+                return Some(format!(
+                    "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui)",
+                    other.name(),
+                    other.formulation().name()
+                ))
+            }
+        }
+    }
+    if distinct_curves(model).len() > MAX_CURVES {
+        return Some(format!("more than {MAX_CURVES} distinct load curves are not supported on the GPU backend"));
+    }
+    None
+}
+
+fn distinct_curves(model: &Model) -> Vec<Curve> {
+    let mut v: Vec<Curve> = Vec::new();
+    for c in &model.constraints.curve {
+        if !v.contains(c) {
+            v.push(*c);
+        }
+    }
+    v
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n_nodes: u32,
+    n_elems: u32,
+    mode: u32,
+    final_index: u32,
+    t_scale: f32,
+    damping: f32,
+    load_now: u32,
+    load_iters: u32,
+    alpha: f32,
+    beta: f32,
+    est_factor: f32,
+    tolerance: f32,
+    settled: u32,
+    hold_needed: u32,
+    pad: [u32; 2],
+    curves: [[f32; 4]; MAX_CURVES],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Debug, Default)]
+struct Ctrl {
+    iter: u32,
+    stop: u32,
+    hold: u32,
+    growth_run: u32,
+    bad: u32,
+    pad0: [u32; 3],
+    max_du: f32,
+    prev_max_du: f32,
+    dot: f32,
+    ratio: f32,
+    estimate: f32,
+    growth_total: f32,
+    kinetic: f32,
+    vmax: f32,
+    w_ext: f32,
+    d_damp: f32,
+    pad1: [f32; 2],
+}
+
+const STOP_CONVERGED: u32 = 2;
+const STOP_WATCHDOG: u32 = 3;
+const STOP_BAD_ELEMENT: u32 = 4;
+const STOP_ESTIMATE: u32 = 5;
+
+/// Workgroup grid for `count` items of `wg` threads: (x, y) with x ≤ the per-dimension limit.
+fn grid(count: usize, wg: u32, max_dim: u32) -> (u32, u32) {
+    let groups = count.div_ceil(wg as usize).max(1) as u64;
+    let x = groups.min(max_dim as u64);
+    (x as u32, groups.div_ceil(x) as u32)
+}
+
+/// Device buffers, pipelines and bind groups of one run (created once; nothing in the loop).
+struct DeviceRun<'g> {
+    gpu: &'g Gpu,
+    n: usize,
+    params_buf: wgpu::Buffer,
+    u_buf: wgpu::Buffer,
+    nodes_buf: wgpu::Buffer,
+    ctrl_buf: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    pipelines: [wgpu::ComputePipeline; 4],
+    force_bg: wgpu::BindGroup,
+    update_bg: wgpu::BindGroup,
+    control_bg: wgpu::BindGroup,
+    levels: Vec<(wgpu::BindGroup, u32)>,
+    force_grid: (u32, u32),
+    node_grid: (u32, u32),
+    params: Params,
+    /// Host scratch for read-backs (allocated once).
+    host_f32: Vec<f32>,
+}
+
+fn f32x4(v: [f64; 4]) -> [u32; 4] {
+    v.map(|x| (x as f32).to_bits())
+}
+
+impl<'g> DeviceRun<'g> {
+    /// Upload the model. `node_coef[i]` is the (A, B, C, m) or (1/m, 0, 0, m) of node i.
+    fn new(gpu: &'g Gpu, model: &Model, mode: u32, node_coef: &[[f64; 4]]) -> Result<Self> {
+        if let Some(why) = unsupported(model) {
+            return Err(Error::msg(format!("the GPU backend cannot run this case: {why}")));
+        }
+        let n = model.num_nodes();
+        let ne = model.num_elements();
+        let dev = &gpu.device;
+        // Element data: connectivity and 10 vec4 per element (element::hex8::Hex8Pre in f32).
+        let mut conn: Vec<u32> = Vec::with_capacity(8 * ne);
+        let mut pre: Vec<f32> = Vec::with_capacity(40 * ne);
+        for (bi, b) in model.blocks.iter().enumerate() {
+            let Block::Hex8Ui(h) = b else { unreachable!("checked by unsupported()") };
+            let MaterialLaw::NeoHookean(m) = h.material.law else { unreachable!("checked by unsupported()") };
+            debug_assert_eq!(model.slot_offsets[bi], 8 * h.first_element);
+            for (c, p) in h.conn.iter().zip(&h.pre) {
+                conn.extend_from_slice(c);
+                for row in &p.dh {
+                    pre.extend(row.iter().map(|&v| v as f32));
+                }
+                for row in &p.xg {
+                    pre.extend(row.iter().map(|&v| v as f32));
+                }
+                pre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
+            }
+        }
+        let mut inc: Vec<u32> = model.incidence.offsets.clone();
+        inc.extend_from_slice(&model.incidence.slots);
+        // Node data: coefficients, prescribed values and curve indices (the last constraint of a
+        // DOF wins, as in Constraints::apply).
+        let curves = distinct_curves(model);
+        let mut nodes: Vec<[u32; 12]> = node_coef
+            .iter()
+            .map(|c| {
+                let mut r = [0u32; 12];
+                r[..4].copy_from_slice(&f32x4(*c));
+                r[8..11].fill(u32::MAX);
+                r
+            })
+            .collect();
+        let cons = &model.constraints;
+        for k in 0..cons.len() {
+            let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
+            nodes[i][4 + d] = (cons.value[k] as f32).to_bits();
+            nodes[i][8 + d] = curves.iter().position(|c| *c == cons.curve[k]).expect("listed") as u32;
+        }
+        let mut params = Params::zeroed();
+        params.n_nodes = n as u32;
+        params.n_elems = ne as u32;
+        params.mode = mode;
+        for (slot, c) in params.curves.iter_mut().zip(&curves) {
+            *slot = match *c {
+                Curve::Smooth345 { duration } => [0.0, duration as f32, 0.0, 0.0],
+                Curve::Linear { duration } => [1.0, duration as f32, 0.0, 0.0],
+                Curve::Constant => [2.0, 1.0, 0.0, 0.0],
+            };
+        }
+        // Limits: every binding must fit in one storage binding; refuse otherwise (never truncate).
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let force_grid = grid(ne, FORCE_WG, max_dim);
+        let node_grid = grid(n, NODE_WG, max_dim);
+        let p0 = (node_grid.0 * node_grid.1) as usize;
+        let mut level_spec = Vec::new();
+        let (mut src, mut count) = (0usize, p0);
+        while count > 1 {
+            let out = count.div_ceil(NODE_WG as usize);
+            level_spec.push((src, count, src + count));
+            src += count;
+            count = out;
+        }
+        let partial_len = src + count;
+        params.final_index = src as u32;
+        let sizes = [
+            ("element slots (24 f32 per element)", 4 * 24 * ne as u64),
+            ("element data (40 f32 per element)", 4 * pre.len() as u64),
+            ("displacements (9 f32 per node)", 4 * 9 * n as u64),
+            ("incidence list", 4 * inc.len() as u64),
+        ];
+        let max_binding = gpu.limits.max_storage_buffer_binding_size as u64;
+        for (what, bytes) in sizes {
+            if bytes > max_binding || bytes > gpu.limits.max_buffer_size {
+                return Err(Error::one(Diagnostic::new(format!(
+                    "the mesh is too large for the GPU adapter '{}': its {what} need {bytes} bytes, above the adapter's limit of {} bytes per storage binding (splitting into several bindings is not implemented)",
+                    gpu.info.name, max_binding.min(gpu.limits.max_buffer_size)
+                )).hint("use the CPU backend (--backend cpu) or a coarser mesh")));
+            }
+        }
+        if gpu.limits.max_storage_buffers_per_shader_stage < 7 {
+            return Err(Error::msg(format!(
+                "the GPU adapter '{}' allows {} storage buffers per shader stage; the GPU backend needs 7",
+                gpu.info.name, gpu.limits.max_storage_buffers_per_shader_stage
+            )));
+        }
+        use wgpu::util::DeviceExt;
+        use wgpu::BufferUsages as U;
+        let init = |label: &str, contents: &[u8], usage: U| {
+            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
+        };
+        let empty = |label: &str, size: u64, usage: U| {
+            dev.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage, mapped_at_creation: false })
+        };
+        let params_buf = init("params", bytemuck::bytes_of(&params), U::UNIFORM | U::COPY_DST);
+        let conn_buf = init("conn", bytemuck::cast_slice(&conn), U::STORAGE);
+        let pre_buf = init("pre", bytemuck::cast_slice(&pre), U::STORAGE);
+        let inc_buf = init("incidence", bytemuck::cast_slice(&inc), U::STORAGE);
+        let nodes_buf = init("nodes", bytemuck::cast_slice(&nodes), U::STORAGE | U::COPY_DST);
+        let u_buf = empty("u", 4 * 9 * n as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
+        let slots_buf = empty("slots", 4 * 24 * ne as u64, U::STORAGE);
+        let force_buf = empty("force", 4 * 3 * n as u64, U::STORAGE | U::COPY_SRC);
+        let partials_buf = empty("partials", 16 * partial_len as u64, U::STORAGE);
+        let ctrl_buf = empty("ctrl", std::mem::size_of::<Ctrl>() as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
+        let staging = empty("staging", (4 * 3 * n as u64).max(std::mem::size_of::<Ctrl>() as u64), U::MAP_READ | U::COPY_DST);
+
+        let gamma_rows: String = (0..4)
+            .map(|al| {
+                let row: Vec<String> =
+                    (0..8).map(|a| format!("{:.1}", crate::element::hex8::GAMMA[a][al])).collect();
+                format!("array<f32, 8>({})", row.join(", "))
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let gamma = format!("const GAMMA_ROWS = array<array<f32, 8>, 4>({gamma_rows});\n");
+        let pipeline = |label: &str, body: &str| {
+            let src = format!("{COMMON}\n{gamma}\n{body}");
+            let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(Cow::Owned(src)),
+            });
+            dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let pipelines = [
+            pipeline("hex8", HEX8),
+            pipeline("update", UPDATE),
+            pipeline("reduce", REDUCE),
+            pipeline("control", CONTROL),
+        ];
+        let bind = |p: &wgpu::ComputePipeline, bufs: &[&wgpu::Buffer]| {
+            let entries: Vec<wgpu::BindGroupEntry> = bufs
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+                .collect();
+            dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &p.get_bind_group_layout(0),
+                entries: &entries,
+            })
+        };
+        let force_bg = bind(&pipelines[0], &[&params_buf, &conn_buf, &pre_buf, &u_buf, &slots_buf, &ctrl_buf]);
+        let update_bg = bind(
+            &pipelines[1],
+            &[&params_buf, &slots_buf, &inc_buf, &u_buf, &nodes_buf, &partials_buf, &ctrl_buf, &force_buf],
+        );
+        let control_bg = bind(&pipelines[3], &[&params_buf, &partials_buf, &ctrl_buf]);
+        let levels = level_spec
+            .iter()
+            .map(|&(src, count, dst)| {
+                let l = init("level", bytemuck::cast_slice(&[src as u32, count as u32, dst as u32, 0]), U::UNIFORM);
+                (bind(&pipelines[2], &[&params_buf, &l, &partials_buf]), count.div_ceil(NODE_WG as usize) as u32)
+            })
+            .collect();
+        Ok(DeviceRun {
+            gpu,
+            n,
+            params_buf,
+            u_buf,
+            nodes_buf,
+            ctrl_buf,
+            staging,
+            pipelines,
+            force_bg,
+            update_bg,
+            control_bg,
+            levels,
+            force_grid,
+            node_grid,
+            params,
+            host_f32: vec![0.0; 3 * n],
+        })
+    }
+
+    fn write_params(&self) {
+        self.gpu.queue.write_buffer(&self.params_buf, 0, bytemuck::bytes_of(&self.params));
+    }
+
+    fn write_ctrl(&self, c: &Ctrl) {
+        self.gpu.queue.write_buffer(&self.ctrl_buf, 0, bytemuck::bytes_of(c));
+    }
+
+    /// Set u-section `section` (0..3) from host values.
+    fn write_u(&mut self, section: usize, u: &[[f64; 3]]) {
+        for (o, v) in self.host_f32.chunks_exact_mut(3).zip(u) {
+            o.copy_from_slice(&[v[0] as f32, v[1] as f32, v[2] as f32]);
+        }
+        let off = (section * 3 * self.n * 4) as u64;
+        self.gpu.queue.write_buffer(&self.u_buf, off, bytemuck::cast_slice(&self.host_f32));
+    }
+
+    fn write_node_coef(&self, i: usize, coef: [f64; 4]) {
+        self.gpu.queue.write_buffer(&self.nodes_buf, (48 * i) as u64, bytemuck::cast_slice(&f32x4(coef)));
+    }
+
+    /// Record and run `iterations` iterations (one submission).
+    fn run_batch(&self, iterations: usize) {
+        let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
+        {
+            let mut pass =
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("iterations"), timestamp_writes: None });
+            for _ in 0..iterations {
+                pass.set_pipeline(&self.pipelines[0]);
+                pass.set_bind_group(0, &self.force_bg, &[]);
+                pass.dispatch_workgroups(self.force_grid.0, self.force_grid.1, 1);
+                pass.set_pipeline(&self.pipelines[1]);
+                pass.set_bind_group(0, &self.update_bg, &[]);
+                pass.dispatch_workgroups(self.node_grid.0, self.node_grid.1, 1);
+                pass.set_pipeline(&self.pipelines[2]);
+                for (bg, groups) in &self.levels {
+                    pass.set_bind_group(0, bg, &[]);
+                    pass.dispatch_workgroups(*groups, 1, 1);
+                }
+                pass.set_pipeline(&self.pipelines[3]);
+                pass.set_bind_group(0, &self.control_bg, &[]);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+        }
+        self.gpu.queue.submit([enc.finish()]);
+    }
+
+    /// Copy `bytes` from `src` at `offset` into the staging buffer, wait, and hand the bytes to `read`.
+    fn read_back<R>(&self, src: &wgpu::Buffer, offset: u64, bytes: u64, read: impl FnOnce(&[u8]) -> R) -> R {
+        let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("read") });
+        enc.copy_buffer_to_buffer(src, offset, &self.staging, 0, bytes);
+        self.gpu.queue.submit([enc.finish()]);
+        let slice = self.staging.slice(0..bytes);
+        slice.map_async(wgpu::MapMode::Read, |r| r.expect("mapping the staging buffer"));
+        self.gpu.device.poll(wgpu::PollType::wait_indefinitely()).expect("GPU device lost");
+        let out = {
+            let view = slice.get_mapped_range().expect("mapped range");
+            read(&view)
+        };
+        self.staging.unmap();
+        out
+    }
+
+    fn read_ctrl(&self) -> Ctrl {
+        let size = std::mem::size_of::<Ctrl>() as u64;
+        self.read_back(&self.ctrl_buf, 0, size, |b| bytemuck::pod_read_unaligned(b))
+    }
+
+    /// The displacement of u-section `section` into `out` (f64).
+    fn read_u(&self, section: usize, out: &mut [[f64; 3]]) {
+        let bytes = (3 * self.n * 4) as u64;
+        let off = (section * 3 * self.n * 4) as u64;
+        self.read_back(&self.u_buf, off, bytes, |b| {
+            let v: &[f32] = bytemuck::cast_slice(b);
+            for (o, x) in out.iter_mut().zip(v.chunks_exact(3)) {
+                *o = [x[0] as f64, x[1] as f64, x[2] as f64];
+            }
+        });
+    }
+
+    /// Copy u-section `from` to section `to` on the device.
+    fn copy_u(&self, from: usize, to: usize) {
+        let bytes = (3 * self.n * 4) as u64;
+        let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("copy") });
+        enc.copy_buffer_to_buffer(&self.u_buf, from as u64 * bytes, &self.u_buf, to as u64 * bytes, bytes);
+        self.gpu.queue.submit([enc.finish()]);
+    }
+}
+
+fn initial_ctrl() -> Ctrl {
+    Ctrl { bad: NO_ELEMENT, growth_total: 1.0, ..Default::default() }
+}
+
+/// The element the device flagged, as an element check for the CPU diagnosis: J recomputed on
+/// the host in f64 from the device's displacement.
+fn flagged_check(model: &Model, element: u32, u: &[[f64; 3]]) -> ElementCheck {
+    let (j, _) = model.element_fields(u);
+    let e = element as usize;
+    let min_j = j.get(e).copied().unwrap_or(f64::NAN);
+    ElementCheck { min_j: if min_j.is_nan() { f64::NEG_INFINITY } else { min_j }, element: e, finite: min_j.is_finite() }
+}
+
+/// TLED on the device: integrator::tled::run's algorithm (same Δt, coefficients, constraints,
+/// energy check every `check_every` steps; the energy history has one sample per check, and
+/// `history_every` is not used).
+pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<Progress>) -> Result<TledResult> {
+    let (dt0, dt_cr, dt_cr_element) = choose_dt(model, params)?;
+    let steps = (params.end_time / dt0).ceil().max(1.0) as usize;
+    let dt = params.end_time / steps as f64;
+    let n = model.num_nodes();
+    let alpha = params.damping;
+    if let Some(i) = model.mass.iter().position(|&m| !(m > 0.0)) {
+        return Err(Error::msg(format!("node {i} has no mass: it belongs to no element")));
+    }
+    let coef: Vec<[f64; 4]> = model
+        .mass
+        .iter()
+        .map(|&m| {
+            let a = 1.0 / (m / (dt * dt) + alpha * m / (2.0 * dt));
+            let b = 2.0 * m * a / (dt * dt);
+            let c = alpha * m * a / (2.0 * dt) - b / 2.0;
+            [a, b, c, m]
+        })
+        .collect();
+    let mut run = DeviceRun::new(gpu, model, 0, &coef)?;
+    run.params.t_scale = dt as f32;
+    run.params.damping = alpha as f32;
+    run.write_params();
+    let mut u = vec![[0.0; 3]; n];
+    model.constraints.apply(0.0, &mut u);
+    run.write_u(0, &u);
+    run.write_u(2, &u);
+    run.write_ctrl(&initial_ctrl());
+    let mut f = vec![[0.0; 3]; n];
+    let mut ws = model.workspace();
+    let check_every = params.check_every.max(1);
+    let energy_floor =
+        1e-15 * model.blocks.iter().map(|b| b.material().elastic.p_modulus() * b.reference_volume()).sum::<f64>();
+    let mut history = Vec::new();
+    let mut last = EnergySample::default();
+    let mut ctrl = initial_ctrl();
+    let mut progress = progress;
+    let t0 = Instant::now();
+    let mut step = 0usize;
+    while step < steps {
+        let end = ((step / check_every + 1) * check_every).min(steps);
+        run.run_batch(end - step);
+        ctrl = run.read_ctrl();
+        if ctrl.stop == STOP_BAD_ELEMENT {
+            let at = ctrl.iter.saturating_sub(1) as usize;
+            run.read_u(at % 3, &mut u);
+            let check = flagged_check(model, ctrl.bad, &u);
+            let t = at as f64 * dt;
+            return Err(Error::one(crate::integrator::diagnose(model, &check, at, t, dt, dt_cr)));
+        }
+        step = end;
+        // Energy check at step s = end − 1 on u^s (section s % 3), as the CPU loop does.
+        let s = end - 1;
+        run.read_u(s % 3, &mut u);
+        let en = model.energies_with(&u, &mut ws);
+        let (kinetic, w_ext, d_damp) = (ctrl.kinetic as f64, ctrl.w_ext as f64, ctrl.d_damp as f64);
+        last = EnergySample {
+            step: s,
+            time: s as f64 * dt,
+            kinetic,
+            strain: en.strain,
+            hourglass: en.hourglass,
+            external_work: w_ext,
+            damping_dissipation: d_damp,
+        };
+        history.push(last);
+        let stored = kinetic + en.strain;
+        let input = (w_ext - d_damp).max(0.0);
+        if !stored.is_finite() || stored > 10.0 * input + energy_floor {
+            let (cause, fix) = crate::integrator::likely_cause(model, usize::MAX, dt, dt_cr);
+            return Err(Error::one(
+                Diagnostic::new(format!(
+                    "run stopped at step {s} (t = {:.6e} s): energy grows without input (kinetic + strain = {stored:.3e} J against net work in {input:.3e} J): numerical instability; likely cause: {cause}",
+                    s as f64 * dt
+                ))
+                .hint(fix),
+            ));
+        }
+        if let Some(p) = progress.as_mut() {
+            p(step as f64 / steps as f64, &format!("step {step}/{steps} (GPU)"));
+        }
+    }
+    let loop_seconds = t0.elapsed().as_secs_f64();
+    run.read_u(steps % 3, &mut u);
+    let check = model.internal_forces_into(&u, &mut ws, &mut f);
+    if !check.ok() {
+        return Err(Error::one(crate::integrator::diagnose(model, &check, steps, params.end_time, dt, dt_cr)));
+    }
+    let en = model.energies_with(&u, &mut ws);
+    let final_energy =
+        EnergySample { step: steps, time: params.end_time, strain: en.strain, hourglass: en.hourglass, ..last };
+    let reactions = model.reactions(&f);
+    Ok(TledResult {
+        status: Status::Completed,
+        reactions,
+        u,
+        f_int: f,
+        steps,
+        dt,
+        dt_cr,
+        dt_cr_element,
+        wall_seconds: loop_seconds,
+        ns_per_element_step: loop_seconds * 1e9 / (steps as f64 * model.num_elements().max(1) as f64),
+        final_energy,
+        max_velocity: ctrl.vmax as f64,
+        history,
+    })
+}
+
+/// DR on the device: integrator::dr::run's algorithm. Every iteration (forces, update,
+/// ‖Δu‖∞ and Δu·Δu_old reductions, termination estimate, hold count, growth watchdog) runs on the
+/// device; every `refresh_every` iterations the host reads u and does the refresh exactly as the
+/// CPU loop (Rayleigh quotient from f64 forces of the device's u, fixed point, bound re-check),
+/// then uploads the new α, β, estimate factor and any raised masses.
+pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Progress>) -> Result<DrResult> {
+    let n = model.num_nodes();
+    let cons = &model.constraints;
+    let (dtau, load) = dr::load_schedule(model, params);
+    let time_of = |k: usize| if load == 0 { f64::INFINITY } else { dtau * k as f64 };
+    let mut u = vec![[0.0; 3]; n];
+    let mut f = vec![[0.0; 3]; n];
+    let mut u_k = vec![[0.0; 3]; n];
+    let mut f_k = vec![[0.0; 3]; n];
+    let mut f_w = vec![[0.0; 3]; n];
+    let mut w = vec![[0.0; 3]; n];
+    cons.apply(time_of(0), &mut u);
+    let free: Vec<[f64; 3]> = cons
+        .mask(n)
+        .iter()
+        .map(|m| [f64::from(u8::from(!m[0])), f64::from(u8::from(!m[1])), f64::from(u8::from(!m[2]))])
+        .collect();
+    let mut fm = FictitiousMass::new(model, &u, params.bound_factor)?;
+    if let Some(i) = fm.mass.iter().position(|&m| !(m > 0.0)) {
+        return Err(Error::msg(format!("node {i} has no mass: it belongs to no element")));
+    }
+    let am = fm.am;
+    let mut mass = MassReport { physical: model.mass.iter().sum(), ..Default::default() };
+    let mut a0 = match params.a0 {
+        A0Mode::Fixed(a) => {
+            if !(a > 0.0 && a < am) {
+                return Err(Error::one(
+                    Diagnostic::new(format!(
+                        "a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"
+                    ))
+                    .at("solver.a0")
+                    .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
+                ));
+            }
+            a
+        }
+        A0Mode::Adaptive => dr::initial_a0(am),
+    };
+    let mut lambda0 = a0;
+    let mut rayleigh = f64::NAN;
+    let (mut alpha, mut beta, mut rho) = dr::coefficients(a0, am);
+    let coef = |m: &[f64]| -> Vec<[f64; 4]> { m.iter().map(|&m| [1.0 / m, 0.0, 0.0, m]).collect() };
+    let mut run = DeviceRun::new(gpu, model, 1, &coef(&fm.mass))?;
+    run.params.t_scale = dtau as f32;
+    run.params.load_now = u32::from(load == 0);
+    run.params.load_iters = load as u32;
+    run.params.tolerance = params.tolerance as f32;
+    run.params.hold_needed = params.hold_iterations.max(1) as u32;
+    run.write_u(0, &u);
+    run.write_u(2, &u);
+    run.write_ctrl(&initial_ctrl());
+    let mut mass_host = fm.mass.clone();
+    let upload_mass = |run: &DeviceRun, fm: &FictitiousMass, host: &mut Vec<f64>| {
+        for (i, (&m, h)) in fm.mass.iter().zip(host.iter_mut()).enumerate() {
+            if m != *h {
+                run.write_node_coef(i, [1.0 / m, 0.0, 0.0, m]);
+                *h = m;
+            }
+        }
+    };
+
+    let mut ws = model.workspace();
+    let refresh = params.refresh_every.max(1);
+    let mut history = Vec::with_capacity(params.max_iterations / refresh + 2);
+    let mut next_refresh = 0usize;
+    let mut window_valid = false;
+    let mut window_start = 0usize;
+    let mut settled = false;
+    let mut estimate = f64::INFINITY;
+    let mut max_du = 0.0f64;
+    let (mut rho_c, mut rho_inf) = (rho, rho);
+    let mut status = Status::NotConverged;
+    let mut it = 0usize;
+    let mut progress = progress;
+    let mut estimate_after_load = f64::NAN;
+    let t0 = Instant::now();
+    while it < params.max_iterations {
+        if it == next_refresh {
+            run.read_u(it % 3, &mut u);
+            let check = model.internal_forces_into(&u, &mut ws, &mut f);
+            if !check.ok() {
+                return Err(Error::one(dr::diagnose(model, &check, it, load, &mass)));
+            }
+            let mut raised_now = 0;
+            if window_valid {
+                let mut f_num = &f;
+                if window_start < load {
+                    w.copy_from_slice(&u);
+                    for k in 0..cons.len() {
+                        let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
+                        w[i][d] = u_k[i][d];
+                    }
+                    if model.internal_forces_into(&w, &mut ws, &mut f_w).ok() {
+                        f_num = &f_w;
+                    }
+                }
+                let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
+                for i in 0..n {
+                    for d in 0..3 {
+                        let z = free[i][d] * (u[i][d] - u_k[i][d]);
+                        num += z * (f_num[i][d] - f_k[i][d]);
+                        den += fm.mass[i] * z * z;
+                        zmax = zmax.max(z.abs());
+                        umax = umax.max(u[i][d].abs());
+                    }
+                }
+                let q = num / den;
+                rayleigh = q;
+                if q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax {
+                    lambda0 = q.clamp(dr::A0_FLOOR * am, am);
+                    if params.a0 == A0Mode::Adaptive {
+                        a0 = lambda0;
+                        (alpha, beta, rho) = dr::coefficients(a0, am);
+                    }
+                } else {
+                    rayleigh = f64::NAN;
+                }
+                if window_start >= load {
+                    settled = true;
+                }
+                raised_now = fm.recheck(model, &u);
+                mass.element_raises += raised_now;
+                if raised_now > 0 {
+                    upload_mass(&run, &fm, &mut mass_host);
+                }
+            }
+            u_k.copy_from_slice(&u);
+            f_k.copy_from_slice(&f);
+            window_valid = true;
+            window_start = it;
+            next_refresh = it + refresh;
+            history.push(DrSample {
+                iteration: it,
+                a0,
+                rho,
+                rayleigh_quotient: rayleigh,
+                error_estimate: estimate,
+                max_du,
+                raised_elements: raised_now,
+            });
+        }
+        rho_c = dr::mode_radius(alpha, beta, lambda0);
+        rho_inf = rho_c + params.zeta * (1.0 - rho_c);
+        run.params.alpha = alpha as f32;
+        run.params.beta = beta as f32;
+        run.params.est_factor = (rho_inf / (1.0 - rho_inf)) as f32;
+        run.params.settled = u32::from(settled);
+        run.write_params();
+        // The batch ends at the next refresh, at the end of the loading phase (for the progress
+        // figure), or at the iteration limit.
+        let mut end = next_refresh.min(params.max_iterations);
+        if it < load && load < end {
+            end = load;
+        }
+        run.run_batch(end - it);
+        let ctrl = run.read_ctrl();
+        it = ctrl.iter as usize;
+        max_du = ctrl.max_du as f64;
+        estimate = ctrl.estimate as f64;
+        if it == load.max(1) || (estimate_after_load.is_nan() && it >= load.max(1)) {
+            estimate_after_load = estimate;
+        }
+        match ctrl.stop {
+            0 => {}
+            STOP_CONVERGED => {
+                status = Status::Converged;
+                break;
+            }
+            STOP_WATCHDOG => {
+                let ratio = ctrl.ratio as f64;
+                let lambda_unstable = (1.0 + beta + ratio + beta / ratio) / alpha;
+                let factor = (2.0 * lambda_unstable / am).max(4.0);
+                fm.scale(model, factor);
+                upload_mass(&run, &fm, &mut mass_host);
+                mass.global_raises += 1;
+                a0 = (a0 / factor).max(dr::A0_FLOOR * am);
+                lambda0 = (lambda0 / factor).max(dr::A0_FLOOR * am);
+                (alpha, beta, rho) = dr::coefficients(a0, am);
+                // Restart from rest: u^{n−1} := u^n (sections rotate with the iteration count).
+                run.copy_u(it % 3, (it + 2) % 3);
+                run.write_ctrl(&Ctrl { stop: 0, hold: 0, growth_run: 0, growth_total: 1.0, bad: NO_ELEMENT, ..ctrl });
+                window_valid = false;
+                settled = false;
+                next_refresh = it;
+            }
+            STOP_BAD_ELEMENT | STOP_ESTIMATE => {
+                let at = it.saturating_sub(1);
+                run.read_u(at % 3, &mut u);
+                let check = if ctrl.stop == STOP_BAD_ELEMENT {
+                    flagged_check(model, ctrl.bad, &u)
+                } else {
+                    ElementCheck { min_j: f64::NAN, element: usize::MAX, finite: false }
+                };
+                return Err(Error::one(dr::diagnose(model, &check, at, load, &mass)));
+            }
+            other => return Err(Error::msg(format!("GPU backend: unexpected stop code {other}"))),
+        }
+        if let Some(p) = progress.as_mut() {
+            let frac = if it < load {
+                0.2 * it as f64 / load as f64
+            } else if estimate_after_load > params.tolerance && estimate > 0.0 {
+                let done = (estimate_after_load / estimate).ln() / (estimate_after_load / params.tolerance).ln();
+                0.2 + 0.8 * done.clamp(0.0, 1.0)
+            } else {
+                0.99
+            };
+            p(frac, &format!("iteration {it}, error estimate {estimate:.2e} m (ε = {:.1e}) (GPU)", params.tolerance));
+        }
+    }
+    let loop_seconds = t0.elapsed().as_secs_f64();
+    let iterations = it;
+    history.push(DrSample {
+        iteration: iterations,
+        a0,
+        rho,
+        rayleigh_quotient: rayleigh,
+        error_estimate: estimate,
+        max_du,
+        raised_elements: 0,
+    });
+    run.read_u(iterations % 3, &mut u);
+    let check = model.internal_forces_into(&u, &mut ws, &mut f);
+    if !check.ok() {
+        return Err(Error::one(dr::diagnose(model, &check, iterations, load, &mass)));
+    }
+    mass.fictitious = fm.mass.iter().sum();
+    let reactions = model.reactions(&f);
+    Ok(DrResult {
+        status,
+        u,
+        f_int: f,
+        reactions,
+        iterations,
+        error_estimate: estimate,
+        max_du,
+        am,
+        a0,
+        rho,
+        rho_c,
+        rho_inf,
+        load_iterations: load,
+        history,
+        mass,
+        wall_seconds: loop_seconds,
+        ns_per_element_iteration: loop_seconds * 1e9 / (iterations.max(1) as f64 * model.num_elements().max(1) as f64),
+    })
+}

@@ -1,0 +1,107 @@
+//! GPU backend (solver::gpu) against the f64 CPU solvers, on whatever adapter wgpu finds (in CI:
+//! lavapipe, Mesa's CPU Vulkan driver). Without an adapter the tests print a skip message and
+//! pass, unless TLED_REQUIRE_GPU=1 (set by scripts/test.sh, which CI runs): then a missing
+//! adapter is a failure.
+#![cfg(feature = "gpu")]
+
+use std::path::PathBuf;
+
+use tled::gpu::Gpu;
+
+fn case_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("cases").join(name).join("case.toml")
+}
+
+fn gpu(test: &str) -> Option<Gpu> {
+    match Gpu::new() {
+        Ok(g) => {
+            eprintln!("{test}: GPU adapter {}", g.describe());
+            Some(g)
+        }
+        Err(e) => {
+            if std::env::var("TLED_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("{test}: TLED_REQUIRE_GPU=1 but {e}");
+            }
+            eprintln!("SKIPPED {test}: {e}");
+            None
+        }
+    }
+}
+
+fn max_diff(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter().zip(b).flat_map(|(x, y)| (0..3).map(move |d| (x[d] - y[d]).abs())).fold(0.0, f64::max)
+}
+
+#[test]
+fn column_tled_matches_the_cpu() {
+    let Some(gpu) = gpu("column_tled_matches_the_cpu") else { return };
+    let case = tled::case::load(&case_path("column"), None).expect("column case");
+    let cpu = tled::integrator::tled::run(&case.model, &case.tled, None).expect("CPU run");
+    let dev = tled::gpu::tled_run(&gpu, &case.model, &case.tled, None).expect("GPU run");
+    assert_eq!(cpu.steps, dev.steps);
+    // The imposed displacement: (0.5, 0, 0.3) m on the top face.
+    let imposed = (0.5f64 * 0.5 + 0.3 * 0.3).sqrt();
+    let rel = max_diff(&cpu.u, &dev.u) / imposed;
+    eprintln!(
+        "column: {} steps, max nodal |u_gpu − u_cpu| / |imposed| = {rel:.3e}; reactions cpu {:?} gpu {:?}",
+        cpu.steps, cpu.reactions, dev.reactions
+    );
+    // Measured on lavapipe (2026-12-12): see gpu/mod.rs docs and the report. f32 round-off of
+    // ~17 000 central-difference steps (each adds ~6e-8 relative noise to u, and the damped
+    // column forgets old errors over ~1/α = 0.5 s) stays far below 1e-4 of the imposed
+    // displacement; the bound is 1e-3 (0.58 mm), twenty times under the reference's own accuracy
+    // target for this case (1.4 %), so the f32 backend cannot pass while being visibly wrong.
+    assert!(rel < 1e-3, "GPU vs CPU difference {rel:e} of the imposed displacement");
+    let e_rel = (cpu.final_energy.strain - dev.final_energy.strain).abs() / cpu.final_energy.strain;
+    assert!(e_rel < 1e-3, "final strain energy differs by {e_rel:e}");
+}
+
+#[test]
+fn coarse_ellipsoid_dr_matches_the_cpu() {
+    let Some(gpu) = gpu("coarse_ellipsoid_dr_matches_the_cpu") else { return };
+    let case = tled::case::load(&case_path("ellipsoid"), Some("coarse")).expect("ellipsoid case");
+    let cpu = tled::integrator::dr::run(&case.model, &case.dr, None).expect("CPU run");
+    let dev = tled::gpu::dr_run(&gpu, &case.model, &case.dr, None).expect("GPU run");
+    assert!(cpu.converged() && dev.converged(), "both converge (cpu {:?}, gpu {:?})", cpu.status, dev.status);
+    // The imposed indentation is 2 cm.
+    let rel = max_diff(&cpu.u, &dev.u) / 0.02;
+    let it_rel = (dev.iterations as f64 - cpu.iterations as f64).abs() / cpu.iterations as f64;
+    eprintln!(
+        "coarse ellipsoid: iterations cpu {} gpu {} ({:.2} %), A0 cpu {:.4e} gpu {:.4e}, max nodal |u_gpu − u_cpu| / 2 cm = {rel:.3e}",
+        cpu.iterations,
+        dev.iterations,
+        100.0 * it_rel,
+        cpu.a0,
+        dev.a0
+    );
+    // Both stop when the estimated error is below ε = 1e-5 m (5e-4 of the indentation), so they
+    // may legitimately differ by up to about 2ε; the f32 state adds ~1e-7 relative. Bound:
+    // 1e-3 of the indentation (20 µm, two tolerances).
+    assert!(rel < 1e-3, "GPU vs CPU difference {rel:e} of the indentation");
+    // The termination test sees f32 Δu: a few percent of the iterations (one refresh window
+    // is 100 of about 2000) is the margin.
+    assert!(it_rel < 0.1, "iteration counts differ by {:.1} %", 100.0 * it_rel);
+}
+
+#[test]
+fn the_gpu_backend_is_deterministic() {
+    let Some(gpu) = gpu("the_gpu_backend_is_deterministic") else { return };
+    let model = tled::bench::block_model(6);
+    let (dt_cr, _) = model.critical_dt();
+    let params = tled::integrator::tled::TledParams { end_time: 0.9 * dt_cr * 300.0, ..Default::default() };
+    let a = tled::gpu::tled_run(&gpu, &model, &params, None).expect("first run");
+    let b = tled::gpu::tled_run(&gpu, &model, &params, None).expect("second run");
+    assert!(a.u.iter().flatten().any(|v| *v != 0.0));
+    // No atomics in the assembly: bit-for-bit the same.
+    assert_eq!(a.u, b.u);
+}
+
+#[test]
+fn unsupported_features_are_refused_by_name() {
+    // No adapter needed: the check is on the model.
+    let case = tled::case::load(&case_path("cylinder"), None).expect("cylinder case");
+    let why = tled::gpu::unsupported(&case.model).expect("hex8_full is not on the GPU");
+    assert!(why.contains("hex8_full"), "{why}");
+    let column = tled::case::load(&case_path("column"), None).expect("column case");
+    assert_eq!(tled::gpu::unsupported(&column.model), None);
+}
