@@ -52,8 +52,9 @@ struct Ctrl {
     vmax: f32,
     w_ext: f32,
     d_damp: f32,
-    _p3: f32,
-    _p4: f32,
+    // Kahan compensations of w_ext and d_damp.
+    w_ext_c: f32,
+    d_damp_c: f32,
 };
 
 const FREE: u32 = 0xffffffffu;

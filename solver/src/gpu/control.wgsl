@@ -19,8 +19,15 @@ fn main() {
         let kinetic = 0.5 * r.x * inv;
         ctrl.kinetic = kinetic;
         ctrl.vmax = sqrt(r.y * inv);
-        ctrl.w_ext += r.z;
-        ctrl.d_damp += P.damping * 2.0 * kinetic * dt;
+        // Compensated (Kahan) sums: ~10⁴–10⁶ small increments in f32.
+        let yw = r.z - ctrl.w_ext_c;
+        let tw = ctrl.w_ext + yw;
+        ctrl.w_ext_c = (tw - ctrl.w_ext) - yw;
+        ctrl.w_ext = tw;
+        let yd = P.damping * 2.0 * kinetic * dt - ctrl.d_damp_c;
+        let td = ctrl.d_damp + yd;
+        ctrl.d_damp_c = (td - ctrl.d_damp) - yd;
+        ctrl.d_damp = td;
         ctrl.iter = iter + 1u;
     } else {
         let max_du = r.x;

@@ -13,7 +13,7 @@ struct CtrlA {
 @group(0) @binding(1) var<storage, read> conn: array<u32>;
 // 10 vec4 per element: dh rows (6), X0ᵀΓ rows (3), (V0, k_HG, μ, κ).
 @group(0) @binding(2) var<storage, read> pre: array<vec4<f32>>;
-// Three displacement sections of 3 n values: u^n is section iter % 3.
+// The state, three sections of 3 n values: u = hi + lo (a compensated pair), and Δu.
 @group(0) @binding(3) var<storage, read> u: array<f32>;
 @group(0) @binding(4) var<storage, read_write> slots: array<f32>;
 @group(0) @binding(5) var<storage, read_write> ctrl: CtrlA;
@@ -24,7 +24,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if (e >= P.n_elems || ctrl.stop != 0u) {
         return;
     }
-    let base = (ctrl.iter % 3u) * 3u * P.n_nodes;
+    let lo_base = 3u * P.n_nodes;
     var dh: array<array<f32, 8>, 3>;
     var ue: array<array<f32, 8>, 3>;
     var xg: array<array<f32, 4>, 3>;
@@ -40,10 +40,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let k_hg = m.y;
     let mu = m.z;
     let kappa = m.w;
+    // Displacements relative to node 0 (F and the hourglass amplitudes ignore a translation),
+    // formed from the compensated pairs: (hi_a − hi_0) + (lo_a − lo_0) keeps the element's
+    // relative motion to f32 precision even where |u| is large.
+    let n0 = conn[8u * e];
     for (var a = 0u; a < 8u; a++) {
         let node = conn[8u * e + a];
         for (var i = 0u; i < 3u; i++) {
-            ue[i][a] = u[base + 3u * node + i];
+            ue[i][a] = (u[3u * node + i] - u[3u * n0 + i]) + (u[lo_base + 3u * node + i] - u[lo_base + 3u * n0 + i]);
         }
     }
     // F = I + Σ_a u_a ⊗ ∂h_a/∂X.

@@ -13,8 +13,13 @@
 //! 4. `control.wgsl`: one thread with the scalar loop logic (TLED energy sums; DR termination
 //!    estimate, hold count and growth watchdog), which stops the rest of the batch when needed.
 //!
-//! The three displacement states u^{n−1}, u^n, u^{n+1} live in one buffer and rotate with the
-//! iteration count (section `iter % 3` is u^n), so nothing is swapped or allocated in the loop.
+//! State: u as a compensated f32 pair (hi + lo, updated by Fast2Sum) and the increment
+//! Δu = u^n − u^{n−1}, updated in place per node; the central difference is written in
+//! increments, u^{n+1} = u^n + β Δu − A F. Both matter in f32: with u^{n+1} = A(R − F) + B u^n +
+//! C u^{n−1} and B, C rounded separately, B + C ≠ 1 acts as a spurious spring to the origin, and
+//! a plain f32 u cannot take steps below its rounding unit (0.5 m × 6e-8), so the damped column
+//! stopped short of equilibrium by 0.37 mm (measured, 6.4e-4 of the imposed displacement).
+//! The force kernel forms each element's displacements relative to its first node from the pairs.
 //! Host read-backs: a 96-byte control block after every batch (progress, stop reason), and the
 //! displacement at TLED energy checks (every `check_every` steps; strain energy evaluated on the
 //! host in f64), at DR refreshes (every `refresh_every` iterations: the Rayleigh quotient, the
@@ -324,7 +329,7 @@ impl<'g> DeviceRun<'g> {
         let force_buf = empty("force", 4 * 3 * n as u64, U::STORAGE | U::COPY_SRC);
         let partials_buf = empty("partials", 16 * partial_len as u64, U::STORAGE);
         let ctrl_buf = empty("ctrl", std::mem::size_of::<Ctrl>() as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
-        let staging = empty("staging", (4 * 3 * n as u64).max(std::mem::size_of::<Ctrl>() as u64), U::MAP_READ | U::COPY_DST);
+        let staging = empty("staging", (4 * 6 * n as u64).max(std::mem::size_of::<Ctrl>() as u64), U::MAP_READ | U::COPY_DST);
 
         let gamma_rows: String = (0..4)
             .map(|al| {
@@ -409,13 +414,26 @@ impl<'g> DeviceRun<'g> {
         self.gpu.queue.write_buffer(&self.ctrl_buf, 0, bytemuck::bytes_of(c));
     }
 
-    /// Set u-section `section` (0..3) from host values.
-    fn write_u(&mut self, section: usize, u: &[[f64; 3]]) {
+    /// Set the state to rest at `u`: hi = u (rounded), lo = the rounding error, Δu = 0.
+    fn write_state(&mut self, u: &[[f64; 3]]) {
+        let bytes = (3 * self.n * 4) as u64;
         for (o, v) in self.host_f32.chunks_exact_mut(3).zip(u) {
             o.copy_from_slice(&[v[0] as f32, v[1] as f32, v[2] as f32]);
         }
-        let off = (section * 3 * self.n * 4) as u64;
-        self.gpu.queue.write_buffer(&self.u_buf, off, bytemuck::cast_slice(&self.host_f32));
+        self.gpu.queue.write_buffer(&self.u_buf, 0, bytemuck::cast_slice(&self.host_f32));
+        for (o, v) in self.host_f32.chunks_exact_mut(3).zip(u) {
+            o.copy_from_slice(&[0, 1, 2].map(|d| (v[d] - (v[d] as f32) as f64) as f32));
+        }
+        self.gpu.queue.write_buffer(&self.u_buf, bytes, bytemuck::cast_slice(&self.host_f32));
+        self.stop_motion();
+    }
+
+    /// Δu := 0 (u^{n−1} = u^n: restart from rest).
+    fn stop_motion(&self) {
+        let bytes = (3 * self.n * 4) as u64;
+        let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("rest") });
+        enc.clear_buffer(&self.u_buf, 2 * bytes, Some(bytes));
+        self.gpu.queue.submit([enc.finish()]);
     }
 
     fn write_node_coef(&self, i: usize, coef: [f64; 4]) {
@@ -469,24 +487,16 @@ impl<'g> DeviceRun<'g> {
         self.read_back(&self.ctrl_buf, 0, size, |b| bytemuck::pod_read_unaligned(b))
     }
 
-    /// The displacement of u-section `section` into `out` (f64).
-    fn read_u(&self, section: usize, out: &mut [[f64; 3]]) {
+    /// The current displacement hi + lo into `out` (f64).
+    fn read_u(&self, out: &mut [[f64; 3]]) {
         let bytes = (3 * self.n * 4) as u64;
-        let off = (section * 3 * self.n * 4) as u64;
-        self.read_back(&self.u_buf, off, bytes, |b| {
+        self.read_back(&self.u_buf, 0, 2 * bytes, |b| {
             let v: &[f32] = bytemuck::cast_slice(b);
-            for (o, x) in out.iter_mut().zip(v.chunks_exact(3)) {
-                *o = [x[0] as f64, x[1] as f64, x[2] as f64];
+            let (hi, lo) = v.split_at(3 * self.n);
+            for ((o, h), l) in out.iter_mut().zip(hi.chunks_exact(3)).zip(lo.chunks_exact(3)) {
+                *o = [0, 1, 2].map(|d| h[d] as f64 + l[d] as f64);
             }
         });
-    }
-
-    /// Copy u-section `from` to section `to` on the device.
-    fn copy_u(&self, from: usize, to: usize) {
-        let bytes = (3 * self.n * 4) as u64;
-        let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("copy") });
-        enc.copy_buffer_to_buffer(&self.u_buf, from as u64 * bytes, &self.u_buf, to as u64 * bytes, bytes);
-        self.gpu.queue.submit([enc.finish()]);
     }
 }
 
@@ -522,7 +532,8 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
             let a = 1.0 / (m / (dt * dt) + alpha * m / (2.0 * dt));
             let b = 2.0 * m * a / (dt * dt);
             let c = alpha * m * a / (2.0 * dt) - b / 2.0;
-            [a, b, c, m]
+            // Increment form (update.wgsl): β = −C (B − 1 = −C exactly).
+            [a, -c, 0.0, m]
         })
         .collect();
     let mut run = DeviceRun::new(gpu, model, 0, &coef)?;
@@ -531,8 +542,7 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
     run.write_params();
     let mut u = vec![[0.0; 3]; n];
     model.constraints.apply(0.0, &mut u);
-    run.write_u(0, &u);
-    run.write_u(2, &u);
+    run.write_state(&u);
     run.write_ctrl(&initial_ctrl());
     let mut f = vec![[0.0; 3]; n];
     let mut ws = model.workspace();
@@ -551,15 +561,16 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
         ctrl = run.read_ctrl();
         if ctrl.stop == STOP_BAD_ELEMENT {
             let at = ctrl.iter.saturating_sub(1) as usize;
-            run.read_u(at % 3, &mut u);
+            run.read_u(&mut u);
             let check = flagged_check(model, ctrl.bad, &u);
             let t = at as f64 * dt;
             return Err(Error::one(crate::integrator::diagnose(model, &check, at, t, dt, dt_cr)));
         }
         step = end;
-        // Energy check at step s = end − 1 on u^s (section s % 3), as the CPU loop does.
+        // Energy check at step s = end − 1, as the CPU loop does (there on u^s, here on
+        // u^{s+1}: the device keeps only the latest state).
         let s = end - 1;
-        run.read_u(s % 3, &mut u);
+        run.read_u(&mut u);
         let en = model.energies_with(&u, &mut ws);
         let (kinetic, w_ext, d_damp) = (ctrl.kinetic as f64, ctrl.w_ext as f64, ctrl.d_damp as f64);
         last = EnergySample {
@@ -589,7 +600,7 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
         }
     }
     let loop_seconds = t0.elapsed().as_secs_f64();
-    run.read_u(steps % 3, &mut u);
+    run.read_u(&mut u);
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
         return Err(Error::one(crate::integrator::diagnose(model, &check, steps, params.end_time, dt, dt_cr)));
@@ -668,8 +679,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     run.params.load_iters = load as u32;
     run.params.tolerance = params.tolerance as f32;
     run.params.hold_needed = params.hold_iterations.max(1) as u32;
-    run.write_u(0, &u);
-    run.write_u(2, &u);
+    run.write_state(&u);
     run.write_ctrl(&initial_ctrl());
     let mut mass_host = fm.mass.clone();
     let upload_mass = |run: &DeviceRun, fm: &FictitiousMass, host: &mut Vec<f64>| {
@@ -698,7 +708,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     let t0 = Instant::now();
     while it < params.max_iterations {
         if it == next_refresh {
-            run.read_u(it % 3, &mut u);
+            run.read_u(&mut u);
             let check = model.internal_forces_into(&u, &mut ws, &mut f);
             if !check.ok() {
                 return Err(Error::one(dr::diagnose(model, &check, it, load, &mass)));
@@ -798,8 +808,8 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
                 a0 = (a0 / factor).max(dr::A0_FLOOR * am);
                 lambda0 = (lambda0 / factor).max(dr::A0_FLOOR * am);
                 (alpha, beta, rho) = dr::coefficients(a0, am);
-                // Restart from rest: u^{n−1} := u^n (sections rotate with the iteration count).
-                run.copy_u(it % 3, (it + 2) % 3);
+                // Restart from rest: u^{n−1} := u^n.
+                run.stop_motion();
                 run.write_ctrl(&Ctrl { stop: 0, hold: 0, growth_run: 0, growth_total: 1.0, bad: NO_ELEMENT, ..ctrl });
                 window_valid = false;
                 settled = false;
@@ -807,7 +817,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
             }
             STOP_BAD_ELEMENT | STOP_ESTIMATE => {
                 let at = it.saturating_sub(1);
-                run.read_u(at % 3, &mut u);
+                run.read_u(&mut u);
                 let check = if ctrl.stop == STOP_BAD_ELEMENT {
                     flagged_check(model, ctrl.bad, &u)
                 } else {
@@ -840,7 +850,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
         max_du,
         raised_elements: 0,
     });
-    run.read_u(iterations % 3, &mut u);
+    run.read_u(&mut u);
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
         return Err(Error::one(dr::diagnose(model, &check, iterations, load, &mass)));

@@ -4,7 +4,9 @@
 // TLED partials: (Σ m v², max v², Σ support work, 0); DR: (max |Δu|, Σ Δu^{n+1}·Δu^n, 0, 0).
 
 struct NodeData {
-    // TLED: (A, B, C, m); DR: (1/m, 0, 0, m).
+    // TLED: (A, β = −C, 0, m) of u^{n+1} = u^n + β (u^n − u^{n−1}) − A F, the central
+    // difference written in increments (B + C = 1 exactly, so a state at rest stays at rest in
+    // f32); DR: (1/m, 0, 0, m).
     coef: vec4<f32>,
     // Prescribed values per DOF (0 for free DOFs).
     value: vec4<f32>,
@@ -52,14 +54,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * 256u;
     let wg = wid.x + wid.y * nwg.x;
-    let active = ctrl.stop == 0u;
+    // Nothing moves once the batch is stopped or an element was flagged (the state stays u^n
+    // for the diagnosis).
+    let running = ctrl.stop == 0u && ctrl.bad == FREE;
     let iter = ctrl.iter;
     var r = vec4<f32>(0.0);
-    if (i < P.n_nodes && active) {
+    if (i < P.n_nodes && running) {
         let n3 = 3u * P.n_nodes;
-        let cur = (iter % 3u) * n3 + 3u * i;
-        let prev = ((iter + 2u) % 3u) * n3 + 3u * i;
-        let next = ((iter + 1u) % 3u) * n3 + 3u * i;
         var f = vec3<f32>(0.0);
         let o0 = inc[i];
         let o1 = inc[i + 1u];
@@ -71,32 +72,40 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         let t_next = P.t_scale * f32(iter + 1u);
         for (var d = 0u; d < 3u; d++) {
             force[3u * i + d] = f[d];
-            let un = u[cur + d];
-            let up = u[prev + d];
-            var out: f32;
-            if (P.mode == 0u) {
-                if (nd.curve[d] == FREE) {
-                    out = -nd.coef.x * f[d] + nd.coef.y * un + nd.coef.z * up;
-                    let v = out - up;
+            let ih = 3u * i + d;
+            let hi = u[ih];
+            let lo = u[n3 + ih];
+            let du_old = u[2u * n3 + ih];
+            var du: f32;
+            if (nd.curve[d] == FREE) {
+                if (P.mode == 0u) {
+                    du = nd.coef.y * du_old - nd.coef.x * f[d];
+                    // v (times 2Δt) = u^{n+1} − u^{n−1}
+                    let v = du + du_old;
                     r.x += nd.coef.w * v * v;
                     r.y = max(r.y, v * v);
                 } else {
-                    out = nd.value[d] * curve_value(nd.curve[d], t_next);
-                    r.z += f[d] * 0.5 * (out - up);
-                    r.y = max(r.y, (out - up) * (out - up));
-                }
-            } else {
-                if (nd.curve[d] == FREE) {
-                    let du_old = un - up;
-                    let du = P.beta * du_old - P.alpha * nd.coef.x * f[d];
-                    out = un + du;
+                    du = P.beta * du_old - P.alpha * nd.coef.x * f[d];
                     r.x = max(r.x, abs(du));
                     r.y += du * du_old;
-                } else {
-                    out = nd.value[d] * curve_value(nd.curve[d], t_next);
                 }
+                // u += Δu, compensated (Fast2Sum): hi + lo carries the low bits f32 drops.
+                let y = du + lo;
+                let t = hi + y;
+                u[n3 + ih] = y - (t - hi);
+                u[ih] = t;
+            } else {
+                let imposed = nd.value[d] * curve_value(nd.curve[d], t_next);
+                du = (imposed - hi) - lo;
+                if (P.mode == 0u) {
+                    let v = du + du_old;
+                    r.z += f[d] * 0.5 * v;
+                    r.y = max(r.y, v * v);
+                }
+                u[ih] = imposed;
+                u[n3 + ih] = 0.0;
             }
-            u[next + d] = out;
+            u[2u * n3 + ih] = du;
         }
     }
     red[lid] = r;
