@@ -287,12 +287,21 @@ fn bench_gpu(cases: &[PathBuf], cells: usize, steps: usize, repeats: usize, json
         Err(e) => return fail(&e, 2),
     };
     println!("{}", table["benchmark"].as_str().unwrap_or(""));
-    println!("GPU adapter: {}; CPU threads: {}; median of {repeats}", table["gpu_adapter"].as_str().unwrap_or(""), table["threads"]);
+    println!(
+        "GPU adapter: {}; CPU threads: {}; median of {repeats}",
+        table["gpu_adapter"].as_str().unwrap_or(""),
+        table["threads"]
+    );
     println!("case | solver | elements | iterations | CPU ms/iter | CPU ns/elem-step | GPU ms/iter | GPU ns/elem-step");
     for r in table["rows"].as_array().into_iter().flatten() {
         let f = |k: &str| r[k].as_f64().map_or("-".to_string(), |v| format!("{v:.3}"));
         if let Some(why) = r.get("gpu_refused").or(r.get("error")) {
-            println!("{} | - | {} | - | GPU: {}", r["case"].as_str().unwrap_or(""), r["elements"], why.as_str().unwrap_or(""));
+            println!(
+                "{} | - | {} | - | GPU: {}",
+                r["case"].as_str().unwrap_or(""),
+                r["elements"],
+                why.as_str().unwrap_or("")
+            );
             continue;
         }
         println!(

@@ -46,12 +46,17 @@ fn column_tled_matches_the_cpu() {
         "column: {} steps, max nodal |u_gpu − u_cpu| / |imposed| = {rel:.3e}; reactions cpu {:?} gpu {:?}",
         cpu.steps, cpu.reactions, dev.reactions
     );
-    // Measured on lavapipe (2026-12-12): see gpu/mod.rs docs and the report. f32 round-off of
-    // ~17 000 central-difference steps (each adds ~6e-8 relative noise to u, and the damped
-    // column forgets old errors over ~1/α = 0.5 s) stays far below 1e-4 of the imposed
-    // displacement; the bound is 1e-3 (0.58 mm), twenty times under the reference's own accuracy
-    // target for this case (1.4 %), so the f32 backend cannot pass while being visibly wrong.
-    assert!(rel < 1e-3, "GPU vs CPU difference {rel:e} of the imposed displacement");
+    // Measured on lavapipe (llvmpipe, Mesa 22.3.6, 2026-12-12): 3.7e-7 (0.2 µm), reactions within
+    // 4e-5. What remains is f32 round-off of the forces (the state itself is a compensated
+    // pair, gpu/mod.rs). Bound: 1e-5 of the imposed displacement (6 µm), 27× the measurement so
+    // another adapter's rounding (FMA contraction, other pow) passes, yet 50× below the plain-f32
+    // update's 6.4e-4 (before the compensated state): a regression there fails this test.
+    assert!(rel < 1e-5, "GPU vs CPU difference {rel:e} of the imposed displacement");
+    for (c, g) in cpu.reactions.iter().zip(&dev.reactions) {
+        let norm = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        let diff = ((c[0] - g[0]).powi(2) + (c[1] - g[1]).powi(2) + (c[2] - g[2]).powi(2)).sqrt();
+        assert!(diff < 1e-3 * norm, "reaction {g:?} against the CPU's {c:?}");
+    }
     let e_rel = (cpu.final_energy.strain - dev.final_energy.strain).abs() / cpu.final_energy.strain;
     assert!(e_rel < 1e-3, "final strain energy differs by {e_rel:e}");
 }
@@ -74,13 +79,15 @@ fn coarse_ellipsoid_dr_matches_the_cpu() {
         cpu.a0,
         dev.a0
     );
-    // Both stop when the estimated error is below ε = 1e-5 m (5e-4 of the indentation), so they
-    // may legitimately differ by up to about 2ε; the f32 state adds ~1e-7 relative. Bound:
-    // 1e-3 of the indentation (20 µm, two tolerances).
-    assert!(rel < 1e-3, "GPU vs CPU difference {rel:e} of the indentation");
-    // The termination test sees f32 Δu: a few percent of the iterations (one refresh window
-    // is 100 of about 2000) is the margin.
-    assert!(it_rel < 0.1, "iteration counts differ by {:.1} %", 100.0 * it_rel);
+    // Measured on lavapipe (2026-12-12): 995 (CPU) against 996 iterations, the same A0 to five
+    // digits, max nodal difference 8.4e-6 of the indentation (0.17 µm). Both stop once the
+    // estimated error is below ε = 1e-5 m (5e-4 of the indentation), so a difference of a few
+    // iterations is legitimate; the bound is 1e-4 of the indentation (2 µm: 12× the measurement,
+    // 5× under ε).
+    assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation");
+    // Iteration counts: within 5 % (50 of ~1000; measured 0.1 %). The termination test reads
+    // f32 Δu, which may shift the stop by a few iterations, never by a refresh window.
+    assert!(it_rel < 0.05, "iteration counts differ by {:.1} %", 100.0 * it_rel);
 }
 
 #[test]

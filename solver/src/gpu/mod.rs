@@ -91,7 +91,10 @@ impl Gpu {
 
     /// "name (backend, device type)".
     pub fn describe(&self) -> String {
-        format!("{} ({:?}, {:?}, driver {} {})", self.info.name, self.info.backend, self.info.device_type, self.info.driver, self.info.driver_info)
+        format!(
+            "{} ({:?}, {:?}, driver {} {})",
+            self.info.name, self.info.backend, self.info.device_type, self.info.driver, self.info.driver_info
+        )
     }
 
     /// True for a CPU (software) adapter such as lavapipe.
@@ -313,11 +316,19 @@ impl<'g> DeviceRun<'g> {
         }
         use wgpu::util::DeviceExt;
         use wgpu::BufferUsages as U;
+        // A rejected buffer, shader or pipeline (e.g. a driver's shader compiler) becomes an error
+        // naming it instead of wgpu's default panic.
+        let scope = dev.push_error_scope(wgpu::ErrorFilter::Validation);
         let init = |label: &str, contents: &[u8], usage: U| {
             dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
         };
         let empty = |label: &str, size: u64, usage: U| {
-            dev.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: size.max(16), usage, mapped_at_creation: false })
+            dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: size.max(16),
+                usage,
+                mapped_at_creation: false,
+            })
         };
         let params_buf = init("params", bytemuck::bytes_of(&params), U::UNIFORM | U::COPY_DST);
         let conn_buf = init("conn", bytemuck::cast_slice(&conn), U::STORAGE);
@@ -329,12 +340,12 @@ impl<'g> DeviceRun<'g> {
         let force_buf = empty("force", 4 * 3 * n as u64, U::STORAGE | U::COPY_SRC);
         let partials_buf = empty("partials", 16 * partial_len as u64, U::STORAGE);
         let ctrl_buf = empty("ctrl", std::mem::size_of::<Ctrl>() as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
-        let staging = empty("staging", (4 * 6 * n as u64).max(std::mem::size_of::<Ctrl>() as u64), U::MAP_READ | U::COPY_DST);
+        let staging =
+            empty("staging", (4 * 6 * n as u64).max(std::mem::size_of::<Ctrl>() as u64), U::MAP_READ | U::COPY_DST);
 
         let gamma_rows: String = (0..4)
             .map(|al| {
-                let row: Vec<String> =
-                    (0..8).map(|a| format!("{:.1}", crate::element::hex8::GAMMA[a][al])).collect();
+                let row: Vec<String> = (0..8).map(|a| format!("{:.1}", crate::element::hex8::GAMMA[a][al])).collect();
                 format!("array<f32, 8>({})", row.join(", "))
             })
             .collect::<Vec<_>>()
@@ -386,6 +397,9 @@ impl<'g> DeviceRun<'g> {
                 (bind(&pipelines[2], &[&params_buf, &l, &partials_buf]), count.div_ceil(NODE_WG as usize) as u32)
             })
             .collect();
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::msg(format!("the GPU adapter '{}' rejected the backend's setup: {e}", gpu.info.name)));
+        }
         Ok(DeviceRun {
             gpu,
             n,
@@ -444,8 +458,8 @@ impl<'g> DeviceRun<'g> {
     fn run_batch(&self, iterations: usize) {
         let mut enc = self.gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
         {
-            let mut pass =
-                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("iterations"), timestamp_writes: None });
+            let mut pass = enc
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("iterations"), timestamp_writes: None });
             for _ in 0..iterations {
                 pass.set_pipeline(&self.pipelines[0]);
                 pass.set_bind_group(0, &self.force_bg, &[]);
@@ -510,7 +524,11 @@ fn flagged_check(model: &Model, element: u32, u: &[[f64; 3]]) -> ElementCheck {
     let (j, _) = model.element_fields(u);
     let e = element as usize;
     let min_j = j.get(e).copied().unwrap_or(f64::NAN);
-    ElementCheck { min_j: if min_j.is_nan() { f64::NEG_INFINITY } else { min_j }, element: e, finite: min_j.is_finite() }
+    ElementCheck {
+        min_j: if min_j.is_nan() { f64::NEG_INFINITY } else { min_j },
+        element: e,
+        finite: min_j.is_finite(),
+    }
 }
 
 /// TLED on the device: integrator::tled::run's algorithm (same Δt, coefficients, constraints,
