@@ -112,3 +112,73 @@ fn unsupported_features_are_refused_by_name() {
     let column = tled::case::load(&case_path("column"), None).expect("column case");
     assert_eq!(tled::gpu::unsupported(&column.model), None);
 }
+
+/// A 0.1 m cube: the lower half hex8_ui, the upper half tets of two materials (split at
+/// z = 0.075) with `formulation`; bottom fixed, top pushed down 1 cm and sideways 5 mm (3-4-5
+/// over 0.2 s), damped.
+fn mixed_model(formulation: tled::element::Formulation) -> tled::model::Model {
+    use tled::element::{Block, Formulation, MaterialLaw, MaterialSpec};
+    use tled::material::{Elastic, NeoHookean};
+    use tled::model::{Constraints, Curve, Model};
+    let spec = |e: f64, nu: f64| {
+        let elastic = Elastic { youngs_modulus: e, poisson_ratio: nu, density: 1000.0 };
+        MaterialSpec { law: MaterialLaw::NeoHookean(NeoHookean::from_elastic(&elastic)), elastic }
+    };
+    let mesh = tled::mesh::generate::box_hex8([0.0; 3], [0.1, 0.1, 0.1], [4, 4, 4]);
+    let tets = tled::mesh::generate::hex_to_tet(&mesh);
+    let centre_z = |conn: &[usize]| conn.iter().map(|&n| mesh.nodes[n][2]).sum::<f64>() / conn.len() as f64;
+    let hex_conn: Vec<usize> =
+        mesh.blocks[0].conn.chunks(8).filter(|c| centre_z(c) < 0.05).flatten().copied().collect();
+    let (mut soft, mut stiff) = (Vec::new(), Vec::new());
+    for c in tets.blocks[0].conn.chunks(4) {
+        let z = centre_z(c);
+        if z > 0.075 {
+            stiff.extend_from_slice(c);
+        } else if z > 0.05 {
+            soft.extend_from_slice(c);
+        }
+    }
+    let hex = Block::new(Formulation::Hex8Ui, "hex", &mesh.nodes, &hex_conn, spec(3000.0, 0.49), 0.075, 0).unwrap();
+    let n_hex = hex.len();
+    let soft_b = Block::new(formulation, "soft", &mesh.nodes, &soft, spec(3000.0, 0.49), 0.0, n_hex).unwrap();
+    let n_soft = soft_b.len();
+    let stiff_b =
+        Block::new(formulation, "stiff", &mesh.nodes, &stiff, spec(30000.0, 0.48), 0.0, n_hex + n_soft).unwrap();
+    let mut cons = Constraints::default();
+    for (i, x) in mesh.nodes.iter().enumerate() {
+        if x[2] == 0.0 {
+            for d in 0..3 {
+                cons.push(i, d, 0.0, Curve::Constant);
+            }
+        } else if (x[2] - 0.1).abs() < 1e-12 {
+            cons.push(i, 2, -0.01, Curve::Smooth345 { duration: 0.2 });
+            cons.push(i, 0, 0.005, Curve::Smooth345 { duration: 0.2 });
+        }
+    }
+    Model::new(mesh.nodes.clone(), vec![hex, soft_b, stiff_b], cons, vec![])
+}
+
+#[test]
+fn tet_formulations_match_the_cpu() {
+    use tled::element::Formulation;
+    let Some(gpu) = gpu("tet_formulations_match_the_cpu") else { return };
+    for formulation in [Formulation::Tet4, Formulation::Tet4Anp, Formulation::Tet4Ianp] {
+        let model = mixed_model(formulation);
+        assert_eq!(tled::gpu::unsupported(&model), None);
+        let params = tled::integrator::tled::TledParams { end_time: 0.5, damping: 20.0, ..Default::default() };
+        let cpu = tled::integrator::tled::run(&model, &params, None).expect("CPU run");
+        let dev = tled::gpu::tled_run(&gpu, &model, &params, None).expect("GPU run");
+        // Against the largest imposed displacement component (1 cm).
+        let rel = max_diff(&cpu.u, &dev.u) / 0.01;
+        let umax = cpu.u.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        eprintln!(
+            "{}: {} steps, max |u| {umax:.3e} m, max nodal |u_gpu − u_cpu| / 1 cm = {rel:.3e}",
+            formulation.name(),
+            cpu.steps
+        );
+        // Measured on lavapipe (2026-12-12): tet4 9.4e-7, tet4_anp 3.5e-6, tet4_ianp 1.2e-6 (the
+        // averaged ones add an f32 nodal pass and J̃ − J cancellation). Bound 3e-5 of the imposed
+        // displacement (0.3 µm): 9× the worst measurement, 20× under the plain-f32 error level.
+        assert!(rel < 3e-5, "{}: GPU vs CPU difference {rel:e} of the imposed displacement", formulation.name());
+    }
+}

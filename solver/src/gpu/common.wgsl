@@ -62,3 +62,23 @@ const FREE: u32 = 0xffffffffu;
 fn is_finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
 }
+
+// Per-dispatch block parameters of the element and averaging passes.
+struct BlockU {
+    // First element of the block in its kernel's conn/pre arrays, and the block's size.
+    elem_offset: u32,
+    count: u32,
+    // First slot of the block (model::Model::slot_offsets) and its first global element index.
+    slot_offset: u32,
+    first_global: u32,
+    n_nodes: u32,
+    // Averages: first element value, nodal field base (average index × n), CSR base in avg_inc.
+    value_offset: u32,
+    nodal_base: u32,
+    inc_base: u32,
+    // Averages: 0 ANP (V0 J), 1 IANP (V0 p).
+    mode: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+};

@@ -9,7 +9,7 @@ struct CtrlA {
     bad: atomic<u32>,
 };
 
-@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(0) var<uniform> B: BlockU;
 @group(0) @binding(1) var<storage, read> conn: array<u32>;
 // 10 vec4 per element: dh rows (6), X0ᵀΓ rows (3), (V0, k_HG, μ, κ).
 @group(0) @binding(2) var<storage, read> pre: array<vec4<f32>>;
@@ -20,11 +20,12 @@ struct CtrlA {
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let e = gid.x + gid.y * nwg.x * 64u;
-    if (e >= P.n_elems || ctrl.stop != 0u) {
+    let el = gid.x + gid.y * nwg.x * 64u;
+    if (el >= B.count || ctrl.stop != 0u) {
         return;
     }
-    let lo_base = 3u * P.n_nodes;
+    let e = B.elem_offset + el;
+    let lo_base = 3u * B.n_nodes;
     var dh: array<array<f32, 8>, 3>;
     var ue: array<array<f32, 8>, 3>;
     var xg: array<array<f32, 4>, 3>;
@@ -115,11 +116,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var sum = 0.0;
     for (var a = 0u; a < 8u; a++) {
         for (var i = 0u; i < 3u; i++) {
-            slots[24u * e + 3u * a + i] = fe[i][a];
+            slots[3u * (B.slot_offset + 8u * el + a) + i] = fe[i][a];
             sum += fe[i][a];
         }
     }
     if (!(jac > 0.0) || !is_finite(sum) || !is_finite(jac)) {
-        atomicMin(&ctrl.bad, e);
+        atomicMin(&ctrl.bad, B.first_global + el);
     }
 }

@@ -1,8 +1,12 @@
 //! GPU backend (wgpu compute shaders, WGSL): the whole TLED step or DR iteration on the device
-//! (ALGORITHMS.md §6), for models of hex8_ui (with or without hourglass control) + neo-Hookean.
+//! (ALGORITHMS.md §6), for models of hex8_ui (with or without hourglass control), tet4, tet4_anp
+//! and tet4_ianp blocks (mixed) with neo-Hookean materials.
 //!
 //! Per iteration, all on the device and recorded into one command buffer per batch:
-//! 1. `hex8.wgsl`: per-element nodal forces into the element's own slots (one thread per element);
+//! 0. `average.wgsl` (only with ANP/IANP blocks): each averaged tet's V0 J or V0 p, then per node
+//!    their sum through the average's node → value incidence, times 1/ΣV0;
+//! 1. `hex8.wgsl`, `tet4.wgsl`: per-element nodal forces into the element's own slots (one
+//!    dispatch per block, one thread per element);
 //! 2. `update.wgsl`: per node, the gather of its slots through the model's node → slot
 //!    incidence (CSR, fixed order: no atomics, deterministic), the displacement update (TLED
 //!    central difference with mass-proportional damping, or the DR update), the prescribed DOFs
@@ -28,7 +32,7 @@
 //! f64 forces of the device's final displacement).
 //!
 //! Precision: f32 on the device (as the reference's CUDA code). SHADER_F64 is not used yet.
-//! Unsupported (refused, naming the feature): other element formulations, St Venant–Kirchhoff,
+//! Unsupported (refused, naming the feature): hex8_full, St Venant–Kirchhoff,
 //! more than 16 distinct load curves, meshes whose buffers exceed the adapter's binding limit.
 
 use std::borrow::Cow;
@@ -48,6 +52,8 @@ const HEX8: &str = include_str!("hex8.wgsl");
 const UPDATE: &str = include_str!("update.wgsl");
 const REDUCE: &str = include_str!("reduce.wgsl");
 const CONTROL: &str = include_str!("control.wgsl");
+const TET4: &str = include_str!("tet4.wgsl");
+const AVERAGE: &str = include_str!("average.wgsl");
 
 /// Most distinct load curves a model may use on the device (the uniform table's size).
 pub const MAX_CURVES: usize = 16;
@@ -106,22 +112,17 @@ impl Gpu {
 /// Why the GPU backend cannot run this model (the missing feature), or None.
 pub fn unsupported(model: &Model) -> Option<String> {
     for b in &model.blocks {
-        match b {
-            Block::Hex8Ui(h) => {
-                if !matches!(h.material.law, MaterialLaw::NeoHookean(_)) {
-                    return Some(format!(
-                        "element set '{}': material law St Venant–Kirchhoff is not implemented on the GPU backend (only neo-Hookean)",
-                        h.name
-                    ));
-                }
-            }
-            other => {
-                return Some(format!(
-                    "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui)",
-                    other.name(),
-                    other.formulation().name()
-                ))
-            }
+        if matches!(b, Block::Hex8Full(_)) {
+            return Some(format!(
+                "element set '{}': formulation hex8_full is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
+                b.name()
+            ));
+        }
+        if !matches!(b.material().law, MaterialLaw::NeoHookean(_)) {
+            return Some(format!(
+                "element set '{}': material law St Venant–Kirchhoff is not implemented on the GPU backend (only neo-Hookean)",
+                b.name()
+            ));
         }
     }
     if distinct_curves(model).len() > MAX_CURVES {
@@ -159,6 +160,21 @@ struct Params {
     hold_needed: u32,
     pad: [u32; 2],
     curves: [[f32; 4]; MAX_CURVES],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Debug, Default)]
+struct BlockU {
+    elem_offset: u32,
+    count: u32,
+    slot_offset: u32,
+    first_global: u32,
+    n_nodes: u32,
+    value_offset: u32,
+    nodal_base: u32,
+    inc_base: u32,
+    mode: u32,
+    pad: [u32; 3],
 }
 
 #[repr(C)]
@@ -204,13 +220,9 @@ struct DeviceRun<'g> {
     nodes_buf: wgpu::Buffer,
     ctrl_buf: wgpu::Buffer,
     staging: wgpu::Buffer,
-    pipelines: [wgpu::ComputePipeline; 4],
-    force_bg: wgpu::BindGroup,
-    update_bg: wgpu::BindGroup,
-    control_bg: wgpu::BindGroup,
-    levels: Vec<(wgpu::BindGroup, u32)>,
-    force_grid: (u32, u32),
-    node_grid: (u32, u32),
+    pipelines: [wgpu::ComputePipeline; 7],
+    /// Per iteration, in order: (pipeline index, bind group, workgroup grid).
+    passes: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
     params: Params,
     /// Host scratch for read-backs (allocated once).
     host_f32: Vec<f32>,
@@ -229,23 +241,86 @@ impl<'g> DeviceRun<'g> {
         let n = model.num_nodes();
         let ne = model.num_elements();
         let dev = &gpu.device;
-        // Element data: connectivity and 10 vec4 per element (element::hex8::Hex8Pre in f32).
-        let mut conn: Vec<u32> = Vec::with_capacity(8 * ne);
-        let mut pre: Vec<f32> = Vec::with_capacity(40 * ne);
+        // Element data per kernel: hex8_ui (10 vec4 per element, element::hex8::Hex8Pre in f32)
+        // and tet4 (4 vec4), each block one dispatch with its own BlockU.
+        let (mut hconn, mut hpre, mut tconn, mut tpre) = (Vec::new(), Vec::<f32>::new(), Vec::new(), Vec::<f32>::new());
+        // (is_tet, BlockU) per block
+        let mut blocks_u: Vec<(bool, BlockU)> = Vec::new();
         for (bi, b) in model.blocks.iter().enumerate() {
-            let Block::Hex8Ui(h) = b else { unreachable!("checked by unsupported()") };
-            let MaterialLaw::NeoHookean(m) = h.material.law else { unreachable!("checked by unsupported()") };
-            debug_assert_eq!(model.slot_offsets[bi], 8 * h.first_element);
-            for (c, p) in h.conn.iter().zip(&h.pre) {
-                conn.extend_from_slice(c);
-                for row in &p.dh {
-                    pre.extend(row.iter().map(|&v| v as f32));
+            let MaterialLaw::NeoHookean(m) = b.material().law else { unreachable!("checked by unsupported()") };
+            let mut bu = BlockU {
+                count: b.len() as u32,
+                slot_offset: model.slot_offsets[bi] as u32,
+                first_global: b.first_element() as u32,
+                n_nodes: n as u32,
+                ..Default::default()
+            };
+            match b {
+                Block::Hex8Ui(h) => {
+                    bu.elem_offset = (hconn.len() / 8) as u32;
+                    for (c, p) in h.conn.iter().zip(&h.pre) {
+                        hconn.extend_from_slice(c);
+                        for row in &p.dh {
+                            hpre.extend(row.iter().map(|&v| v as f32));
+                        }
+                        for row in &p.xg {
+                            hpre.extend(row.iter().map(|&v| v as f32));
+                        }
+                        hpre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
+                    }
+                    blocks_u.push((false, bu));
                 }
-                for row in &p.xg {
-                    pre.extend(row.iter().map(|&v| v as f32));
+                Block::Tet4(t) => {
+                    bu.elem_offset = (tconn.len() / 4) as u32;
+                    let (scale, shift, averaged) = match t.volumetric {
+                        crate::element::tet4::Volumetric::Element => (0.0, 0.0, 0.0),
+                        crate::element::tet4::Volumetric::NodalVolume => (1.0, 0.0, 1.0),
+                        crate::element::tet4::Volumetric::NodalPressure => (1.0 / m.kappa, 1.0, 1.0),
+                    };
+                    if let Some(g) = model.block_average[bi] {
+                        bu.nodal_base = (g * n) as u32;
+                    }
+                    for (c, p) in t.conn.iter().zip(&t.pre) {
+                        tconn.extend_from_slice(c);
+                        let w = [p.v0, m.mu, m.kappa];
+                        for a in 0..3 {
+                            tpre.extend([p.dinv[a][0] as f32, p.dinv[a][1] as f32, p.dinv[a][2] as f32, w[a] as f32]);
+                        }
+                        tpre.extend([scale as f32, shift as f32, averaged as f32, 0.0]);
+                    }
+                    blocks_u.push((true, bu));
                 }
-                pre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
+                Block::Hex8Full(_) => unreachable!("checked by unsupported()"),
             }
+        }
+        // Averages: element values (all averages concatenated), node → value CSRs, 1/ΣV0.
+        let mut avg_inc: Vec<u32> = Vec::new();
+        let mut inv_volume: Vec<f32> = Vec::new();
+        let mut avg_values = 0usize;
+        // (value pass BlockU per member block, node pass BlockU)
+        let mut avg_passes: Vec<(Vec<BlockU>, BlockU)> = Vec::new();
+        for (g, avg) in model.averages.iter().enumerate() {
+            let mode = u32::from(avg.kind == crate::element::tet4::Volumetric::NodalPressure);
+            let inc_base = avg_inc.len() as u32;
+            avg_inc.extend_from_slice(&avg.incidence.offsets);
+            avg_inc.extend_from_slice(&avg.incidence.slots);
+            inv_volume.extend(avg.inv_volume.iter().map(|&v| v as f32));
+            let members = avg
+                .blocks
+                .iter()
+                .zip(&avg.value_offsets)
+                .map(|(&bi, &vo)| BlockU { value_offset: (avg_values + vo) as u32, mode, ..blocks_u[bi].1 })
+                .collect();
+            let node_pass = BlockU {
+                n_nodes: n as u32,
+                value_offset: avg_values as u32,
+                nodal_base: (g * n) as u32,
+                inc_base,
+                mode,
+                ..Default::default()
+            };
+            avg_passes.push((members, node_pass));
+            avg_values += avg.num_values;
         }
         let mut inc: Vec<u32> = model.incidence.offsets.clone();
         inc.extend_from_slice(&model.incidence.slots);
@@ -280,7 +355,6 @@ impl<'g> DeviceRun<'g> {
         }
         // Limits: every binding must fit in one storage binding; refuse otherwise (never truncate).
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let force_grid = grid(ne, FORCE_WG, max_dim);
         let node_grid = grid(n, NODE_WG, max_dim);
         let p0 = (node_grid.0 * node_grid.1) as usize;
         let mut level_spec = Vec::new();
@@ -294,10 +368,12 @@ impl<'g> DeviceRun<'g> {
         let partial_len = src + count;
         params.final_index = src as u32;
         let sizes = [
-            ("element slots (24 f32 per element)", 4 * 24 * ne as u64),
-            ("element data (40 f32 per element)", 4 * pre.len() as u64),
-            ("displacements (9 f32 per node)", 4 * 9 * n as u64),
-            ("incidence list", 4 * inc.len() as u64),
+            ("element slots (3 f32 per element node)", 4 * 3 * model.incidence.slots.len() as u64),
+            ("hex8 element data (40 f32 per element)", 4 * hpre.len() as u64),
+            ("tet4 element data (16 f32 per element)", 4 * tpre.len() as u64),
+            ("state (9 f32 per node)", 4 * 9 * n as u64),
+            ("incidence list", 4 * (n as u64 + 1 + model.incidence.slots.len() as u64)),
+            ("averaging incidence lists", 4 * avg_inc.len() as u64),
         ];
         let max_binding = gpu.limits.max_storage_buffer_binding_size as u64;
         for (what, bytes) in sizes {
@@ -310,7 +386,7 @@ impl<'g> DeviceRun<'g> {
         }
         if gpu.limits.max_storage_buffers_per_shader_stage < 7 {
             return Err(Error::msg(format!(
-                "the GPU adapter '{}' allows {} storage buffers per shader stage; the GPU backend needs 7",
+                "the GPU adapter '{}' allows {} storage buffers per shader stage; the GPU backend needs 7 (8 with tet4_anp/tet4_ianp)",
                 gpu.info.name, gpu.limits.max_storage_buffers_per_shader_stage
             )));
         }
@@ -331,12 +407,26 @@ impl<'g> DeviceRun<'g> {
             })
         };
         let params_buf = init("params", bytemuck::bytes_of(&params), U::UNIFORM | U::COPY_DST);
-        let conn_buf = init("conn", bytemuck::cast_slice(&conn), U::STORAGE);
-        let pre_buf = init("pre", bytemuck::cast_slice(&pre), U::STORAGE);
+        // Empty arrays still get a 16-byte buffer (bindings must not be zero-sized).
+        let data = |label: &str, v: &[u8]| {
+            if v.is_empty() {
+                empty(label, 16, U::STORAGE)
+            } else {
+                init(label, v, U::STORAGE)
+            }
+        };
+        let hconn_buf = data("hex8 conn", bytemuck::cast_slice(&hconn));
+        let hpre_buf = data("hex8 pre", bytemuck::cast_slice(&hpre));
+        let tconn_buf = data("tet4 conn", bytemuck::cast_slice(&tconn));
+        let tpre_buf = data("tet4 pre", bytemuck::cast_slice(&tpre));
         let inc_buf = init("incidence", bytemuck::cast_slice(&inc), U::STORAGE);
         let nodes_buf = init("nodes", bytemuck::cast_slice(&nodes), U::STORAGE | U::COPY_DST);
+        let avg_inc_buf = data("average incidence", bytemuck::cast_slice(&avg_inc));
+        let inv_volume_buf = data("average 1/V", bytemuck::cast_slice(&inv_volume));
+        let values_buf = empty("average values", 4 * avg_values as u64, U::STORAGE);
+        let nodal_buf = empty("average nodal", 4 * (n * model.averages.len()) as u64, U::STORAGE);
         let u_buf = empty("u", 4 * 9 * n as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
-        let slots_buf = empty("slots", 4 * 24 * ne as u64, U::STORAGE);
+        let slots_buf = empty("slots", 4 * 3 * model.incidence.slots.len() as u64, U::STORAGE);
         let force_buf = empty("force", 4 * 3 * n as u64, U::STORAGE | U::COPY_SRC);
         let partials_buf = empty("partials", 16 * partial_len as u64, U::STORAGE);
         let ctrl_buf = empty("ctrl", std::mem::size_of::<Ctrl>() as u64, U::STORAGE | U::COPY_DST | U::COPY_SRC);
@@ -351,7 +441,7 @@ impl<'g> DeviceRun<'g> {
             .collect::<Vec<_>>()
             .join(", ");
         let gamma = format!("const GAMMA_ROWS = array<array<f32, 8>, 4>({gamma_rows});\n");
-        let pipeline = |label: &str, body: &str| {
+        let pipeline = |label: &str, body: &str, entry: &str| {
             let src = format!("{COMMON}\n{gamma}\n{body}");
             let module = dev.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(label),
@@ -361,16 +451,26 @@ impl<'g> DeviceRun<'g> {
                 label: Some(label),
                 layout: None,
                 module: &module,
-                entry_point: Some("main"),
+                entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
             })
         };
+        const HEX: usize = 0;
+        const UPD: usize = 1;
+        const RED: usize = 2;
+        const CTL: usize = 3;
+        const TET: usize = 4;
+        const VAL: usize = 5;
+        const NOD: usize = 6;
         let pipelines = [
-            pipeline("hex8", HEX8),
-            pipeline("update", UPDATE),
-            pipeline("reduce", REDUCE),
-            pipeline("control", CONTROL),
+            pipeline("hex8", HEX8, "main"),
+            pipeline("update", UPDATE, "main"),
+            pipeline("reduce", REDUCE, "main"),
+            pipeline("control", CONTROL, "main"),
+            pipeline("tet4", TET4, "main"),
+            pipeline("average values", AVERAGE, "values_main"),
+            pipeline("average nodes", AVERAGE, "nodes_main"),
         ];
         let bind = |p: &wgpu::ComputePipeline, bufs: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = bufs
@@ -384,19 +484,63 @@ impl<'g> DeviceRun<'g> {
                 entries: &entries,
             })
         };
-        let force_bg = bind(&pipelines[0], &[&params_buf, &conn_buf, &pre_buf, &u_buf, &slots_buf, &ctrl_buf]);
+        // Auto layouts hold only the bindings an entry point uses: the averaging entry points
+        // bind their own subsets.
+        let bind_at = |p: &wgpu::ComputePipeline, bufs: &[(u32, &wgpu::Buffer)]| {
+            let entries: Vec<wgpu::BindGroupEntry> = bufs
+                .iter()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: *i, resource: b.as_entire_binding() })
+                .collect();
+            dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &p.get_bind_group_layout(0),
+                entries: &entries,
+            })
+        };
+        let uniform = |bu: &BlockU| init("block", bytemuck::bytes_of(bu), U::UNIFORM);
+        let mut passes = Vec::new();
+        // 1. Averages (ANP/IANP): element values, then the nodal fields.
+        for (members, node_pass) in &avg_passes {
+            for bu in members {
+                let b = uniform(bu);
+                let bg = bind_at(
+                    &pipelines[VAL],
+                    &[(0, &b), (1, &tconn_buf), (2, &tpre_buf), (3, &u_buf), (4, &values_buf)],
+                );
+                passes.push((VAL, bg, grid(bu.count as usize, FORCE_WG, max_dim)));
+            }
+            let b = uniform(node_pass);
+            let bg = bind_at(
+                &pipelines[NOD],
+                &[(0, &b), (4, &values_buf), (5, &avg_inc_buf), (6, &nodal_buf), (7, &inv_volume_buf)],
+            );
+            passes.push((NOD, bg, grid(n, FORCE_WG, max_dim)));
+        }
+        // 2. Element forces, block by block.
+        for (is_tet, bu) in &blocks_u {
+            let b = uniform(bu);
+            let g = grid(bu.count as usize, FORCE_WG, max_dim);
+            if *is_tet {
+                let bg = bind(&pipelines[TET], &[&b, &tconn_buf, &tpre_buf, &u_buf, &slots_buf, &ctrl_buf, &nodal_buf]);
+                passes.push((TET, bg, g));
+            } else {
+                let bg = bind(&pipelines[HEX], &[&b, &hconn_buf, &hpre_buf, &u_buf, &slots_buf, &ctrl_buf]);
+                passes.push((HEX, bg, g));
+            }
+        }
+        // 3. Gather and update, 4. the reduction levels, 5. the control step.
         let update_bg = bind(
-            &pipelines[1],
+            &pipelines[UPD],
             &[&params_buf, &slots_buf, &inc_buf, &u_buf, &nodes_buf, &partials_buf, &ctrl_buf, &force_buf],
         );
-        let control_bg = bind(&pipelines[3], &[&params_buf, &partials_buf, &ctrl_buf]);
-        let levels = level_spec
-            .iter()
-            .map(|&(src, count, dst)| {
-                let l = init("level", bytemuck::cast_slice(&[src as u32, count as u32, dst as u32, 0]), U::UNIFORM);
-                (bind(&pipelines[2], &[&params_buf, &l, &partials_buf]), count.div_ceil(NODE_WG as usize) as u32)
-            })
-            .collect();
+        passes.push((UPD, update_bg, node_grid));
+        for &(src, count, dst) in &level_spec {
+            let l = init("level", bytemuck::cast_slice(&[src as u32, count as u32, dst as u32, 0]), U::UNIFORM);
+            let bg = bind(&pipelines[RED], &[&params_buf, &l, &partials_buf]);
+            passes.push((RED, bg, (count.div_ceil(NODE_WG as usize) as u32, 1)));
+        }
+        let control_bg = bind(&pipelines[CTL], &[&params_buf, &partials_buf, &ctrl_buf]);
+        passes.push((CTL, control_bg, (1, 1)));
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(Error::msg(format!("the GPU adapter '{}' rejected the backend's setup: {e}", gpu.info.name)));
         }
@@ -409,12 +553,7 @@ impl<'g> DeviceRun<'g> {
             ctrl_buf,
             staging,
             pipelines,
-            force_bg,
-            update_bg,
-            control_bg,
-            levels,
-            force_grid,
-            node_grid,
+            passes,
             params,
             host_f32: vec![0.0; 3 * n],
         })
@@ -461,20 +600,11 @@ impl<'g> DeviceRun<'g> {
             let mut pass = enc
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("iterations"), timestamp_writes: None });
             for _ in 0..iterations {
-                pass.set_pipeline(&self.pipelines[0]);
-                pass.set_bind_group(0, &self.force_bg, &[]);
-                pass.dispatch_workgroups(self.force_grid.0, self.force_grid.1, 1);
-                pass.set_pipeline(&self.pipelines[1]);
-                pass.set_bind_group(0, &self.update_bg, &[]);
-                pass.dispatch_workgroups(self.node_grid.0, self.node_grid.1, 1);
-                pass.set_pipeline(&self.pipelines[2]);
-                for (bg, groups) in &self.levels {
+                for (p, bg, (x, y)) in &self.passes {
+                    pass.set_pipeline(&self.pipelines[*p]);
                     pass.set_bind_group(0, bg, &[]);
-                    pass.dispatch_workgroups(*groups, 1, 1);
+                    pass.dispatch_workgroups(*x, *y, 1);
                 }
-                pass.set_pipeline(&self.pipelines[3]);
-                pass.set_bind_group(0, &self.control_bg, &[]);
-                pass.dispatch_workgroups(1, 1, 1);
             }
         }
         self.gpu.queue.submit([enc.finish()]);
