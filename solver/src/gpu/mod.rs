@@ -282,9 +282,8 @@ impl<'g> DeviceRun<'g> {
                     }
                     for (c, p) in t.conn.iter().zip(&t.pre) {
                         tconn.extend_from_slice(c);
-                        let w = [p.v0, m.mu, m.kappa];
-                        for a in 0..3 {
-                            tpre.extend([p.dinv[a][0] as f32, p.dinv[a][1] as f32, p.dinv[a][2] as f32, w[a] as f32]);
+                        for (d, w) in p.dinv.iter().zip([p.v0, m.mu, m.kappa]) {
+                            tpre.extend([d[0] as f32, d[1] as f32, d[2] as f32, w as f32]);
                         }
                         tpre.extend([scale as f32, shift as f32, averaged as f32, 0.0]);
                     }
@@ -375,7 +374,7 @@ impl<'g> DeviceRun<'g> {
             ("incidence list", 4 * (n as u64 + 1 + model.incidence.slots.len() as u64)),
             ("averaging incidence lists", 4 * avg_inc.len() as u64),
         ];
-        let max_binding = gpu.limits.max_storage_buffer_binding_size as u64;
+        let max_binding = gpu.limits.max_storage_buffer_binding_size;
         for (what, bytes) in sizes {
             if bytes > max_binding || bytes > gpu.limits.max_buffer_size {
                 return Err(Error::one(Diagnostic::new(format!(
@@ -628,7 +627,7 @@ impl<'g> DeviceRun<'g> {
 
     fn read_ctrl(&self) -> Ctrl {
         let size = std::mem::size_of::<Ctrl>() as u64;
-        self.read_back(&self.ctrl_buf, 0, size, |b| bytemuck::pod_read_unaligned(b))
+        self.read_back(&self.ctrl_buf, 0, size, bytemuck::pod_read_unaligned)
     }
 
     /// The current displacement hi + lo into `out` (f64).
@@ -670,7 +669,7 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
     let dt = params.end_time / steps as f64;
     let n = model.num_nodes();
     let alpha = params.damping;
-    if let Some(i) = model.mass.iter().position(|&m| !(m > 0.0)) {
+    if let Some(i) = model.mass.iter().position(|&m| m.is_nan() || m <= 0.0) {
         return Err(Error::msg(format!("node {i} has no mass: it belongs to no element")));
     }
     let coef: Vec<[f64; 4]> = model
@@ -797,7 +796,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
         .map(|m| [f64::from(u8::from(!m[0])), f64::from(u8::from(!m[1])), f64::from(u8::from(!m[2]))])
         .collect();
     let mut fm = FictitiousMass::new(model, &u, params.bound_factor)?;
-    if let Some(i) = fm.mass.iter().position(|&m| !(m > 0.0)) {
+    if let Some(i) = fm.mass.iter().position(|&m| m.is_nan() || m <= 0.0) {
         return Err(Error::msg(format!("node {i} has no mass: it belongs to no element")));
     }
     let am = fm.am;
