@@ -3,7 +3,8 @@
 #
 # Idempotent: installs only what is missing, so a second run is a fast no-op.
 #   - Debian 12 packages: FEniCSx dolfinx 0.5.2 (python3-dolfinx, for /usr/bin/python3),
-#     gmsh, meshio, matplotlib, pytest, venv, OpenBLAS (pthread).
+#     gmsh, meshio, matplotlib, pytest, venv, OpenBLAS (pthread); mesa-vulkan-drivers and
+#     libvulkan1 (lavapipe, the CPU Vulkan adapter the GPU backend tests run on).
 #   - BLAS/LAPACK alternative -> OpenBLAS pthread (MUMPS, via PETSc, links libblas.so.3 /
 #     liblapack.so.3 through the alternatives system; the reference BLAS is far slower).
 #   - venv <repo>/.venv made with /usr/bin/python3 --system-site-packages, so dolfinx, petsc4py,
