@@ -182,3 +182,24 @@ fn tet_formulations_match_the_cpu() {
         assert!(rel < 3e-5, "{}: GPU vs CPU difference {rel:e} of the imposed displacement", formulation.name());
     }
 }
+
+#[test]
+fn dr_growth_watchdog_works_on_the_device() {
+    // Every element bound × 0.2 (as tests/dr.rs): the iteration diverges until the device-side
+    // watchdog stops the batch and the host raises the masses; both backends must recover.
+    let Some(gpu) = gpu("dr_growth_watchdog_works_on_the_device") else { return };
+    let case = tled::case::load(&case_path("ellipsoid"), Some("coarse")).expect("ellipsoid case");
+    let params = tled::integrator::dr::DrParams { bound_factor: 0.2, ..case.dr.clone() };
+    let cpu = tled::integrator::dr::run(&case.model, &params, None).expect("CPU run");
+    let dev = tled::gpu::dr_run(&gpu, &case.model, &params, None).expect("GPU run");
+    let rel = max_diff(&cpu.u, &dev.u) / 0.02;
+    eprintln!(
+        "watchdog: mass raises cpu {} gpu {}, iterations cpu {} gpu {}, max difference / 2 cm {rel:.3e}",
+        cpu.mass.global_raises, dev.mass.global_raises, cpu.iterations, dev.iterations
+    );
+    assert!(dev.mass.global_raises >= 1 && dev.converged());
+    // Measured on lavapipe (2026-12-12): one raise each, 910 (CPU) and 911 iterations, 9.5e-6.
+    // Bound as for the plain DR test: 1e-4 of the indentation.
+    assert_eq!(dev.mass.global_raises, cpu.mass.global_raises);
+    assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation after the watchdog");
+}
