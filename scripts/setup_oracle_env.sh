@@ -3,7 +3,8 @@
 #
 # Idempotent: installs only what is missing, so a second run is a fast no-op.
 #   - Debian 12 packages: FEniCSx dolfinx 0.5.2 (python3-dolfinx, for /usr/bin/python3),
-#     gmsh, meshio, matplotlib, pytest, venv, OpenBLAS (pthread).
+#     gmsh, meshio, matplotlib, pytest, venv, OpenBLAS (pthread); mesa-vulkan-drivers and
+#     libvulkan1 (lavapipe, the CPU Vulkan adapter the GPU backend tests run on).
 #   - BLAS/LAPACK alternative -> OpenBLAS pthread (MUMPS, via PETSc, links libblas.so.3 /
 #     liblapack.so.3 through the alternatives system; the reference BLAS is far slower).
 #   - venv <repo>/.venv made with /usr/bin/python3 --system-site-packages, so dolfinx, petsc4py,
@@ -17,7 +18,8 @@ REPO_ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 VENV="$REPO_ROOT/.venv"
 SYSPY=/usr/bin/python3
 APT_PKGS=(python3-dolfinx python3-venv libopenblas0-pthread python3-gmsh python3-meshio
-          python3-matplotlib python3-pytest python3-scipy)
+          python3-matplotlib python3-pytest python3-scipy
+          mesa-vulkan-drivers libvulkan1)  # the last two: lavapipe, the CPU Vulkan adapter of the GPU tests
 PIP_PKGS=(scikit-fem "dask[distributed]")
 
 log() { echo "[setup_oracle_env] $*"; }

@@ -5,6 +5,8 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
+# The GPU parity tests (solver/tests/gpu.rs) must find an adapter (lavapipe) in CI, not skip.
+export TLED_REQUIRE_GPU=1
 echo "[test] Rust tests"
 # the bindings crate (solver/python) builds for the interpreter setup.sh built them for (no pyo3 rebuild)
 export PYO3_PYTHON="$root/.venv/bin/python"
