@@ -71,8 +71,8 @@ import dolfinx.fem.petsc  # noqa: E402
 import dolfinx.mesh  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from problem_io import (Problem, ProblemError, atomic_write_json, atomic_write_npy,  # noqa: E402
-                        lame_from_E_nu, read_problem, write_vtu)
+from problem_io import (Problem, ProblemError, atomic_write_bytes, atomic_write_json,  # noqa: E402
+                        atomic_write_npy, ellipsoid_gap, lame_from_E_nu, read_problem, write_vtu)
 
 
 import warnings  # noqa: E402
@@ -218,6 +218,7 @@ class Discretisation:
     R_form: object = None        # compiled forms
     K_form: object = None
     J_expr: object = None        # UFL J, for the minimum-J check
+    R_internal_form: object = None   # internal virtual work alone, when R also holds contact terms
     u_dofs: np.ndarray = None    # W dofs of the displacement
     p_dofs: np.ndarray = None    # W dofs of the pressure
     materials: list = field(default_factory=list)
@@ -489,11 +490,9 @@ def solve_static(d: Discretisation, bcs: list, increments=20, rtol=1e-10, max_it
 # 6. Post-processing: displacements at the input nodes, reactions, J, stability
 # ==============================================================================================
 
-def vertex_values(d: Discretisation, f) -> np.ndarray:
-    """Values of a collapsed (vector or scalar) Lagrange Function at the input nodes, input order.
-    The first dofs of a Lagrange cell are its vertex dofs, in the vertex order of the geometry."""
-    V = f.function_space
-    bs = V.dofmap.index_map_bs
+def node_dofs(d: Discretisation, V) -> np.ndarray:
+    """Dof (block) index of each input node in a collapsed Lagrange space V, input order. The first
+    dofs of a Lagrange cell are its vertex dofs, in the vertex order of the geometry."""
     gdm = d.mesh.geometry.dofmap.array.reshape(d.maps.cell_to_input.size, -1)
     nv = gdm.shape[1]
     vdm = V.dofmap.list.array.reshape(gdm.shape[0], -1)
@@ -503,7 +502,13 @@ def vertex_values(d: Discretisation, f) -> np.ndarray:
     xd = V.tabulate_dof_coordinates()[dofs]
     if not np.allclose(xd, d.mesh.geometry.x[d.maps.node_to_geom], rtol=0, atol=1e-12 * max(1.0, np.abs(xd).max())):
         raise OracleError("internal: vertex dofs do not sit at the input nodes")
-    return f.x.array.reshape(-1, bs)[dofs].squeeze()
+    return dofs
+
+
+def vertex_values(d: Discretisation, f) -> np.ndarray:
+    """Values of a collapsed (vector or scalar) Lagrange Function at the input nodes, input order."""
+    V = f.function_space
+    return f.x.array.reshape(-1, V.dofmap.index_map_bs)[node_dofs(d, V)].squeeze()
 
 
 def displacement_at_nodes(d: Discretisation) -> np.ndarray:
@@ -527,7 +532,7 @@ def reaction_forces(d: Discretisation, P: Problem) -> dict:
     vertex, edge and face dofs of its facets). Sign: at equilibrium the internal force balances the
     support, so this is the force the supports apply to the body; for a stretched body it points
     along the stretch."""
-    b = dolfinx.fem.petsc.assemble_vector(d.R_form)
+    b = dolfinx.fem.petsc.assemble_vector(d.R_form if d.R_internal_form is None else d.R_internal_form)
     b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     r = b.array.copy()
     out = {}
@@ -622,8 +627,154 @@ def stability(d: Discretisation, bcs: list, max_dofs=6000) -> dict:
     return res
 
 
+
 # ==============================================================================================
-# 7. Driver
+# 7. Frictionless contact against a rigid analytic ellipsoid: penalty + augmented Lagrangian
+#
+# Gap: phi(x) = s (1 - r(x)) / |grad r(x)|, r = |(x - c) / a| the ellipsoid's normalised radius at
+# the current position x = X + u, s = +1 for a body inside the ellipsoid (a brain in its skull),
+# -1 outside; phi < 0 is a penetration. It is a first-order signed distance: exact for a sphere,
+# and on an ellipsoid its zero set is the surface exactly and its error grows with phi^2 (only
+# its sign and zero matter at a converged contact).
+# Energy added to Pi (frictionless, so a potential exists):
+#     Pi_c = int_(boundary) chi / (2k) <lam - k phi>_+^2 dA          (lam = 0: k/2 <-phi>_+^2)
+# chi = 1 at the slave nodes (0 elsewhere), lam >= 0 the augmented-Lagrangian multiplier (contact
+# pressure, a P1 field), k the penalty [Pa/m]. The integral uses a NODAL quadrature rule on the
+# boundary facets (points at the facet's vertices, weights = facet reference area / vertices),
+# so the constraint is sampled at the surface nodes, exactly like the node-to-surface contact of
+# the Rust solver; Gauss points on flat faces would see the chord sag between nodes (penetration
+# of the facet interior while the nodes are outside), which stalls the contact and makes the
+# contact area depend on k. Augmented Lagrangian (Uzawa) updates at the final load: lam <-
+# <lam - k phi>_+ at the nodes, then Newton again, until the largest penetration is below
+# `al_tol` or `al_updates` updates were made.
+# ==============================================================================================
+
+def nodal_facet_measure(mesh):
+    """ds with the custom nodal rule: the facet's vertices, equal weights summing to its
+    reference area."""
+    # tuples, not arrays: UFL hashes the metadata into the form signature
+    if mesh.topology.cell_type == dolfinx.mesh.CellType.hexahedron:
+        pts, wts = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)), (0.25,) * 4
+    else:
+        pts, wts = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)), (1.0 / 6.0,) * 3
+    return ufl.Measure("ds", domain=mesh, metadata={"quadrature_rule": "custom", "quadrature_points": pts,
+                                                    "quadrature_weights": wts, "quadrature_degree": 1})
+
+
+class EllipsoidContact:
+    """Adds the contact energy to a Discretisation (in place) and keeps what the AL updates and
+    the statistics need."""
+
+    def __init__(self, d: Discretisation, P: Problem, penalty: float):
+        spec = P.contact
+        if d.element.u_degree != 1:
+            raise OracleError(f"contact is implemented for Q1 displacements (element q1p0); {d.element.name} has "
+                              f"mid-side nodes the nodal contact rule does not sample")
+        if not penalty > 0:
+            raise OracleError(f"contact penalty must be > 0 (got {penalty})")
+        self.spec, self.P, self.k = spec, P, float(penalty)
+        mesh = d.mesh
+        V1 = dolfinx.fem.FunctionSpace(mesh, ("Lagrange", 1))
+        self.V1, self.dofs1 = V1, node_dofs(d, V1)
+        self.slave = spec.slave_nodes
+        self.chi = dolfinx.fem.Function(V1)
+        self.chi.x.array[self.dofs1[self.slave]] = 1.0
+        self.lam = dolfinx.fem.Function(V1, name="contact_multiplier")
+        kc = dolfinx.fem.Constant(mesh, PETSc.ScalarType(self.k))
+        u, _ = ufl.split(d.w)
+        x = ufl.SpatialCoordinate(mesh) + u
+        c, a = spec.center.tolist(), spec.semi_axes.tolist()
+        y = [(x[i] - c[i]) / a[i] for i in range(3)]
+        r = ufl.sqrt(sum(yi * yi for yi in y))
+        grad_r = ufl.sqrt(sum((y[i] / a[i]) ** 2 for i in range(3))) / r
+        s = 1.0 if spec.side == "inside" else -1.0
+        phi = s * (1.0 - r) / grad_r
+        g = self.lam - kc * phi
+        gp = ufl.conditional(ufl.gt(g, 0.0), g, 0.0)
+        dsn = nodal_facet_measure(mesh)
+        Pi_c = self.chi * gp ** 2 / (2.0 * kc) * dsn
+        R_c = ufl.derivative(Pi_c, d.w, ufl.TestFunction(d.W))
+        d.R_internal_form = d.R_form
+        d.Pi = d.Pi + Pi_c
+        d.R = d.R + R_c
+        d.K = ufl.derivative(d.R, d.w, ufl.TrialFunction(d.W))
+        d.R_form = dolfinx.fem.form(d.R)
+        d.K_form = dolfinx.fem.form(d.K)
+        self.Rc_form = dolfinx.fem.form(R_c)
+        # nodal (reference) area of the slave nodes: the same rule on chi * v
+        av = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(self.chi * ufl.TestFunction(V1) * dsn))
+        self.area = av.array[self.dofs1].copy()
+        # W dofs of each displacement component at each input node (for the nodal contact forces)
+        self.u_dofs_nodes = np.empty((P.num_nodes, 3), dtype=np.int64)
+        for comp in range(3):
+            Vc, wmap = d.W.sub(0).sub(comp).collapse()
+            self.u_dofs_nodes[:, comp] = np.asarray(wmap)[node_dofs(d, Vc)]
+        self.d = d
+
+    def state(self) -> dict:
+        """Gap, multiplier and contact pressure <lam - k phi>_+ at the slave nodes."""
+        u = displacement_at_nodes(self.d)
+        phi = ellipsoid_gap(self.P.points[self.slave] + u[self.slave], self.spec)
+        lam = self.lam.x.array[self.dofs1[self.slave]].copy()
+        return {"u": u, "phi": phi, "lam": lam, "pressure": np.maximum(lam - self.k * phi, 0.0)}
+
+    def augment(self, newton: "Newton", updates: int, al_tol: float, verbose=False) -> list:
+        hist = []
+        for i in range(updates):
+            st = self.state()
+            pen = float(max(0.0, -st["phi"].min()))
+            if pen <= al_tol:
+                break
+            self.lam.x.array[self.dofs1[self.slave]] = st["pressure"]
+            self.lam.x.scatter_forward()
+            tic = time.perf_counter()
+            ok, its, h, why = newton.solve(verbose=verbose)
+            if not ok:
+                raise OracleError(f"augmented-Lagrangian update {i + 1}: Newton failed ({why}); try a smaller "
+                                  f"--contact-penalty or more --increments")
+            st = self.state()
+            hist.append({"update": i + 1, "newton_iterations": its, "wall_s": time.perf_counter() - tic,
+                         "max_penetration_before_m": pen, "max_penetration_after_m": float(max(0.0, -st["phi"].min())),
+                         "residual_u": [float(x[0]) for x in h]})
+            log(f"AL update {i + 1}: {its} Newton iterations, max penetration {pen:.3e} -> "
+                f"{hist[-1]['max_penetration_after_m']:.3e} m")
+        return hist
+
+    def summary(self) -> tuple[dict, dict]:
+        """(result.json 'contact' entry, nodal arrays for contact.npz)."""
+        st = self.state()
+        phi, pres = st["phi"], st["pressure"]
+        b = dolfinx.fem.petsc.assemble_vector(self.Rc_form)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        f_body = -b.array[self.u_dofs_nodes]           # force the master applies to the body, per node
+        active = pres > 0.0
+        tol = self.spec.tolerance
+        pen = np.maximum(-phi, 0.0)
+        area = self.area[self.slave]
+        spec = self.spec
+        out = {
+            "master": spec.master, "side": spec.side, "slave_set": spec.slave_set,
+            "num_slave_nodes": int(len(self.slave)),
+            "gap": "phi = s (1 - r) / |grad r|, r = |(x - c) / a| (first-order signed distance, exact for a sphere)",
+            "quadrature": "nodal: the vertices of each boundary facet",
+            "penalty_k_Pa_per_m": self.k,
+            "max_penetration_m": float(pen.max()),
+            "mean_penetration_active_m": float(pen[active].mean()) if active.any() else 0.0,
+            "nodes_in_contact": int(active.sum()),
+            "nodes_within_tolerance": int(np.count_nonzero(phi < tol)),
+            "tolerance_m": tol,
+            "contact_area_reference_m2": float(area[active].sum()),
+            "contact_force_resultant_N": f_body.sum(axis=0).tolist(),
+            "contact_force_magnitude_sum_N": float(np.linalg.norm(f_body, axis=1).sum()),
+            "max_contact_pressure_Pa": float(pres.max()),
+            "min_gap_m": float(phi.min()), "max_gap_m": float(phi.max()),
+        }
+        arrays = {"slave_nodes": self.slave, "gap_m": phi, "pressure_Pa": pres, "multiplier_Pa": st["lam"],
+                  "nodal_area_m2": area, "force_N": f_body[self.slave]}
+        return out, arrays
+
+# ==============================================================================================
+# 8. Driver
 # ==============================================================================================
 
 def versions() -> dict:
@@ -646,13 +797,17 @@ def versions() -> dict:
 
 def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quadrature_degree: int | None = None,
         rtol: float = 1e-10, max_it: int = 25, max_halvings: int = 8, do_stability: bool = False,
-        verbose: bool = False, max_stability_dofs: int = 6000) -> dict:
-    """Solve, write displacement.npy, oracle.vtu and result.json into out_dir, return the result."""
+        verbose: bool = False, max_stability_dofs: int = 6000, contact_penalty: float = 1e7,
+        al_updates: int = 4, al_tol: float = 1e-7) -> dict:
+    """Solve, write displacement.npy, oracle.vtu and result.json into out_dir, return the result.
+    A problem with a `contact` block also gets contact.npz (gap, pressure, forces at the slave
+    nodes) and result["contact"]."""
     t0 = time.perf_counter()
     P = read_problem(problem_dir)
     log(f"{problem_dir}: {P.num_nodes} nodes, {P.num_cells} {P.cell_type} cells, element {element}")
     d = discretise(P, element, quadrature_degree)
     bcs = make_bcs(d, P)
+    contact = EllipsoidContact(d, P, contact_penalty) if P.contact is not None else None
     t_setup = time.perf_counter() - t0
     Emax = max(m["E"] for m in d.materials)
     ext = P.points.max(axis=0) - P.points.min(axis=0)
@@ -674,6 +829,12 @@ def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quad
         steps, t_solve = solve_static(d, bcs, increments=increments, rtol=rtol, max_it=max_it,
                                       max_halvings=max_halvings, verbose=verbose,
                                       force_scale=Emax * L ** 2, vol_scale=float(np.prod(ext)))
+        if contact is not None:
+            tic = time.perf_counter()
+            newton = Newton(d, bcs, rtol=rtol, max_it=max_it, force_scale=Emax * L ** 2, vol_scale=float(np.prod(ext)))
+            al_hist = contact.augment(newton, al_updates, al_tol, verbose=verbose)
+            t_al = time.perf_counter() - tic
+            t_solve += t_al
     except OracleError as e:
         result.update({"error": str(e), "wall_time_total_s": time.perf_counter() - t0})
         atomic_write_json(os.path.join(out_dir, "result.json"), result)
@@ -694,6 +855,21 @@ def run(problem_dir: str, element: str, out_dir: str, increments: int = 20, quad
         "mean_uy": float(u[:, 1].mean()),
         "max_displacement": float(np.linalg.norm(u, axis=1).max()),
     })
+    if contact is not None:
+        cres, carr = contact.summary()
+        cres.update({"al_updates_requested": al_updates, "al_tol_m": al_tol, "al_updates": len(al_hist),
+                     "al_history": al_hist, "al_wall_time_s": t_al,
+                     "newton_iterations_total": result["newton_iterations_total"]
+                     + int(sum(h["newton_iterations"] for h in al_hist))})
+        result["contact"] = cres
+        import io
+        buf = io.BytesIO()
+        np.savez(buf, **carr)
+        atomic_write_bytes(os.path.join(out_dir, "contact.npz"), buf.getvalue())
+        log(f"contact: {cres['nodes_in_contact']} of {cres['num_slave_nodes']} slave nodes in contact, max "
+            f"penetration {cres['max_penetration_m']:.3e} m, force on the body "
+            f"({', '.join(f'{v:.6g}' for v in cres['contact_force_resultant_N'])}) N, area "
+            f"{cres['contact_area_reference_m2'] * 1e4:.2f} cm^2 (reference), {len(al_hist)} AL updates")
     if do_stability:
         tic = time.perf_counter()
         result["stability"] = stability(d, bcs, max_dofs=max_stability_dofs)
@@ -738,6 +914,11 @@ def main(argv=None) -> int:
                     help="eigenvalues of the condensed tangent at the solution (small problems)")
     ap.add_argument("--max-stability-dofs", type=int, default=6000)
     ap.add_argument("--verbose", action="store_true", help="log every Newton iteration")
+    ap.add_argument("--contact-penalty", type=float, default=1e7,
+                    help="contact penalty k [Pa/m] (problems with a contact block)")
+    ap.add_argument("--al-updates", type=int, default=4, help="augmented-Lagrangian updates at the final load (at most)")
+    ap.add_argument("--al-tol", type=float, default=1e-7,
+                    help="stop the augmented-Lagrangian updates when the largest penetration is below this [m]")
     a = ap.parse_args(argv)
     import logging
     logging.getLogger().setLevel(logging.WARNING)   # silence the JIT compiler's INFO lines
@@ -746,7 +927,8 @@ def main(argv=None) -> int:
     try:
         run(a.problem_dir, a.element, a.out, increments=a.increments, quadrature_degree=a.quadrature_degree,
             rtol=a.rtol, max_it=a.max_iterations, max_halvings=a.max_halvings, do_stability=a.stability,
-            verbose=a.verbose, max_stability_dofs=a.max_stability_dofs)
+            verbose=a.verbose, max_stability_dofs=a.max_stability_dofs, contact_penalty=a.contact_penalty,
+            al_updates=a.al_updates, al_tol=a.al_tol)
     except (ProblemError, OracleError) as e:
         log(f"error: {e}")
         return 1

@@ -6,6 +6,7 @@ VTK order; the tetrahedral variant splits every hex into 6 tets around its 0-6 d
 
     python oracles/make_problem.py column --scene tension|compression [--n 3 3 30] [--tet] --out DIR
     python oracles/make_problem.py block --stretch 0.2 --out DIR     (roller uniaxial test block)
+    python oracles/make_problem.py contact SRC_DIR [--top -0.04] --out DIR   (skull-contact dev fixture)
 """
 from __future__ import annotations
 
@@ -111,6 +112,55 @@ def write_uniaxial_block(out, stretch=0.2, L=0.1, n=(2, 2, 2), material=None, te
     return pts, cells
 
 
+HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+
+
+def boundary_faces(cells, cell_type="hexahedron"):
+    """Faces (node lists) that belong to exactly one cell."""
+    faces = cells[:, HEX_FACES if cell_type == "hexahedron" else TET_FACES].reshape(-1, 4 if cell_type == "hexahedron" else 3)
+    key = np.sort(faces, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return faces[cnt[inv.reshape(-1)] == 1]
+
+
+def boundary_nodes(cells, cell_type="hexahedron"):
+    return np.unique(boundary_faces(cells, cell_type))
+
+
+def ellipsoid_contact_block(center, semi_axes, side="inside", slave_set="surface", tolerance=1e-6):
+    """The `contact` block of mesh.json (the agreed interface with the Rust side's `tled mesh`;
+    the triangulation fields are absent: the oracle's master is analytic)."""
+    return {"slave_set": slave_set, "side": side, "open": False, "tolerance": float(tolerance),
+            "master": {"type": "ellipsoid", "center": [float(c) for c in center],
+                       "semi_axes": [float(a) for a in semi_axes]}}
+
+
+def contact_variant(src_dir, out_dir, center=(0.0, 0.0, 0.0), semi_axes=(0.080, 0.065, 0.065), top_value=-0.04,
+                    top_set="top", drop_fixed=True, slave_set="surface"):
+    """A contact problem from an existing problem directory (e.g. `tled mesh cases/ellipsoid`):
+    adds the boundary-node set `surface` and the contact block, drops the fixed supports and sets
+    the displacement of `top_set` to (0, 0, top_value). A development/test fixture for the
+    oracle's contact (the skull case itself comes from `tled mesh cases/skull_contact`)."""
+    import json
+    import os
+    from problem_io import read_problem
+    P = read_problem(str(src_dir))
+    meta = json.loads(open(os.path.join(src_dir, "mesh.json")).read())
+    sets = {k: v for k, v in P.node_sets.items()}
+    sets[slave_set] = boundary_nodes(P.cells, P.cell_type)
+    bcs = [bc for bc in meta["boundary_conditions"] if not (drop_fixed and bc["kind"] == "fixed")]
+    for bc in bcs:
+        if bc["set"] == top_set and bc["kind"] == "displacement":
+            bc["value"] = [0.0, 0.0, float(top_value)]
+    loaded = [s for s in meta.get("loaded_sets", []) if any(bc["set"] == s for bc in bcs)]
+    write_problem(out_dir, P.points, P.cells, P.cell_type, element_sets=meta["element_sets"], node_sets=sets,
+                  boundary_conditions=bcs, loaded_sets=loaded, block=P.block, case=meta.get("case", "test") + "_contact",
+                  scene=meta.get("scene", "test"), extra={"contact": ellipsoid_contact_block(center, semi_axes,
+                                                                                             slave_set=slave_set)})
+    return out_dir
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
@@ -124,9 +174,16 @@ def main(argv=None):
     b.add_argument("--n", type=int, nargs=3, default=[2, 2, 2])
     b.add_argument("--tet", action="store_true")
     b.add_argument("--out", required=True)
+    cv = sub.add_parser("contact", help="contact variant of a problem directory (see contact_variant)")
+    cv.add_argument("src")
+    cv.add_argument("--top", type=float, default=-0.04)
+    cv.add_argument("--semi-axes", type=float, nargs=3, default=[0.080, 0.065, 0.065])
+    cv.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     if a.what == "column":
         write_column(a.out, a.scene, tuple(a.n), a.tet)
+    elif a.what == "contact":
+        contact_variant(a.src, a.out, semi_axes=a.semi_axes, top_value=a.top)
     else:
         write_uniaxial_block(a.out, a.stretch, n=tuple(a.n), tet=a.tet)
     print(f"wrote {a.out}/mesh.json, {a.out}/mesh.vtu", file=sys.stderr)

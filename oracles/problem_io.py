@@ -39,6 +39,7 @@ class Problem:
     boundary_conditions: list     # [{"kind", "set", "dofs", "value"?, "curve"?}]
     loaded_sets: list             # names of sets whose reaction forces are reported
     meta: dict = field(default_factory=dict)   # the whole mesh.json (case, scene, ...)
+    contact: "ContactSpec | None" = None       # the `contact` block, validated (None: no contact)
 
     @property
     def num_nodes(self) -> int:
@@ -176,9 +177,83 @@ def read_problem(problem_dir: str) -> Problem:
         if name not in node_sets:
             raise ProblemError(f"{jpath}: loaded set {name!r} is not a node set")
 
+    contact = read_contact(meta.get("contact"), node_sets, jpath)
+
     return Problem(points=points, cells=cells, cell_type=cell_type, block=block,
                    element_sets=list(esets), node_sets=node_sets, boundary_conditions=list(bcs),
-                   loaded_sets=loaded, meta=meta)
+                   loaded_sets=loaded, meta=meta, contact=contact)
+
+
+# ----------------------------------------------------------------------------------------------
+# contact against a rigid analytic master surface
+
+CONTACT_MASTERS = ("ellipsoid",)
+
+
+@dataclass
+class ContactSpec:
+    """Frictionless contact of the slave nodes against a rigid ellipsoid (the `contact` block).
+
+    side = "inside": the body lies inside the ellipsoid (a brain in its skull), penetration is
+    r > 1; "outside": the body lies outside it, penetration is r < 1; r = |(x - c) / a| is the
+    ellipsoid's normalised radius. The triangulation fields of the master (divisions,
+    num_triangles, max_chord_error) describe the Rust solver's faceted skull; the oracle uses the
+    analytic surface and only records them."""
+    slave_set: str
+    slave_nodes: np.ndarray
+    side: str
+    center: np.ndarray
+    semi_axes: np.ndarray
+    tolerance: float
+    master: dict                  # the master block as given (for the record)
+
+
+def read_contact(block, node_sets: dict, jpath: str) -> "ContactSpec | None":
+    if block is None:
+        return None
+    where = f"{jpath}: contact"
+    if not isinstance(block, dict):
+        raise ProblemError(f"{where}: must be an object (got {type(block).__name__})")
+    slave = block.get("slave_set")
+    if slave not in node_sets:
+        raise ProblemError(f"{where}.slave_set: {slave!r} is not a node set (known: {', '.join(sorted(node_sets))})")
+    side = block.get("side", "inside")
+    if side not in ("inside", "outside"):
+        raise ProblemError(f"{where}.side: {side!r} (expected 'inside' or 'outside')")
+    if block.get("open", False):
+        raise ProblemError(f"{where}.open: true; the oracle's analytic master is a closed ellipsoid")
+    master = block.get("master")
+    if not isinstance(master, dict):
+        raise ProblemError(f"{where}.master: missing (an object with 'type')")
+    mtype = master.get("type")
+    if mtype not in CONTACT_MASTERS:
+        raise ProblemError(f"{where}.master.type: {mtype!r} is not supported by the oracle (supported: "
+                           f"{', '.join(CONTACT_MASTERS)}; a triangulated surface from a file has no analytic gap)")
+    try:
+        center = np.asarray(master.get("center"), dtype=np.float64).reshape(3)
+        axes = np.asarray(master.get("semi_axes"), dtype=np.float64).reshape(3)
+    except (TypeError, ValueError):
+        raise ProblemError(f"{where}.master: 'center' and 'semi_axes' must be 3 numbers each "
+                           f"(got {master.get('center')!r}, {master.get('semi_axes')!r})")
+    if not np.all(np.isfinite(center)):
+        raise ProblemError(f"{where}.master.center: must be finite (got {center.tolist()})")
+    if not np.all(axes > 0) or not np.all(np.isfinite(axes)):
+        raise ProblemError(f"{where}.master.semi_axes: must be > 0 (got {axes.tolist()})")
+    tol = float(block.get("tolerance", 1e-6))
+    if not tol >= 0:
+        raise ProblemError(f"{where}.tolerance: must be >= 0 (got {tol})")
+    return ContactSpec(slave_set=slave, slave_nodes=node_sets[slave], side=side, center=center, semi_axes=axes,
+                       tolerance=tol, master=dict(master))
+
+
+def ellipsoid_gap(x: np.ndarray, spec: ContactSpec) -> np.ndarray:
+    """First-order signed distance to the ellipsoid, phi = s (1 - r) / |grad r| (exact for a
+    sphere), s = +1 for a body inside, -1 outside: phi < 0 is a penetration [m]."""
+    y = (np.asarray(x) - spec.center) / spec.semi_axes
+    r = np.linalg.norm(y, axis=-1)
+    grad = np.linalg.norm(y / spec.semi_axes, axis=-1) / r
+    s = 1.0 if spec.side == "inside" else -1.0
+    return s * (1.0 - r) / grad
 
 
 # ----------------------------------------------------------------------------------------------

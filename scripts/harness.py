@@ -105,6 +105,8 @@ def oracle_key(problem_dir: Path) -> str:
     in mesh.json (not the solver settings: scenes that differ only there share one solve)."""
     prob = json.loads((problem_dir / "mesh.json").read_text())
     physics = {k: prob[k] for k in ("element_sets", "node_sets", "boundary_conditions", "loaded_sets")}
+    if prob.get("contact") is not None:
+        physics["contact"] = prob["contact"]   # master surface, slave set, side, tolerance
     for es in physics["element_sets"]:
         es.pop("formulation", None)  # the oracle uses its own element
     h = hashlib.sha256()
