@@ -639,7 +639,8 @@ def stability(d: Discretisation, bcs: list, max_dofs=6000) -> dict:
 # Energy added to Pi (frictionless, so a potential exists):
 #     Pi_c = int_(boundary) chi / (2k) <lam - k phi>_+^2 dA          (lam = 0: k/2 <-phi>_+^2)
 # chi = 1 at the slave nodes (0 elsewhere), lam >= 0 the augmented-Lagrangian multiplier (contact
-# pressure, a P1 field), k the penalty [Pa/m]. The integral uses a NODAL quadrature rule on the
+# pressure, a P1 field), k the penalty [Pa/m], over the slave surface (boundary facets all of whose
+# vertices are slave nodes). The integral uses a NODAL quadrature rule on the
 # boundary facets (points at the facet's vertices, weights = facet reference area / vertices),
 # so the constraint is sampled at the surface nodes, exactly like the node-to-surface contact of
 # the Rust solver; Gauss points on flat faces would see the chord sag between nodes (penetration
@@ -649,16 +650,34 @@ def stability(d: Discretisation, bcs: list, max_dofs=6000) -> dict:
 # `al_tol` or `al_updates` updates were made.
 # ==============================================================================================
 
-def nodal_facet_measure(mesh):
+def nodal_facet_measure(mesh, facets=None):
     """ds with the custom nodal rule: the facet's vertices, equal weights summing to its
-    reference area."""
+    reference area; restricted to `facets` (exterior facet indices, tagged 1) when given."""
     # tuples, not arrays: UFL hashes the metadata into the form signature
     if mesh.topology.cell_type == dolfinx.mesh.CellType.hexahedron:
         pts, wts = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)), (0.25,) * 4
     else:
         pts, wts = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)), (1.0 / 6.0,) * 3
-    return ufl.Measure("ds", domain=mesh, metadata={"quadrature_rule": "custom", "quadrature_points": pts,
-                                                    "quadrature_weights": wts, "quadrature_degree": 1})
+    md = {"quadrature_rule": "custom", "quadrature_points": pts, "quadrature_weights": wts, "quadrature_degree": 1}
+    if facets is None:
+        return ufl.Measure("ds", domain=mesh, metadata=md)
+    facets = np.asarray(facets, dtype=np.int32)
+    tags = dolfinx.mesh.meshtags(mesh, 2, facets, np.ones(len(facets), dtype=np.int32))
+    return ufl.Measure("ds", domain=mesh, subdomain_data=tags, metadata=md)(1)
+
+
+def slave_facets(d: Discretisation, nodes: np.ndarray) -> np.ndarray:
+    """Exterior facets all of whose vertices are slave nodes: the slave surface. (A facet of the
+    sides of a body with one edge on a partial slave set does not belong to it.)"""
+    mesh = d.mesh
+    inset = np.zeros(mesh.topology.index_map(0).size_local, dtype=bool)
+    inset[d.maps.node_to_vertex[nodes]] = True
+    mesh.topology.create_connectivity(2, 3)
+    ext_f = np.asarray(dolfinx.mesh.exterior_facet_indices(mesh.topology), dtype=np.int32)
+    mesh.topology.create_connectivity(2, 0)
+    f2v = mesh.topology.connectivity(2, 0)
+    nf = mesh.topology.index_map(2).size_local
+    return np.sort(ext_f[inset[f2v.array.reshape(nf, len(f2v.links(0)))[ext_f]].all(axis=1)])
 
 
 class EllipsoidContact:
@@ -691,7 +710,12 @@ class EllipsoidContact:
         phi = s * (1.0 - r) / grad_r
         g = self.lam - kc * phi
         gp = ufl.conditional(ufl.gt(g, 0.0), g, 0.0)
-        dsn = nodal_facet_measure(mesh)
+        facets = slave_facets(d, self.slave)
+        if len(facets) == 0:
+            raise OracleError(f"contact slave set {spec.slave_set!r}: no boundary facet has all its vertices in the "
+                              f"set (the slave surface is empty)")
+        dsn = nodal_facet_measure(mesh, facets)
+        self.num_slave_facets = int(len(facets))
         Pi_c = self.chi * gp ** 2 / (2.0 * kc) * dsn
         R_c = ufl.derivative(Pi_c, d.w, ufl.TestFunction(d.W))
         d.R_internal_form = d.R_form
@@ -754,7 +778,7 @@ class EllipsoidContact:
         spec = self.spec
         out = {
             "master": spec.master, "side": spec.side, "slave_set": spec.slave_set,
-            "num_slave_nodes": int(len(self.slave)),
+            "num_slave_nodes": int(len(self.slave)), "num_slave_facets": self.num_slave_facets,
             "gap": "phi = s (1 - r) / |grad r|, r = |(x - c) / a| (first-order signed distance, exact for a sphere)",
             "quadrature": "nodal: the vertices of each boundary facet",
             "penalty_k_Pa_per_m": self.k,
