@@ -2,7 +2,7 @@
 """Static reference ("oracle") solution of a `tled mesh` problem with mixed u-p finite elements.
 
     .venv/bin/python oracles/fenicsx_up.py PROBLEM_DIR --element q1p0|q2q1|p2p1 \
-        [--increments N] [--stability] --out OUT_DIR
+        [--increments N] [--stability] [--contact-penalty K --al-updates N] --out OUT_DIR
 
 Solves the quasi-static boundary value problem of the Rust TLED solver (no inertia, no body force,
 prescribed displacements only) with FEniCSx (dolfinx 0.5.2), a two-field displacement-pressure
@@ -26,6 +26,9 @@ Formulation (Total Lagrangian, reference configuration X):
 Elements: q1p0 = Q1 displacement / DG0 pressure on hexahedra (the mean-dilatation element);
 q2q1 = Q2/Q1 Taylor-Hood on hexahedra (the higher-order reference); p2p1 = P2/P1 Taylor-Hood on
 tetrahedra (P1/P0 is not inf-sup stable).
+
+Contact: a problem whose mesh.json has a `contact` block (a rigid ellipsoid) gets frictionless
+contact by a nodal-quadrature penalty with augmented-Lagrangian updates (section 7).
 """
 from __future__ import annotations
 
