@@ -199,7 +199,7 @@ def main() -> dict:
     reports = H.ROOT / "reports"
     H.write_json_atomic(reports / "skull_contact.json", out)
     plot_penalty(pen, reports / "skull_contact_penalty.png")
-    plot_diff(diffs, pdirs, acc, reports / "skull_contact_diff.png")
+    plot_diff(diffs, pdirs, acc, orcs, reports / "skull_contact_diff.png")
     H.write_text_atomic(reports / "skull_contact.md", markdown(out))
     H.log("wrote reports/skull_contact.md, .json, _penalty.png, _diff.png")
     return out
@@ -236,21 +236,33 @@ def plot_penalty(pen: list, path: Path) -> None:
     _save(fig, path)
 
 
-def plot_diff(diffs: dict, pdirs: dict, acc: dict, path: Path) -> None:
+def plot_diff(diffs: dict, pdirs: dict, acc: dict, orcs: dict, path: Path) -> None:
+    """Per mesh: the nodes of the slab |Y| < 0.1 b at their deformed (oracle) positions, coloured
+    by |u_TLED − u_oracle|, with the skull's and the undeformed brain's outlines in y = 0."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import meshio
-    fig, ax = plt.subplots(1, len(diffs), figsize=(5 * len(diffs), 4.5), squeeze=False)
+    fig, ax = plt.subplots(1, len(diffs), figsize=(5.2 * len(diffs), 4.6), squeeze=False)
+    t = np.linspace(0, 2 * np.pi, 400)
     for a, (s, d) in zip(ax[0], diffs.items()):
         X = meshio.read(pdirs[s] / "mesh.vtu").points
-        sc = a.scatter(X[:, 0] * 1e3, X[:, 2] * 1e3, c=d * 1e3, s=6, cmap="viridis")
+        m = json.loads((pdirs[s] / "mesh.json").read_text())["contact"]["master"]
+        c, ax3 = np.array(m["center"]), np.array(m["semi_axes"])
+        ext = np.abs(X).max(axis=0)
+        sel = np.abs(X[:, 1]) < 0.1 * ext[1]
+        x = X + orcs[s]["u"]
+        sc = a.scatter(x[sel, 0] * 1e3, x[sel, 2] * 1e3, c=d[sel] * 1e3, s=9, cmap="viridis")
         fig.colorbar(sc, ax=a, label="|u_TLED − u_oracle| [mm]")
+        a.plot((c[0] + ax3[0] * np.cos(t)) * 1e3, (c[2] + ax3[2] * np.sin(t)) * 1e3, "k-", lw=1, label="skull (y = 0)")
+        a.plot(ext[0] * np.cos(t) * 1e3, ext[2] * np.sin(t) * 1e3, "k:", lw=0.8, label="brain, undeformed")
         a.set_aspect("equal")
-        a.set_xlabel("X [mm]")
-        a.set_ylabel("Z [mm]")
-        a.set_title(f"{s}: max {acc[s]['max_mm']:.2f} mm, mean {acc[s]['mean_mm']:.3f} mm", fontsize=9)
-    fig.suptitle("Skull contact: nodal difference TLED-DR vs FEniCSx Q1/P0 (reference coordinates, all nodes)")
+        a.set_xlabel("x [mm]")
+        a.set_ylabel("z [mm]")
+        a.set_title(f"{s}: max {acc[s]['max_mm']:.3f} mm, mean {acc[s]['mean_mm']:.4f} mm", fontsize=9)
+        a.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Skull contact: TLED-DR vs FEniCSx Q1/P0, nodes with |Y| < 0.1 b at the oracle's deformed positions",
+                 fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
@@ -325,12 +337,12 @@ def markdown(o: dict) -> str:
              "Newton iterations | solve [s] |")
     L.append("|---|---|---|---|---|---|---|---|---|")
     for p in sorted(pc["runs"], key=lambda p: (p["al_updates_requested"], p["k"])):
-        L.append(f"| {p['k']:g} | {p['al_updates']} | {p['max_penetration_mm']:.2e} | {p['max_change_vs_stiff_al_mm']:.4f} | "
-                 f"{p['mean_change_vs_stiff_al_mm']:.5f} | {p['contact_force_z_N']:.5f} | {p['nodes_in_contact']} | "
+        L.append(f"| {p['k']:g} | {p['al_updates']} | {p['max_penetration_mm']:.2e} | {p['max_change_vs_stiff_al_mm']:.2e} | "
+                 f"{p['mean_change_vs_stiff_al_mm']:.2e} | {p['contact_force_z_N']:.5f} | {p['nodes_in_contact']} | "
                  f"{p['newton_iterations']} | {p['solve_seconds']:.1f} |")
     err = o["accuracy"].get(ref, {}).get("mean_mm")
     L.append(f"\nThe oracle used for the comparison (k = {pc['default_k']:g} Pa/m with AL updates) is within "
-             f"{pc['default_vs_stiff_max_mm']:.4f} mm (max over the nodes) of the k = {STIFF_K:g} solution"
+             f"{pc['default_vs_stiff_max_mm']:.2e} mm (max over the nodes) of the k = {STIFF_K:g} solution"
              + (f", against a mean TLED–oracle difference of {err:.4f} mm: the penalty is converged far below the reported error.\n"
                 if err is not None else ".\n"))
     L.append("![penalty](skull_contact_penalty.png)\n")
@@ -347,7 +359,7 @@ def markdown(o: dict) -> str:
         L.append(f"\nContact force, {ref} vs fine: {100 * fr:+.1f} %.")
     if "coarse" in mc and ref in mc:
         fr = mc["coarse"]["contact_force_norm_N"] / mc[ref]["contact_force_norm_N"] - 1
-        L.append(f" Coarse vs {ref}: {100 * fr:+.1f} %.")
+        L.append(f"Contact force, coarse vs {ref}: {100 * fr:+.1f} %.")
     L.append("\nThe contact force equals the patch's reaction (the only other support) in every oracle run.\n")
     return "\n".join(L) + "\n"
 
