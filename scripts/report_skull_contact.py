@@ -154,10 +154,9 @@ def main() -> dict:
     # penalty convergence on the reference mesh
     pen = []
     sols = {}
-    for k in PENALTIES:
-        for al in (0, AL_UPDATES):
-            o = oracle(pdirs[ref], k, al)
-            sols[(k, al)] = o
+    # penalty only at every k; AL at the default and the stiff k (AL at k = 1e6 adds nothing)
+    for k, al in [(k, 0) for k in PENALTIES] + [(DEFAULT_K, AL_UPDATES), (STIFF_K, AL_UPDATES)]:
+        sols[(k, al)] = oracle(pdirs[ref], k, al)
     u_star = sols[(STIFF_K, AL_UPDATES)]["u"]
     for (k, al), o in sols.items():
         du = np.linalg.norm(o["u"] - u_star, axis=1)
