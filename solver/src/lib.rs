@@ -7,6 +7,7 @@
 
 pub mod bench;
 pub mod case;
+pub mod contact;
 pub mod element;
 pub mod error;
 pub mod integrator;

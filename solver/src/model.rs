@@ -180,6 +180,9 @@ pub struct Model {
     pub averages: Vec<NodalAverage>,
     /// Per block, the index of its average in `averages`.
     pub block_average: Vec<Option<usize>>,
+    /// Contact with a rigid master surface, enforced by the integrators after each
+    /// displacement update (None: no contact code runs).
+    pub contact: Option<std::sync::Arc<crate::contact::Contact>>,
 }
 
 /// Scratch for force evaluation, created once per run (no allocation in the time loop).
@@ -253,6 +256,7 @@ impl Model {
             loaded_sets,
             averages,
             block_average,
+            contact: None,
         }
     }
 

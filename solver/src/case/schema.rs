@@ -22,6 +22,8 @@ pub struct CaseFile {
     pub solver: SolverSpec,
     #[serde(default)]
     pub output: OutputSpec,
+    /// Frictionless contact with a rigid master surface (absent: no contact code runs).
+    pub contact: Option<ContactSpec>,
     /// Named variants: each is a table of overrides merged into the case (plus a description).
     #[serde(default)]
     pub scenes: BTreeMap<String, toml::Table>,
@@ -285,4 +287,41 @@ pub struct OutputSpec {
     /// Energy history sample interval [steps] (0: only at the checks).
     #[serde(default)]
     pub history_every: usize,
+}
+
+/// `[contact]`: frictionless contact of a node set with a rigid triangulated surface.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactSpec {
+    /// The node set (of `[node_sets]`) whose nodes are the slave nodes.
+    pub slave: String,
+    /// "inside": the body lies inside the closed master; "outside": outside it / on the side
+    /// its normals point to.
+    pub side: ContactSideSpec,
+    /// Allow an open master surface (a plane); otherwise an open surface is an error.
+    #[serde(default)]
+    pub open: bool,
+    /// Residual penetration allowed after correction [m] (default 1e-6).
+    pub tolerance: Option<f64>,
+    pub master: MasterSpec,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactSideSpec {
+    Inside,
+    Outside,
+}
+
+pub const DEFAULT_CONTACT_TOLERANCE: f64 = 1e-6;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MasterSpec {
+    /// A triangulated ellipsoid (cube sphere, `divisions` cells along each cube-face edge).
+    Ellipsoid { center: [f64; 3], semi_axes: [f64; 3], divisions: usize },
+    /// An STL file, relative to the case file.
+    Stl { file: String },
+    /// The boundary faces of a volume mesh file (.msh v4 or .vtu), relative to the case file.
+    Mesh { file: String },
 }

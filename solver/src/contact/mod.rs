@@ -1,0 +1,436 @@
+//! Frictionless contact of a deformable body's surface nodes (slaves) with a rigid triangulated
+//! surface (master), ALGORITHMS.md §5.
+//!
+//! **Pre-analysis (once).** [`MasterSurface`] checks topology and orientation and computes the
+//! face normals and the edge and vertex pseudo-normals. Per master vertex v the candidate faces
+//! are its own faces plus the *extras*: every other face within a radius ρ of v, sorted by their
+//! distance from v (CSR, own faces first at distance 0). Why ρ suffices: let a slave node P lie
+//! within δ of the surface, C be its closest master vertex and q its closest surface point, on
+//! face f. A point of f is never farther than R ≤ L/√3 from a vertex of f (L the longest edge),
+//! so |P − C| ≤ δ + R and |C − q| ≤ |C − P| + |P − q| ≤ 2δ + R; with δ = L and ρ = 2δ + L/√3 the
+//! face f is among C's candidates. In a concave region f need not touch C (the bowl test), which
+//! is what the extras are for. Slave nodes farther than δ = L from the master get the closest
+//! point among the candidates (exact unless the master curves back within a few L; they are
+//! far from contact in any case).
+//!
+//! **Search (each step).** Closest master vertex C by the uniform bucket grid ([`grid`]); then
+//! the closest point over C's candidates, skipping (and, the list being sorted, stopping at)
+//! any face whose distance from C exceeds |P − C| + (best distance so far): such a face cannot
+//! hold a closer point. Point–triangle closest points distinguish the face, edge and vertex
+//! regions; the side is the sign of (P − q)·n with n the pseudo-normal of that region.
+//!
+//! **Enforcement.** `side = "inside"`: the body lies inside the closed master, a slave node
+//! outside it penetrates; `side = "outside"`: the body lies outside (on the normals' side of an
+//! open surface), a node inside or behind it penetrates. A penetrating node is moved to q: the
+//! normal correction of frictionless contact, tangential motion untouched. It is applied right
+//! after the displacement update (and the prescribed displacements) of every TLED step or DR
+//! iteration, before the next force evaluation. Slave nodes with a prescribed DOF are left to
+//! their boundary condition (they are not slaves). The per-node work is independent, so it runs
+//! in parallel over chunks of slave nodes; results are applied in slave order (deterministic).
+
+pub mod geometry;
+pub mod grid;
+pub mod surface;
+
+use rayon::prelude::*;
+
+use geometry::{closest_point_triangle, dist2, dot, sub, Feature};
+pub use grid::BucketGrid;
+pub use surface::MasterSurface;
+
+/// Which side of the master the body is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Inside the closed master (a brain in its skull).
+    Inside,
+    /// Outside the master / on the side its normals point to (an indenter, a plane).
+    Outside,
+}
+
+impl Side {
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Inside => "inside",
+            Side::Outside => "outside",
+        }
+    }
+}
+
+/// Where the master surface came from (for mesh.json and the summary).
+#[derive(Debug, Clone, PartialEq)]
+pub enum MasterSource {
+    Ellipsoid { center: [f64; 3], semi_axes: [f64; 3], divisions: usize, max_chord_error: f64 },
+    Stl { file: std::path::PathBuf },
+    Mesh { file: std::path::PathBuf },
+    /// Built in code (tests).
+    Given,
+}
+
+/// The contact definition, pre-analysed: immutable during a run.
+#[derive(Debug, Clone)]
+pub struct Contact {
+    pub master: MasterSurface,
+    pub source: MasterSource,
+    pub side: Side,
+    /// Residual penetration allowed after correction [m] (checks and reports).
+    pub tolerance: f64,
+    /// The case allows an open master (`open = true`; default: whether the master is open).
+    pub open: bool,
+    /// Name of the slave node set.
+    pub slave_set: String,
+    /// Slave nodes (sorted; nodes with a prescribed DOF removed).
+    pub slaves: Vec<u32>,
+    /// Slave-set nodes left out because they carry a prescribed DOF.
+    pub excluded: usize,
+    grid: BucketGrid,
+    /// Candidates per master vertex: faces and their distance from the vertex (CSR, sorted).
+    cand_offsets: Vec<u32>,
+    cand_faces: Vec<u32>,
+    cand_dist: Vec<f64>,
+    /// δ: nodes within this distance of the master get the exact closest point [m].
+    pub exact_depth: f64,
+}
+
+/// Result of the search for one point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// Closest point found on the master.
+    pub point: [f64; 3],
+    /// Distance to it [m].
+    pub distance: f64,
+    /// Face it lies on, and the region.
+    pub face: usize,
+    pub feature: Feature,
+    /// The point is on the body's forbidden side (penetrating).
+    pub penetrating: bool,
+}
+
+/// Per-step outcome of [`Contact::enforce`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepContact {
+    /// Slave nodes moved back onto the master this step.
+    pub corrected: usize,
+    /// Largest penetration before correction [m].
+    pub max_penetration: f64,
+}
+
+/// Scratch of a run (allocated once), and the per-run statistics.
+#[derive(Debug, Clone)]
+pub struct ContactState {
+    /// Per slave: corrected position (if penetrating) and penetration depth (0: not).
+    result: Vec<([f64; 3], f64)>,
+    /// Per mesh node: 1 when corrected in the latest step.
+    pub flags: Vec<u8>,
+    pub steps: usize,
+    pub max_corrected: usize,
+    pub max_corrected_step: usize,
+    pub max_penetration: f64,
+    pub max_penetration_step: usize,
+    pub last: StepContact,
+    pub seconds: f64,
+}
+
+/// Slave nodes per parallel work item.
+const SLAVE_CHUNK: usize = 256;
+
+impl Contact {
+    /// Pre-analyse a master for the given slave nodes (`prescribed[n]`: node n has a prescribed
+    /// DOF, those are left out).
+    pub fn new(
+        master: MasterSurface,
+        source: MasterSource,
+        side: Side,
+        tolerance: f64,
+        slave_set: &str,
+        slave_nodes: &[usize],
+        prescribed: &[bool],
+    ) -> Self {
+        let mut slaves: Vec<u32> =
+            slave_nodes.iter().filter(|&&n| !prescribed.get(n).copied().unwrap_or(false)).map(|&n| n as u32).collect();
+        slaves.sort_unstable();
+        slaves.dedup();
+        let excluded = slave_nodes.len() - slaves.len();
+        let grid = BucketGrid::new(&master.vertices, master.mean_edge);
+        let exact_depth = master.max_edge;
+        let radius = 2.0 * exact_depth + master.max_edge / 3f64.sqrt();
+        let (cand_offsets, cand_faces, cand_dist) = candidates(&master, radius);
+        Contact {
+            open: !master.closed,
+            master,
+            source,
+            side,
+            tolerance,
+            slave_set: slave_set.to_string(),
+            slaves,
+            excluded,
+            grid,
+            cand_offsets,
+            cand_faces,
+            cand_dist,
+            exact_depth,
+        }
+    }
+
+    /// Candidate faces of master vertex v: (face, distance from v), sorted.
+    pub fn candidates_of(&self, v: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let r = self.cand_offsets[v] as usize..self.cand_offsets[v + 1] as usize;
+        self.cand_faces[r.clone()].iter().zip(&self.cand_dist[r]).map(|(&f, &d)| (f as usize, d))
+    }
+
+    /// Number of own faces of v (the first entries of its candidate list).
+    pub fn own_face_count(&self, v: usize) -> usize {
+        self.candidates_of(v).take_while(|&(_, d)| d == 0.0).count()
+    }
+
+    /// Total candidate entries (own + extras) over all master vertices.
+    pub fn num_candidates(&self) -> usize {
+        self.cand_faces.len()
+    }
+
+    /// Closest master vertex to `p` and the distance.
+    pub fn nearest_vertex(&self, p: [f64; 3]) -> (usize, f64) {
+        let (v, d2) = self.grid.nearest(p);
+        (v, d2.sqrt())
+    }
+
+    #[inline]
+    fn test_face(&self, p: [f64; 3], f: usize, best: &mut ([f64; 3], f64, usize, Feature)) {
+        let t = self.master.triangles[f];
+        let v = &self.master.vertices;
+        let (q, feat) = closest_point_triangle(p, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]);
+        let d2 = dist2(p, q);
+        if d2 < best.1 {
+            *best = (q, d2, f, feat);
+        }
+    }
+
+    /// The search for one point (module docs): closest point on the master among the closest
+    /// vertex's candidates, and whether it penetrates.
+    #[inline]
+    pub fn project(&self, p: [f64; 3]) -> Projection {
+        let (c, dc2) = self.grid.nearest(p);
+        let dc = dc2.sqrt();
+        let mut best = ([0.0; 3], f64::INFINITY, usize::MAX, Feature::Face);
+        let r = self.cand_offsets[c] as usize..self.cand_offsets[c + 1] as usize;
+        for (&f, &df) in self.cand_faces[r.clone()].iter().zip(&self.cand_dist[r]) {
+            // A face at distance df from C holds no point closer to p than df − dc.
+            if df > dc + best.1.sqrt() {
+                break;
+            }
+            self.test_face(p, f as usize, &mut best);
+        }
+        self.finish(p, best)
+    }
+
+    /// The same by testing every face (tests and checks).
+    pub fn project_brute_force(&self, p: [f64; 3]) -> Projection {
+        let mut best = ([0.0; 3], f64::INFINITY, usize::MAX, Feature::Face);
+        for f in 0..self.master.triangles.len() {
+            self.test_face(p, f, &mut best);
+        }
+        self.finish(p, best)
+    }
+
+    #[inline]
+    fn finish(&self, p: [f64; 3], best: ([f64; 3], f64, usize, Feature)) -> Projection {
+        let (q, d2, f, feat) = best;
+        let n = match feat {
+            Feature::Face => self.master.face_normals[f],
+            Feature::Edge(k) => self.master.edge_normals[f][k as usize],
+            Feature::Vertex(k) => self.master.vertex_normals[self.master.triangles[f][k as usize] as usize],
+        };
+        let s = dot(sub(p, q), n);
+        let penetrating = d2 > 0.0
+            && match self.side {
+                Side::Inside => s > 0.0,
+                Side::Outside => s < 0.0,
+            };
+        Projection { point: q, distance: d2.sqrt(), face: f, feature: feat, penetrating }
+    }
+
+    /// Signed gap of a point: distance to the master, negative when penetrating.
+    pub fn gap(&self, p: [f64; 3]) -> f64 {
+        let pr = self.project(p);
+        if pr.penetrating {
+            -pr.distance
+        } else {
+            pr.distance
+        }
+    }
+
+    pub fn state(&self, num_nodes: usize) -> ContactState {
+        ContactState {
+            result: vec![([0.0; 3], 0.0); self.slaves.len()],
+            flags: vec![0; num_nodes],
+            steps: 0,
+            max_corrected: 0,
+            max_corrected_step: 0,
+            max_penetration: 0.0,
+            max_penetration_step: 0,
+            last: StepContact::default(),
+            seconds: 0.0,
+        }
+    }
+
+    /// Move every penetrating slave node onto the master (current position x0 + u), record the
+    /// step's statistics in `state`. Allocation-free.
+    pub fn enforce(&self, state: &mut ContactState, x0: &[[f64; 3]], u: &mut [[f64; 3]]) -> StepContact {
+        let t0 = std::time::Instant::now();
+        let slaves = &self.slaves;
+        let uu: &[[f64; 3]] = u;
+        let body = |c: usize, out: &mut [([f64; 3], f64)]| {
+            let first = c * SLAVE_CHUNK;
+            for (k, o) in out.iter_mut().enumerate() {
+                let n = slaves[first + k] as usize;
+                let p = [x0[n][0] + uu[n][0], x0[n][1] + uu[n][1], x0[n][2] + uu[n][2]];
+                let pr = self.project(p);
+                *o = if pr.penetrating { (pr.point, pr.distance) } else { ([0.0; 3], 0.0) };
+            }
+        };
+        if rayon::current_num_threads() == 1 || slaves.len() <= SLAVE_CHUNK {
+            for (c, out) in state.result.chunks_mut(SLAVE_CHUNK).enumerate() {
+                body(c, out);
+            }
+        } else {
+            state.result.par_chunks_mut(SLAVE_CHUNK).enumerate().for_each(|(c, out)| body(c, out));
+        }
+        let mut step = StepContact::default();
+        for (k, &(q, pen)) in state.result.iter().enumerate() {
+            let n = slaves[k] as usize;
+            if pen > 0.0 {
+                u[n] = [q[0] - x0[n][0], q[1] - x0[n][1], q[2] - x0[n][2]];
+                step.corrected += 1;
+                step.max_penetration = step.max_penetration.max(pen);
+                state.flags[n] = 1;
+            } else {
+                state.flags[n] = 0;
+            }
+        }
+        if step.corrected > state.max_corrected {
+            state.max_corrected = step.corrected;
+            state.max_corrected_step = state.steps;
+        }
+        if step.max_penetration > state.max_penetration {
+            state.max_penetration = step.max_penetration;
+            state.max_penetration_step = state.steps;
+        }
+        state.steps += 1;
+        state.last = step;
+        state.seconds += t0.elapsed().as_secs_f64();
+        step
+    }
+
+    /// Largest penetration of the slave nodes at the displacement u (0 if none) and how many
+    /// nodes lie within `tolerance` of the master (touching).
+    pub fn check(&self, x0: &[[f64; 3]], u: &[[f64; 3]]) -> (f64, usize) {
+        let (mut worst, mut touching) = (0.0f64, 0usize);
+        for &n in &self.slaves {
+            let n = n as usize;
+            let p = [x0[n][0] + u[n][0], x0[n][1] + u[n][1], x0[n][2] + u[n][2]];
+            let pr = self.project(p);
+            if pr.penetrating {
+                worst = worst.max(pr.distance);
+            }
+            if pr.penetrating || pr.distance <= self.tolerance {
+                touching += 1;
+            }
+        }
+        (worst, touching)
+    }
+}
+
+/// The per-vertex candidate lists (module docs): own faces (distance 0) then every other face
+/// within `radius` of the vertex, sorted by distance then face index. Faces are binned into a
+/// uniform grid by their bounding boxes for the range queries.
+fn candidates(m: &MasterSurface, radius: f64) -> (Vec<u32>, Vec<u32>, Vec<f64>) {
+    let nv = m.vertices.len();
+    let nf = m.triangles.len();
+    // Face bins.
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for v in &m.vertices {
+        for d in 0..3 {
+            lo[d] = lo[d].min(v[d]);
+            hi[d] = hi[d].max(v[d]);
+        }
+    }
+    let ext: [f64; 3] = std::array::from_fn(|d| hi[d] - lo[d]);
+    let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt().max(1e-300);
+    let mut h = radius.max(m.mean_edge).max(1e-9 * diag);
+    while (0..3).map(|d| (ext[d] / h).floor() + 1.0).product::<f64>() > 4e6 {
+        h *= 1.5;
+    }
+    let dims: [usize; 3] = std::array::from_fn(|d| (ext[d] / h).floor() as usize + 1);
+    let cell = |x: f64, d: usize| (((x - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1);
+    let fbox = |f: usize| {
+        let t = m.triangles[f];
+        let mut a = [f64::INFINITY; 3];
+        let mut b = [f64::NEG_INFINITY; 3];
+        for &v in &t {
+            for d in 0..3 {
+                a[d] = a[d].min(m.vertices[v as usize][d]);
+                b[d] = b[d].max(m.vertices[v as usize][d]);
+            }
+        }
+        (a, b)
+    };
+    let ncell = dims[0] * dims[1] * dims[2];
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); ncell];
+    for f in 0..nf {
+        let (a, b) = fbox(f);
+        for k in cell(a[2], 2)..=cell(b[2], 2) {
+            for j in cell(a[1], 1)..=cell(b[1], 1) {
+                for i in cell(a[0], 0)..=cell(b[0], 0) {
+                    bins[i + dims[0] * (j + dims[1] * k)].push(f as u32);
+                }
+            }
+        }
+    }
+    let per_vertex: Vec<Vec<(f64, u32)>> = (0..nv)
+        .into_par_iter()
+        .map(|v| {
+            let p = m.vertices[v];
+            let mut list: Vec<(f64, u32)> = Vec::new();
+            for k in cell(p[2] - radius, 2)..=cell(p[2] + radius, 2) {
+                for j in cell(p[1] - radius, 1)..=cell(p[1] + radius, 1) {
+                    for i in cell(p[0] - radius, 0)..=cell(p[0] + radius, 0) {
+                        for &f in &bins[i + dims[0] * (j + dims[1] * k)] {
+                            let t = m.triangles[f as usize];
+                            let d = if t.contains(&(v as u32)) {
+                                0.0
+                            } else {
+                                let (q, _) = closest_point_triangle(
+                                    p,
+                                    m.vertices[t[0] as usize],
+                                    m.vertices[t[1] as usize],
+                                    m.vertices[t[2] as usize],
+                                );
+                                // A face through v at round-off distance still sorts after the own faces.
+                                dist2(p, q).sqrt().max(f64::MIN_POSITIVE)
+                            };
+                            if d <= radius {
+                                list.push((d, f));
+                            }
+                        }
+                    }
+                }
+            }
+            list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            list.dedup_by_key(|e| e.1);
+            list
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(nv + 1);
+    offsets.push(0u32);
+    let total: usize = per_vertex.iter().map(|l| l.len()).sum();
+    let mut faces = Vec::with_capacity(total);
+    let mut dist = Vec::with_capacity(total);
+    for l in per_vertex {
+        for (d, f) in l {
+            faces.push(f);
+            dist.push(d);
+        }
+        offsets.push(faces.len() as u32);
+    }
+    (offsets, faces, dist)
+}
