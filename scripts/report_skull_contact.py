@@ -170,35 +170,41 @@ def main() -> dict:
     orcs = {s: (sols[(DEFAULT_K, AL_UPDATES)] if s == ref else oracle(pdirs[s])) for s in mesh_scenes}
     mesh_conv = {s: oracle_scalars(orcs[s], pdirs[s]) for s in mesh_scenes}
 
-    runs, acc, diffs = {}, {}, {}
+    runs, acc, diffs, failures = {}, {}, {}, {}
     for s in mesh_scenes:
         H.log(f"tled run skull_contact/{s}")
         r = H.run_solver(CASE, s, H.RUNS / "skull_contact" / s / "tled")
-        if not r["ok"] and "u" not in r:
-            raise RuntimeError(f"tled run skull_contact/{s} failed: {r.get('failure') or r['stderr']}")
         runs[s] = r
+        if not r["ok"] and "u" not in r:
+            # the oracle's half of the report is still worth writing; the failure is reported
+            failures[s] = {"returncode": r["returncode"], "failure": r.get("failure"), "stderr": r["stderr"][-2000:]}
+            H.log(f"tled run skull_contact/{s} failed (exit {r['returncode']}); reported")
+            continue
         acc[s], diffs[s], _ = compare(pdirs[s], r, orcs[s])
         acc[s]["tled_not_converged"] = bool(r.get("not_converged"))
-    ks = sorted(PENALTIES)
-    change_k = {k: next(p["max_change_vs_stiff_al_mm"] for p in pen if p["k"] == k and p["al_updates_requested"] == AL_UPDATES)
-                for k in ks}
+        if not find(r["summary"], "nodes_in_contact", "contact_nodes", "num_nodes_in_contact"):
+            H.log(f"warning: skull_contact/{s} summary.json has no contact figures (keys: {sorted(r['summary'])})")
+    default_vs_stiff = next(p["max_change_vs_stiff_al_mm"] for p in pen
+                            if p["k"] == DEFAULT_K and p["al_updates_requested"] == AL_UPDATES)
     out = {
         "case": "skull_contact",
         "meta": {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(),
-                 "tled_version": runs[ref]["summary"].get("tled_version"),
+                 "tled_version": (runs[ref].get("summary") or {}).get("tled_version"),
                  "oracle_versions": orcs[ref].get("versions"), "report_seconds": time.time() - t0},
         "reference_figures": REFERENCE,
         "accuracy": acc,
+        "tled_failures": failures,
         "penalty_convergence": {"mesh": ref, "stiff_reference": {"k": STIFF_K, "al_updates": AL_UPDATES}, "runs": pen,
                                 "default_k": DEFAULT_K,
-                                "default_vs_stiff_max_mm": change_k[DEFAULT_K]},
+                                "default_vs_stiff_max_mm": default_vs_stiff},
         "mesh_convergence": mesh_conv,
         "contact_block": json.loads((pdirs[ref] / "mesh.json").read_text())["contact"],
     }
     reports = H.ROOT / "reports"
     H.write_json_atomic(reports / "skull_contact.json", out)
     plot_penalty(pen, reports / "skull_contact_penalty.png")
-    plot_diff(diffs, pdirs, acc, orcs, reports / "skull_contact_diff.png")
+    if diffs:
+        plot_diff(diffs, pdirs, acc, orcs, reports / "skull_contact_diff.png")
     H.write_text_atomic(reports / "skull_contact.md", markdown(out))
     H.log("wrote reports/skull_contact.md, .json, _penalty.png, _diff.png")
     return out
@@ -295,9 +301,13 @@ def markdown(o: dict) -> str:
         L.append(f"| {s} | {a['elements']} / {a['nodes']} | {a['max_mm']:.3f} | {a['mean_mm']:.4f} | {a['rms_mm']:.4f} | "
                  f"{a['max_displacement_oracle_mm']:.2f} / {a['max_displacement_tled_mm']:.2f} | "
                  f"{a['tled_contact']['status']}{' (not converged)' if a['tled_not_converged'] else ''} |")
+    for s, f in o.get("tled_failures", {}).items():
+        diag = (f.get("failure") or {}).get("diagnosis") if isinstance(f.get("failure"), dict) else None
+        L.append(f"| {s} | — | TLED run failed (exit {f['returncode']}) | | | | {str(diag or f['stderr'][-200:]).strip()[:200]} |")
     L.append(f"\nThe reference found an average nodal difference below {REFERENCE['mean_mm']} mm against an explicit "
              "commercial code.\n")
-    L.append("![differences](skull_contact_diff.png)\n")
+    if o["accuracy"]:
+        L.append("![differences](skull_contact_diff.png)\n")
     L.append("## Contact: nodes, area, penetration\n")
     L.append("Nodal areas (reference configuration) are the oracle's nodal-quadrature weights of the surface, used for both "
              "solvers. Oracle contact nodes: contact pressure ⟨λ − kφ⟩₊ > 0. TLED contact nodes: slave nodes on the "
