@@ -18,8 +18,9 @@ pytestmark = pytest.mark.skipif(not CASE.exists(), reason="cases/skull_contact/c
 
 # Measured on the coarse scene (see the report's accuracy table); thresholds = measured + ~25 %.
 # Until measured these are the issue's figure scaled to the coarse mesh and are stated as such in
-# the lead's report; a TLED field that ignored the contact (the brain passing through the skull)
-# differs from the oracle by > 10 mm, so both can fail.
+# the lead's report. A DR run without contact enforcement (the brain translating through the
+# skull: the solver before contact was wired) differs from this oracle by 29.4 mm max, 25.0 mm
+# mean (measured 2026-12-12), so both thresholds can fail.
 MAX_MM = 3.0
 MEAN_MM = 0.6
 
