@@ -16,8 +16,10 @@ reports/skull_contact_diff.png.
   penetration of the analytic skull, and the solver's own contact figures from summary.json.
 
 Solver summary keys read (all optional, looked up in summary["contact"] and at the top level):
-nodes_in_contact, max_penetration (before correction, m), time_share (contact's share of the step
-time), and the master's chord error under master.max_chord_error in mesh.json.
+nodes_in_contact_final (nodes corrected in the last step), nodes_touching_final, nodes_in_contact_max,
+max_penetration (largest before correction, m), final_residual_penetration (m), seconds and
+share_of_step_time (contact's share of the loop time), and the master's chord error under
+contact.master.max_chord_error in mesh.json.
 """
 from __future__ import annotations
 
@@ -58,12 +60,14 @@ def find(summary: dict, *names):
 
 
 def solver_contact(summary: dict) -> dict:
-    return {"nodes_in_contact": find(summary, "nodes_in_contact", "contact_nodes", "num_nodes_in_contact"),
-            "max_penetration_before_correction_m": find(summary, "max_penetration_before_correction_m",
-                                                        "max_penetration_before_correction", "max_penetration_m",
-                                                        "max_penetration"),
-            "time_share": find(summary, "time_share", "contact_time_share", "contact_share", "share_of_step_time"),
-            "time_seconds": find(summary, "contact_seconds", "time_seconds", "contact_wall_seconds")}
+    """The solver's own contact figures (summary.json `contact`, branch contact's ContactReport)."""
+    return {"nodes_in_contact": find(summary, "nodes_in_contact_final", "nodes_in_contact"),
+            "nodes_touching_final": find(summary, "nodes_touching_final"),
+            "nodes_in_contact_max": find(summary, "nodes_in_contact_max"),
+            "max_penetration_before_correction_m": find(summary, "max_penetration", "max_penetration_before_correction"),
+            "final_residual_penetration_m": find(summary, "final_residual_penetration"),
+            "time_share": find(summary, "share_of_step_time", "time_share"),
+            "time_seconds": find(summary, "seconds", "contact_seconds")}
 
 
 def gap(x: np.ndarray, contact: dict) -> np.ndarray:
@@ -182,7 +186,7 @@ def main() -> dict:
             continue
         acc[s], diffs[s], _ = compare(pdirs[s], r, orcs[s])
         acc[s]["tled_not_converged"] = bool(r.get("not_converged"))
-        if not find(r["summary"], "nodes_in_contact", "contact_nodes", "num_nodes_in_contact"):
+        if find(r["summary"], "nodes_in_contact_final", "nodes_in_contact") is None:
             H.log(f"warning: skull_contact/{s} summary.json has no contact figures (keys: {sorted(r['summary'])})")
     default_vs_stiff = next(p["max_change_vs_stiff_al_mm"] for p in pen
                             if p["k"] == DEFAULT_K and p["al_updates_requested"] == AL_UPDATES)
@@ -314,18 +318,20 @@ def markdown(o: dict) -> str:
              "triangulated skull, i.e. with analytic gap φ < chord error + tolerance. TLED's own figures are from its "
              "summary.json.\n")
     L.append("| mesh | slave nodes | contact nodes oracle / TLED (both, only oracle, only TLED) | contact area oracle / TLED [cm²] | "
-             "oracle max penetration [mm] | TLED: analytic gap of its contact nodes min / mean / max [mm] | TLED nodes in contact "
-             "(summary) | TLED max penetration before correction [mm] (summary) |")
+             "oracle max penetration [mm] | TLED: analytic gap of its contact nodes min / mean / max [mm] | TLED nodes corrected in the "
+             "last step / touching at the end (summary) | TLED max penetration before correction / residual at the end [mm] (summary) |")
     L.append("|---|---|---|---|---|---|---|---|")
     for s, a in o["accuracy"].items():
         oc, tc, cs = a["oracle_contact"], a["tled_contact"], a["contact_sets"]
         g = tc["analytic_gap_on_skull_mm"]
         sc = tc["solver_summary"]
         pb = sc["max_penetration_before_correction_m"]
+        rp = sc["final_residual_penetration_m"]
         L.append(f"| {s} | {a['slave_nodes']} | {oc['nodes_in_contact']} / {tc['nodes_on_skull']} ({cs['both']}, {cs['oracle_only']}, "
                  f"{cs['tled_only']}) | {oc['area_cm2']:.1f} / {tc['area_cm2']:.1f} | {oc['max_penetration_mm']:.2e} | "
-                 f"{_f(g['min'], '{:.4f}')} / {_f(g['mean'], '{:.4f}')} / {_f(g['max'], '{:.4f}')} | {_f(sc['nodes_in_contact'], '{}')} | "
-                 f"{_f(None if pb is None else pb * 1e3, '{:.3e}')} |")
+                 f"{_f(g['min'], '{:.4f}')} / {_f(g['mean'], '{:.4f}')} / {_f(g['max'], '{:.4f}')} | {_f(sc['nodes_in_contact'], '{}')} / "
+                 f"{_f(sc['nodes_touching_final'], '{}')} | {_f(None if pb is None else pb * 1e3, '{:.3e}')} / "
+                 f"{_f(None if rp is None else rp * 1e3, '{:.1e}')} |")
     L.append("")
     L.append("## Run time\n")
     L.append("| mesh | TLED DR wall [s] | DR iterations | contact share of TLED step time | oracle solve [s] (total incl. JIT) | "
@@ -337,8 +343,8 @@ def markdown(o: dict) -> str:
         L.append(f"| {s} | {_f(tc['wall_seconds'], '{:.2f}')} | {_f(tc['iterations'], '{}')} | "
                  f"{_f(None if share is None else 100 * share, '{:.1f} %')} | {oc['solve_seconds']:.1f} ({oc['total_seconds']:.1f}) | "
                  f"{oc['newton_iterations']} ({oc['al_updates']}) |")
-    L.append("\nSolver summary keys read: `nodes_in_contact`, `max_penetration_before_correction` (or `max_penetration`), "
-             "`time_share` (or `contact_time_share`), in `summary.contact` or at the top level; — where absent.\n")
+    L.append("\nSolver figures from summary.json `contact`: `nodes_in_contact_final`, `nodes_touching_final`, `max_penetration`, "
+             "`final_residual_penetration`, `share_of_step_time`; — where absent.\n")
     pc = o["penalty_convergence"]
     L.append(f"## Oracle: penalty convergence ({ref} mesh)\n")
     L.append(f"Every solution against the stiffest one (k = {STIFF_K:g} Pa/m with up to {AL_UPDATES} AL updates).\n")
