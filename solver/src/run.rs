@@ -113,14 +113,19 @@ fn write_failure(case: &Case, out_dir: &Path, solver: &str, mut e: Error) -> Err
 
 /// The reference mesh with the nodal displacement and internal force, per-element J, von Mises
 /// stress and element-set index.
-fn write_fields(case: &Case, path: &Path, u: &[[f64; 3]], f_int: &[[f64; 3]]) -> Result<()> {
+/// With contact, also `contact` (1 at the slave nodes corrected in the last step).
+fn write_fields(case: &Case, path: &Path, u: &[[f64; 3]], f_int: &[[f64; 3]], contact: Option<&[u8]>) -> Result<()> {
     let (j, vm) = case.model.element_fields(u);
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
+    let mut point = vec![("displacement", Field::Vector(u)), ("internal_force", Field::Vector(f_int))];
+    if let Some(flags) = contact {
+        point.push(("contact", Field::Byte(flags)));
+    }
     write_vtu(
         path,
         &mesh,
-        &[("displacement", Field::Vector(u)), ("internal_force", Field::Vector(f_int))],
+        &point,
         &[("J", Field::Scalar(&j)), ("von_mises", Field::Scalar(&vm)), ("block", Field::Int(&blocks))],
     )
     .map_err(|e| io_err(path, e))
@@ -171,7 +176,8 @@ pub fn run_case(
     let result = tled::run(&case.model, &case.tled, progress).map_err(|e| write_failure(case, out_dir, "tled", e))?;
     let total = t0.elapsed().as_secs_f64();
     let summary = summary_json(case, &result, total);
-    write_fields(case, &out_dir.join("result.vtu"), &result.u, &result.f_int)?;
+    let flags = result.contact.as_ref().map(|c| &c.flags[..]);
+    write_fields(case, &out_dir.join("result.vtu"), &result.u, &result.f_int, flags)?;
     write_csv(
         &out_dir.join("energy.csv"),
         "step,time,kinetic,strain,hourglass,external_work,damping_dissipation",
@@ -250,7 +256,7 @@ pub fn summary_json(case: &Case, r: &TledResult, total_seconds: f64) -> serde_js
         "final_max_velocity": r.max_velocity,
         "max_abs_displacement": max_u,
     });
-    merged(summary_head(case, "tled"), [tail])
+    merged(summary_head(case, "tled"), [tail, contact_summary(case, r.contact.as_ref())])
 }
 
 /// Run a case with dynamic relaxation and write its outputs into `out_dir`: `result.vtu`
@@ -268,7 +274,8 @@ pub fn run_dr_case(
     let total = t0.elapsed().as_secs_f64();
     let summary = dr_summary_json(case, &result, total);
     let name = if result.converged() { "result.vtu" } else { "not_converged.vtu" };
-    write_fields(case, &out_dir.join(name), &result.u, &result.f_int)?;
+    let flags = result.contact.as_ref().map(|c| &c.flags[..]);
+    write_fields(case, &out_dir.join(name), &result.u, &result.f_int, flags)?;
     write_csv(
         &out_dir.join("dr_history.csv"),
         "iteration,A0,rho,error_estimate,max_du,rayleigh_quotient,raised_elements",
@@ -327,5 +334,20 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
         "ns_per_element_iteration": r.ns_per_element_iteration,
         "history": r.history,
     });
-    merged(summary_head(case, "dr"), [summary, dr])
+    merged(summary_head(case, "dr"), [summary, dr, contact_summary(case, r.contact.as_ref())])
+}
+
+/// `{"contact": {...}}`: the case's contact block (as in mesh.json) and the run's figures;
+/// `{}` without contact.
+fn contact_summary(case: &Case, report: Option<&crate::contact::ContactReport>) -> serde_json::Value {
+    match (case.model.contact.as_deref(), report) {
+        (Some(c), Some(r)) => {
+            let mut v = crate::case::contact_json(c);
+            if let (serde_json::Value::Object(m), Ok(serde_json::Value::Object(rm))) = (&mut v, serde_json::to_value(r)) {
+                m.extend(rm);
+            }
+            json!({ "contact": v })
+        }
+        _ => json!({}),
+    }
 }

@@ -11,7 +11,13 @@
 //! face f is among C's candidates. In a concave region f need not touch C (the bowl test), which
 //! is what the extras are for. Slave nodes farther than δ = L from the master get the closest
 //! point among the candidates (exact unless the master curves back within a few L; they are
-//! far from contact in any case).
+//! far from contact in any case). δ = L/2 here, so ρ = (1 + 1/√3) L.
+//!
+//! **Skipping far nodes.** After a search that finds a node on the allowed side, the node gets
+//! a safe distance, a lower bound of its distance to the master ([`Contact::safe_distance`]); as
+//! long as it stays within that distance of where it was searched it cannot have crossed the
+//! master, and it is not searched again. Exact, and it makes the nodes away from the skull
+//! (most of them, most of the time) nearly free.
 //!
 //! **Search (each step).** Closest master vertex C by the uniform bucket grid ([`grid`]); then
 //! the closest point over C's candidates, skipping (and, the list being sorted, stopping at)
@@ -103,6 +109,8 @@ pub struct Projection {
     pub feature: Feature,
     /// The point is on the body's forbidden side (penetrating).
     pub penetrating: bool,
+    /// Distance to the closest master vertex [m].
+    pub vertex_distance: f64,
 }
 
 /// Per-step outcome of [`Contact::enforce`].
@@ -117,8 +125,8 @@ pub struct StepContact {
 /// Scratch of a run (allocated once), and the per-run statistics.
 #[derive(Debug, Clone)]
 pub struct ContactState {
-    /// Per slave: corrected position (if penetrating) and penetration depth (0: not).
-    result: Vec<([f64; 3], f64)>,
+    /// Per slave: the search cache and this step's result.
+    result: Vec<SlaveState>,
     /// Per mesh node: 1 when corrected in the latest step.
     pub flags: Vec<u8>,
     pub steps: usize,
@@ -128,6 +136,17 @@ pub struct ContactState {
     pub max_penetration_step: usize,
     pub last: StepContact,
     pub seconds: f64,
+}
+
+/// Per slave node: where it was last searched and how far it may move from there without
+/// possibly crossing the master (a lower bound of its distance to the master then; 0: search
+/// every step), and this step's corrected position and penetration (0: none).
+#[derive(Debug, Clone, Copy, Default)]
+struct SlaveState {
+    p_ref: [f64; 3],
+    safe2: f64,
+    q: [f64; 3],
+    pen: f64,
 }
 
 /// Slave nodes per parallel work item.
@@ -151,7 +170,7 @@ impl Contact {
         slaves.dedup();
         let excluded = slave_nodes.len() - slaves.len();
         let grid = BucketGrid::new(&master.vertices, master.mean_edge);
-        let exact_depth = master.max_edge;
+        let exact_depth = 0.5 * master.max_edge;
         let radius = 2.0 * exact_depth + master.max_edge / 3f64.sqrt();
         let (cand_offsets, cand_faces, cand_dist) = candidates(&master, radius);
         Contact {
@@ -210,6 +229,11 @@ impl Contact {
     pub fn project(&self, p: [f64; 3]) -> Projection {
         let (c, dc2) = self.grid.nearest(p);
         let dc = dc2.sqrt();
+        self.project_from(p, c, dc)
+    }
+
+    #[inline]
+    fn project_from(&self, p: [f64; 3], c: usize, dc: f64) -> Projection {
         let mut best = ([0.0; 3], f64::INFINITY, usize::MAX, Feature::Face);
         let r = self.cand_offsets[c] as usize..self.cand_offsets[c + 1] as usize;
         for (&f, &df) in self.cand_faces[r.clone()].iter().zip(&self.cand_dist[r]) {
@@ -219,7 +243,7 @@ impl Contact {
             }
             self.test_face(p, f as usize, &mut best);
         }
-        self.finish(p, best)
+        self.finish(p, best, dc)
     }
 
     /// The same by testing every face (tests and checks).
@@ -228,11 +252,23 @@ impl Contact {
         for f in 0..self.master.triangles.len() {
             self.test_face(p, f, &mut best);
         }
-        self.finish(p, best)
+        let dc = self.grid.nearest(p).1.sqrt();
+        self.finish(p, best, dc)
+    }
+
+    /// A lower bound of the distance from a non-penetrating point to the master: the distance
+    /// found if within δ (then exact, module docs), else max(δ, |P − C| − L/√3).
+    #[inline]
+    pub fn safe_distance(&self, pr: &Projection) -> f64 {
+        if pr.distance <= self.exact_depth {
+            pr.distance
+        } else {
+            self.exact_depth.max(pr.vertex_distance - self.master.max_edge / 3f64.sqrt())
+        }
     }
 
     #[inline]
-    fn finish(&self, p: [f64; 3], best: ([f64; 3], f64, usize, Feature)) -> Projection {
+    fn finish(&self, p: [f64; 3], best: ([f64; 3], f64, usize, Feature), dc: f64) -> Projection {
         let (q, d2, f, feat) = best;
         let n = match feat {
             Feature::Face => self.master.face_normals[f],
@@ -245,7 +281,7 @@ impl Contact {
                 Side::Inside => s > 0.0,
                 Side::Outside => s < 0.0,
             };
-        Projection { point: q, distance: d2.sqrt(), face: f, feature: feat, penetrating }
+        Projection { point: q, distance: d2.sqrt(), face: f, feature: feat, penetrating, vertex_distance: dc }
     }
 
     /// Signed gap of a point: distance to the master, negative when penetrating.
@@ -260,7 +296,7 @@ impl Contact {
 
     pub fn state(&self, num_nodes: usize) -> ContactState {
         ContactState {
-            result: vec![([0.0; 3], 0.0); self.slaves.len()],
+            result: vec![SlaveState::default(); self.slaves.len()],
             flags: vec![0; num_nodes],
             steps: 0,
             max_corrected: 0,
@@ -278,13 +314,28 @@ impl Contact {
         let t0 = std::time::Instant::now();
         let slaves = &self.slaves;
         let uu: &[[f64; 3]] = u;
-        let body = |c: usize, out: &mut [([f64; 3], f64)]| {
+        // A node that moved less than its safe distance since its last search cannot have
+        // crossed the master: not searched (most nodes far from the master, most steps).
+        let body = |c: usize, out: &mut [SlaveState]| {
             let first = c * SLAVE_CHUNK;
             for (k, o) in out.iter_mut().enumerate() {
                 let n = slaves[first + k] as usize;
                 let p = [x0[n][0] + uu[n][0], x0[n][1] + uu[n][1], x0[n][2] + uu[n][2]];
+                o.pen = 0.0;
+                if dist2(p, o.p_ref) < o.safe2 {
+                    continue;
+                }
                 let pr = self.project(p);
-                *o = if pr.penetrating { (pr.point, pr.distance) } else { ([0.0; 3], 0.0) };
+                if pr.penetrating {
+                    o.q = pr.point;
+                    o.pen = pr.distance;
+                    o.safe2 = 0.0;
+                } else {
+                    // 1e-9 relative margin against round-off in the distances.
+                    let safe = self.safe_distance(&pr) * (1.0 - 1e-9);
+                    o.p_ref = p;
+                    o.safe2 = safe * safe;
+                }
             }
         };
         if rayon::current_num_threads() == 1 || slaves.len() <= SLAVE_CHUNK {
@@ -295,7 +346,8 @@ impl Contact {
             state.result.par_chunks_mut(SLAVE_CHUNK).enumerate().for_each(|(c, out)| body(c, out));
         }
         let mut step = StepContact::default();
-        for (k, &(q, pen)) in state.result.iter().enumerate() {
+        for (k, r) in state.result.iter().enumerate() {
+            let (q, pen) = (r.q, r.pen);
             let n = slaves[k] as usize;
             if pen > 0.0 {
                 u[n] = [q[0] - x0[n][0], q[1] - x0[n][1], q[2] - x0[n][2]];
@@ -433,4 +485,64 @@ fn candidates(m: &MasterSurface, radius: f64) -> (Vec<u32>, Vec<u32>, Vec<f64>) 
         offsets.push(faces.len() as u32);
     }
     (offsets, faces, dist)
+}
+
+/// What a run reports about contact (summary.json `contact`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ContactReport {
+    pub slave_set: String,
+    pub side: &'static str,
+    /// Slave nodes searched each step, and the set's nodes left out (prescribed).
+    pub slave_nodes: usize,
+    pub excluded_prescribed: usize,
+    pub master_triangles: usize,
+    pub master_vertices: usize,
+    /// Candidate faces per master vertex (own + pre-analysed extras), mean.
+    pub mean_candidates: f64,
+    /// Nodes corrected in the last step, and the most in any step (and which step).
+    pub nodes_in_contact_final: usize,
+    pub nodes_in_contact_max: usize,
+    pub nodes_in_contact_max_step: usize,
+    /// Nodes penetrating or within `tolerance` of the master in the final state.
+    pub nodes_touching_final: usize,
+    /// Largest penetration before correction over the run [m] (and its step).
+    pub max_penetration: f64,
+    pub max_penetration_step: usize,
+    /// Largest penetration left in the final state (must not exceed `tolerance`) [m].
+    pub final_residual_penetration: f64,
+    pub tolerance: f64,
+    /// Wall time in the contact search and correction [s], and its share of the loop time.
+    pub seconds: f64,
+    pub share_of_step_time: f64,
+    pub steps: usize,
+    #[serde(skip)]
+    pub flags: Vec<u8>,
+}
+
+impl ContactState {
+    /// The run's report: statistics, plus the final-state check at displacement `u`.
+    pub fn report(&self, c: &Contact, x0: &[[f64; 3]], u: &[[f64; 3]], loop_seconds: f64) -> ContactReport {
+        let (residual, touching) = c.check(x0, u);
+        ContactReport {
+            slave_set: c.slave_set.clone(),
+            side: c.side.name(),
+            slave_nodes: c.slaves.len(),
+            excluded_prescribed: c.excluded,
+            master_triangles: c.master.triangles.len(),
+            master_vertices: c.master.vertices.len(),
+            mean_candidates: c.num_candidates() as f64 / c.master.vertices.len().max(1) as f64,
+            nodes_in_contact_final: self.last.corrected,
+            nodes_in_contact_max: self.max_corrected,
+            nodes_in_contact_max_step: self.max_corrected_step,
+            nodes_touching_final: touching,
+            max_penetration: self.max_penetration,
+            max_penetration_step: self.max_penetration_step,
+            final_residual_penetration: residual,
+            tolerance: c.tolerance,
+            seconds: self.seconds,
+            share_of_step_time: if loop_seconds > 0.0 { self.seconds / loop_seconds } else { 0.0 },
+            steps: self.steps,
+            flags: self.flags.clone(),
+        }
+    }
 }

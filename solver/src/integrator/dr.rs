@@ -164,6 +164,8 @@ pub struct DrResult {
     pub mass: MassReport,
     pub wall_seconds: f64,
     pub ns_per_element_iteration: f64,
+    /// Contact statistics (None without `[contact]`).
+    pub contact: Option<crate::contact::ContactReport>,
 }
 
 impl DrResult {
@@ -429,6 +431,7 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     let mut progress = progress;
     let progress_every = 50usize;
     let mut estimate_after_load = f64::NAN;
+    let mut contact_state = model.contact.as_ref().map(|c| c.state(n));
     let t0 = Instant::now();
 
     for it in 0..params.max_iterations {
@@ -530,6 +533,15 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 .for_each(|(c, (un, r))| *r = update(c, un));
         }
         cons.apply(time_of(it + 1), &mut u_next);
+        // Contact: penetrating slave nodes back onto the master; the step's norms are then
+        // those of the corrected update (a node held by the master does not count as moving).
+        if let (Some(c), Some(cs)) = (model.contact.as_deref(), contact_state.as_mut()) {
+            if c.enforce(cs, &model.nodes, &mut u_next).corrected > 0 {
+                for (ch, r) in chunk_red.iter_mut().enumerate() {
+                    *r = step_norms(ch, &u_next, &u, &u_prev, &free);
+                }
+            }
+        }
         let prev_max_du = if it == 0 { 0.0 } else { max_du };
         max_du = chunk_red.iter().map(|r| r.0).fold(0.0, f64::max);
         let dot: f64 = chunk_red.iter().map(|r| r.1).sum();
@@ -620,6 +632,10 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         return Err(Error::one(diagnose(model, &check, iterations, load, &mass)));
     }
     mass.fictitious = fm.mass.iter().sum();
+    let contact = match (model.contact.as_deref(), &contact_state) {
+        (Some(c), Some(cs)) => Some(cs.report(c, &model.nodes, &u, loop_seconds)),
+        _ => None,
+    };
     let reactions = model.reactions(&f);
     Ok(DrResult {
         status,
@@ -639,5 +655,22 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         mass,
         wall_seconds: loop_seconds,
         ns_per_element_iteration: loop_seconds * 1e9 / (iterations.max(1) as f64 * model.num_elements().max(1) as f64),
+        contact,
     })
+}
+
+/// ‖u^{n+1} − u^n‖∞ and Δu^{n+1}·Δu^n over the free DOFs of node chunk `c` (the update's
+/// reductions, recomputed after a contact correction).
+fn step_norms(c: usize, u_next: &[[f64; 3]], u: &[[f64; 3]], u_prev: &[[f64; 3]], free: &[[f64; 3]]) -> (f64, f64) {
+    let first = c * NODE_CHUNK;
+    let last = (first + NODE_CHUNK).min(u.len());
+    let (mut dmax, mut dot) = (0.0f64, 0.0f64);
+    for i in first..last {
+        for d in 0..3 {
+            let du = free[i][d] * (u_next[i][d] - u[i][d]);
+            dmax = dmax.max(du.abs());
+            dot += du * (u[i][d] - u_prev[i][d]);
+        }
+    }
+    (dmax, dot)
 }

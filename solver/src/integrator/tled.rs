@@ -83,6 +83,8 @@ pub struct TledResult {
     pub final_energy: EnergySample,
     pub max_velocity: f64,
     pub history: Vec<EnergySample>,
+    /// Contact statistics (None without `[contact]`).
+    pub contact: Option<crate::contact::ContactReport>,
 }
 
 /// Δt for these parameters, checked against Δt_cr.
@@ -153,6 +155,7 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         1e-15 * model.blocks.iter().map(|b| b.material().elastic.p_modulus() * b.reference_volume()).sum::<f64>();
     let progress_every = (steps / 200).max(1);
     let mut progress = progress;
+    let mut contact_state = model.contact.as_ref().map(|c| c.state(n));
     let t0 = Instant::now();
 
     for step in 0..steps {
@@ -198,6 +201,11 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
             u_next[i][d] = imposed;
             w_ext += f[i][d] * 0.5 * (imposed - u_prev[i][d]);
             vmax2_fix = vmax2_fix.max((imposed - u_prev[i][d]).powi(2));
+        }
+        // Contact: penetrating slave nodes back onto the master, before the next force
+        // evaluation (the kinetic energy above is that of the unconstrained update).
+        if let (Some(c), Some(cs)) = (model.contact.as_deref(), contact_state.as_mut()) {
+            c.enforce(cs, &model.nodes, &mut u_next);
         }
         let ke2: f64 = chunk_ke.iter().map(|r| r.0).sum::<f64>();
         let vmax2: f64 = chunk_ke.iter().map(|r| r.1).fold(vmax2_fix, f64::max);
@@ -254,6 +262,10 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
     let final_energy =
         EnergySample { step: steps, time: params.end_time, strain: en.strain, hourglass: en.hourglass, ..last };
     let reactions = model.reactions(&f);
+    let contact = match (model.contact.as_deref(), &contact_state) {
+        (Some(c), Some(cs)) => Some(cs.report(c, &model.nodes, &u, loop_seconds)),
+        _ => None,
+    };
     Ok(TledResult {
         status: Status::Completed,
         reactions,
@@ -268,5 +280,6 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         final_energy,
         max_velocity: max_v,
         history,
+        contact,
     })
 }
