@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -41,6 +42,7 @@ PENALTIES = (1e6, 1e7, 1e8)     # Pa/m
 DEFAULT_K = 1e7
 STIFF_K = 1e8
 AL_UPDATES = 4
+SOFT_KAPPA = 0.005              # the hourglass stiffness that matched the oracle on the indentation case
 
 
 def oracle(pdir: Path, k: float = DEFAULT_K, al: int = AL_UPDATES) -> dict:
@@ -175,25 +177,34 @@ def main() -> dict:
     mesh_conv = {s: oracle_scalars(orcs[s], pdirs[s]) for s in mesh_scenes}
 
     runs, acc, diffs, failures = {}, {}, {}, {}
+    text = CASE.read_text()
+    case_kappa = float(re.search(r"^hourglass_kappa = ([0-9.eE+-]+)", text, flags=re.M).group(1))
     for s in mesh_scenes:
-        H.log(f"tled run skull_contact/{s}")
-        r = H.run_solver(CASE, s, H.RUNS / "skull_contact" / s / "tled")
-        runs[s] = r
-        if not r["ok"] and "u" not in r:
-            # the oracle's half of the report is still worth writing; the failure is reported
-            failures[s] = {"returncode": r["returncode"], "failure": r.get("failure"), "stderr": r["stderr"][-2000:]}
-            H.log(f"tled run skull_contact/{s} failed (exit {r['returncode']}); reported")
-            continue
-        acc[s], diffs[s], _ = compare(pdirs[s], r, orcs[s])
-        acc[s]["tled_not_converged"] = bool(r.get("not_converged"))
-        if find(r["summary"], "nodes_in_contact_final", "nodes_in_contact") is None:
-            H.log(f"warning: skull_contact/{s} summary.json has no contact figures (keys: {sorted(r['summary'])})")
+        for kappa in (None, SOFT_KAPPA):
+            label = s if kappa is None else f"{s}, κ_HG = {kappa:g}"
+            variant = None if kappa is None else re.sub(r"^hourglass_kappa = [0-9.eE+-]+", f"hourglass_kappa = {kappa}",
+                                                        text, count=1, flags=re.M)
+            H.log(f"tled run skull_contact/{label}")
+            r = H.run_solver(CASE, s, H.RUNS / "skull_contact" / s / ("tled" if kappa is None else f"tled_kappa_{kappa:g}"),
+                             case_text=variant)
+            runs[label] = r
+            if not r["ok"] and "u" not in r:
+                # the oracle's half of the report is still worth writing; the failure is reported
+                failures[label] = {"returncode": r["returncode"], "failure": r.get("failure"), "stderr": r["stderr"][-2000:]}
+                H.log(f"tled run skull_contact/{label} failed (exit {r['returncode']}); reported")
+                continue
+            acc[label], diffs[label], _ = compare(pdirs[s], r, orcs[s])
+            acc[label].update({"mesh": s, "hourglass_kappa": case_kappa if kappa is None else kappa,
+                               "tled_not_converged": bool(r.get("not_converged"))})
+            if find(r["summary"], "nodes_in_contact_final", "nodes_in_contact") is None:
+                H.log(f"warning: skull_contact/{label} summary.json has no contact figures (keys: {sorted(r['summary'])})")
     default_vs_stiff = next(p["max_change_vs_stiff_al_mm"] for p in pen
                             if p["k"] == DEFAULT_K and p["al_updates_requested"] == AL_UPDATES)
     out = {
         "case": "skull_contact",
         "meta": {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(),
                  "tled_version": (runs[ref].get("summary") or {}).get("tled_version"),
+                 "case_hourglass_kappa": case_kappa,
                  "oracle_versions": orcs[ref].get("versions"), "report_seconds": time.time() - t0},
         "reference_figures": REFERENCE,
         "accuracy": acc,
@@ -207,8 +218,9 @@ def main() -> dict:
     reports = H.ROOT / "reports"
     H.write_json_atomic(reports / "skull_contact.json", out)
     plot_penalty(pen, reports / "skull_contact_penalty.png")
-    if diffs:
-        plot_diff(diffs, pdirs, acc, orcs, reports / "skull_contact_diff.png")
+    on_ref = {k: v for k, v in diffs.items() if acc[k]["mesh"] == ref}
+    if on_ref:
+        plot_diff(on_ref, pdirs, acc, orcs, reports / "skull_contact_diff.png")
     H.write_text_atomic(reports / "skull_contact.md", markdown(out))
     H.log("wrote reports/skull_contact.md, .json, _penalty.png, _diff.png")
     return out
@@ -255,12 +267,13 @@ def plot_diff(diffs: dict, pdirs: dict, acc: dict, orcs: dict, path: Path) -> No
     fig, ax = plt.subplots(1, len(diffs), figsize=(5.2 * len(diffs), 4.6), squeeze=False)
     t = np.linspace(0, 2 * np.pi, 400)
     for a, (s, d) in zip(ax[0], diffs.items()):
-        X = meshio.read(pdirs[s] / "mesh.vtu").points
-        m = json.loads((pdirs[s] / "mesh.json").read_text())["contact"]["master"]
+        mesh = acc[s]["mesh"]
+        X = meshio.read(pdirs[mesh] / "mesh.vtu").points
+        m = json.loads((pdirs[mesh] / "mesh.json").read_text())["contact"]["master"]
         c, ax3 = np.array(m["center"]), np.array(m["semi_axes"])
         ext = np.abs(X).max(axis=0)
         sel = np.abs(X[:, 1]) < 0.1 * ext[1]
-        x = X + orcs[s]["u"]
+        x = X + orcs[mesh]["u"]
         sc = a.scatter(x[sel, 0] * 1e3, x[sel, 2] * 1e3, c=d[sel] * 1e3, s=9, cmap="viridis")
         fig.colorbar(sc, ax=a, label="|u_TLED − u_oracle| [mm]")
         a.plot((c[0] + ax3[0] * np.cos(t)) * 1e3, (c[2] + ax3[2] * np.sin(t)) * 1e3, "k-", lw=1, label="skull (y = 0)")
@@ -299,17 +312,22 @@ def markdown(o: dict) -> str:
          "surface nodes (nodal quadrature on the boundary facets), augmented-Lagrangian updates at the final load "
          "(oracles/README.md, \"Contact\").\n",
          "## Accuracy: TLED-DR against the oracle (same mesh)\n",
-         "| mesh | hex8 / nodes | max nodal difference [mm] | mean [mm] | RMS [mm] | max |u| oracle / TLED [mm] | TLED status |",
-         "|---|---|---|---|---|---|---|"]
+         "| mesh, TLED hourglass κ_HG | hex8 / nodes | max nodal difference [mm] | mean [mm] | RMS [mm] | max |u| oracle / TLED [mm] | "
+         "patch reaction z oracle / TLED [N] | TLED status |",
+         "|---|---|---|---|---|---|---|---|"]
     for s, a in o["accuracy"].items():
-        L.append(f"| {s} | {a['elements']} / {a['nodes']} | {a['max_mm']:.3f} | {a['mean_mm']:.4f} | {a['rms_mm']:.4f} | "
-                 f"{a['max_displacement_oracle_mm']:.2f} / {a['max_displacement_tled_mm']:.2f} | "
+        ro, rt = a.get("reaction_oracle_N"), a.get("reaction_tled_N")
+        rz = f"{ro[2]:.4f} / {rt[2]:.4f}" if ro and rt else "—"
+        L.append(f"| {s if ',' in s else s + ', κ_HG = ' + format(a['hourglass_kappa'], 'g') + ' (case)'} | {a['elements']} / {a['nodes']} | {a['max_mm']:.3f} | {a['mean_mm']:.4f} | {a['rms_mm']:.4f} | "
+                 f"{a['max_displacement_oracle_mm']:.2f} / {a['max_displacement_tled_mm']:.2f} | {rz} | "
                  f"{a['tled_contact']['status']}{' (not converged)' if a['tled_not_converged'] else ''} |")
     for s, f in o.get("tled_failures", {}).items():
         diag = (f.get("failure") or {}).get("diagnosis") if isinstance(f.get("failure"), dict) else None
         L.append(f"| {s} | — | TLED run failed (exit {f['returncode']}) | | | | {str(diag or f['stderr'][-200:]).strip()[:200]} |")
     L.append(f"\nThe reference found an average nodal difference below {REFERENCE['mean_mm']} mm against an explicit "
-             "commercial code.\n")
+             "commercial code. κ_HG: the case uses the spec's hourglass stiffness; the report also runs κ_HG = "
+             f"{SOFT_KAPPA:g}, the value that matched the oracle on the indentation case (reports/ellipsoid.md: the spec's "
+             "stiffness, ∝ λ + 2μ ≈ 52 μ at ν = 0.49, over-stiffens these cube-sphere meshes).\n")
     if o["accuracy"]:
         L.append("![differences](skull_contact_diff.png)\n")
     L.append("## Contact: nodes, area, penetration\n")
@@ -355,10 +373,11 @@ def markdown(o: dict) -> str:
         L.append(f"| {p['k']:g} | {p['al_updates']} | {p['max_penetration_mm']:.2e} | {p['max_change_vs_stiff_al_mm']:.2e} | "
                  f"{p['mean_change_vs_stiff_al_mm']:.2e} | {p['contact_force_z_N']:.5f} | {p['nodes_in_contact']} | "
                  f"{p['newton_iterations']} | {p['solve_seconds']:.1f} |")
-    err = o["accuracy"].get(ref, {}).get("mean_mm")
+    means = [a["mean_mm"] for a in o["accuracy"].values() if a["mesh"] == ref]
+    err = min(means) if means else None
     L.append(f"\nThe oracle used for the comparison (k = {pc['default_k']:g} Pa/m with AL updates) is within "
              f"{pc['default_vs_stiff_max_mm']:.2e} mm (max over the nodes) of the k = {STIFF_K:g} solution"
-             + (f", against a mean TLED–oracle difference of {err:.4f} mm: the penalty is converged far below the reported error.\n"
+             + (f", against a smallest mean TLED–oracle difference of {err:.4f} mm on that mesh: the penalty is converged far below the reported error.\n"
                 if err is not None else ".\n"))
     L.append("![penalty](skull_contact_penalty.png)\n")
     L.append("## Oracle: mesh convergence\n")

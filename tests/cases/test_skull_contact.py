@@ -1,11 +1,20 @@
 """The ellipsoid-in-skull contact case by TLED dynamic relaxation against its oracle (FEniCSx Q1/P0
-with frictionless contact on the analytic skull, same mesh), on the coarse scene so that the
-oracle is cheap enough for CI (~275 hex8: about 20 s of oracle and a few seconds of DR).
+with frictionless contact on the analytic skull, same mesh), on the coarse scene (275 hex8) so
+that the oracle is cheap enough for CI (about 40 s of oracle, under a second of DR per run).
 
-Thresholds: see MAX_MM / MEAN_MM below (the measured coarse-scene figures plus a margin; the
-report, reports/skull_contact.md, has the same figures for every mesh).
+Thresholds are the measured coarse-scene figures (2026-12-12, reports/skull_contact.md has the
+same figures for every mesh) plus about 25 %:
+- κ_HG = 0.075 (the spec's value, the case's): 8.75 mm max, 1.96 mm mean nodal difference, patch
+  reaction 6.96 N against the oracle's 3.90 N (the hourglass control over-stiffens this coarse
+  mesh, as on the indentation case);
+- κ_HG = 0.005: 1.91 mm max, 0.18 mm mean, reaction 3.81 N (2.4 % below the oracle);
+- both: 76 nodes in contact, the oracle's 76.
+A DR run without contact enforcement (the brain translating through the skull: the solver before
+contact was wired) differs from this oracle by 29.4 mm max, 25.0 mm mean, so every threshold can
+fail.
 """
 import json
+import re
 
 import numpy as np
 import pytest
@@ -16,13 +25,7 @@ CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 
 pytestmark = pytest.mark.skipif(not CASE.exists(), reason="cases/skull_contact/case.toml not present (branch contact)")
 
-# Measured on the coarse scene (see the report's accuracy table); thresholds = measured + ~25 %.
-# Until measured these are the issue's figure scaled to the coarse mesh and are stated as such in
-# the lead's report. A DR run without contact enforcement (the brain translating through the
-# skull: the solver before contact was wired) differs from this oracle by 29.4 mm max, 25.0 mm
-# mean (measured 2026-12-12), so both thresholds can fail.
-MAX_MM = 3.0
-MEAN_MM = 0.6
+LIMITS = {"case": (11.0, 2.5), "soft": (2.4, 0.23)}   # max, mean [mm]
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +33,34 @@ def coarse(tmp_path_factory):
     d = tmp_path_factory.mktemp("skull_coarse")
     H.export_mesh(CASE, "coarse", d)
     oracle = H.run_oracle(d, "q1p0", ["--contact-penalty", "1e7", "--al-updates", "4"])
-    run = H.run_solver(CASE, "coarse", d / "tled")
-    assert run["ok"], run.get("failure") or run["stderr"]
-    return d, oracle, run
+    text = CASE.read_text()
+    soft = re.sub(r"^hourglass_kappa = [0-9.eE+-]+", "hourglass_kappa = 0.005", text, count=1, flags=re.M)
+    assert soft != text
+    runs = {}
+    for name, variant in (("case", None), ("soft", soft)):
+        r = H.run_solver(CASE, "coarse", d / name, case_text=variant)
+        assert r["ok"], r.get("failure") or r["stderr"]
+        assert r["summary"]["status"] == "converged"
+        runs[name] = r
+    return d, oracle, runs
 
 
-def test_coarse_dr_against_contact_oracle(coarse):
-    _, oracle, run = coarse
-    d = np.linalg.norm(run["u"] - oracle["u"], axis=1) * 1e3
-    assert d.max() < MAX_MM, d.max()
-    assert d.mean() < MEAN_MM, d.mean()
+@pytest.mark.parametrize("name", ["case", "soft"])
+def test_coarse_dr_against_contact_oracle(coarse, name):
+    _, oracle, runs = coarse
+    d = np.linalg.norm(runs[name]["u"] - oracle["u"], axis=1) * 1e3
+    max_mm, mean_mm = LIMITS[name]
+    assert d.max() < max_mm, d.max()
+    assert d.mean() < mean_mm, d.mean()
+    c = runs[name]["summary"]["contact"]
+    assert abs(c["nodes_touching_final"] - oracle["contact"]["nodes_in_contact"]) <= 4, (c, oracle["contact"])
+
+
+def test_soft_hourglass_reaction_matches_oracle(coarse):
+    _, oracle, runs = coarse
+    rt = np.array(runs["soft"]["summary"]["reaction_forces"]["patch"])
+    ro = np.array(oracle["reaction_forces"]["patch"])
+    assert abs(rt[2] - ro[2]) < 0.04 * abs(ro[2]), (rt, ro)
 
 
 def test_oracle_contact_is_converged_and_balanced(coarse):
@@ -54,14 +75,19 @@ def test_oracle_contact_is_converged_and_balanced(coarse):
     assert np.abs(F + R).max() < 1e-6 * np.abs(F).max()
 
 
-def test_tled_nodes_stay_outside_the_analytic_skull(coarse):
+def test_tled_nodes_stay_inside_the_analytic_skull(coarse):
     """TLED nodes are projected onto the triangulated skull, whose triangles lie inside the
-    analytic ellipsoid: no node may be further outside it than the projection tolerance."""
-    d, _, run = coarse
+    analytic ellipsoid: no node may be further out than the tolerance, and the contact nodes lie
+    within the chord error of the analytic surface (measured 0.0002-0.0085 mm; chord error 0.012)."""
+    d, _, runs = coarse
     import meshio
     from report_skull_contact import gap
     prob = json.loads((d / "mesh.json").read_text())
     X = meshio.read(d / "mesh.vtu").points
     slave = np.array(prob["node_sets"][prob["contact"]["slave_set"]])
-    phi = gap(X[slave] + run["u"][slave], prob["contact"])
-    assert phi.min() > -max(1e-5, 10 * prob["contact"].get("tolerance", 1e-6)), phi.min()
+    chord = prob["contact"]["master"]["max_chord_error"]
+    for r in runs.values():
+        phi = gap(X[slave] + r["u"][slave], prob["contact"])
+        assert phi.min() > -10 * prob["contact"]["tolerance"], phi.min()
+        touching = phi < chord + prob["contact"]["tolerance"]
+        assert touching.sum() >= 0.9 * r["summary"]["contact"]["nodes_touching_final"]
