@@ -37,12 +37,39 @@ import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 REFERENCE = {"mean_mm": 0.12}   # ALGORITHMS.md §7 case 4: average nodal difference vs an explicit commercial code
-MESH_SCENES = ("coarse", "reference", "fine")
+MESH_SCENES = ("coarse", "medium", "reference", "fine")
+# a resolution between the case's coarse and reference scenes, added by the report (the case file
+# is not the report's): core 8³, two shell layers
+EXTRA_SCENES = {"medium": 'description = "medium mesh: core 8³, two shell layers (report only)."\n'
+                          "mesh.n_core = 8\nmesh.n_shell = 2\n"}
 PENALTIES = (1e6, 1e7, 1e8)     # Pa/m
 DEFAULT_K = 1e7
 STIFF_K = 1e8
 AL_UPDATES = 4
 SOFT_KAPPA = 0.005              # the hourglass stiffness that matched the oracle on the indentation case
+
+
+def case_text(scene: str, kappa: float | None = None) -> str | None:
+    """The case text for a report-only scene and/or a changed hourglass stiffness (None: the case as is)."""
+    text = CASE.read_text()
+    if scene in EXTRA_SCENES:
+        text += f"\n[scenes.{scene}]\n" + EXTRA_SCENES[scene]
+    if kappa is not None:
+        text = re.sub(r"^hourglass_kappa = [0-9.eE+-]+", f"hourglass_kappa = {kappa}", text, count=1, flags=re.M)
+    return None if text == CASE.read_text() else text
+
+
+def export(scene: str) -> Path:
+    out = H.RUNS / "skull_contact" / scene
+    text = case_text(scene)
+    if text is None:
+        return H.export_mesh(CASE, scene, out)
+    variant = CASE.parent / f".variant-{os.getpid()}-{scene}.toml"
+    variant.write_text(text)
+    try:
+        return H.export_mesh(variant, scene, out)
+    finally:
+        variant.unlink(missing_ok=True)
 
 
 def oracle(pdir: Path, k: float = DEFAULT_K, al: int = AL_UPDATES) -> dict:
@@ -151,10 +178,10 @@ def main() -> dict:
     if not CASE.exists():
         raise FileNotFoundError(f"{CASE} is missing (the skull-contact case)")
     available = H.scenes(CASE)
-    mesh_scenes = [s for s in MESH_SCENES if s in available]
+    mesh_scenes = [s for s in MESH_SCENES if s in available or s in EXTRA_SCENES]
     if os.environ.get("SKULL_REPORT_SKIP_FINE"):
         mesh_scenes = [s for s in mesh_scenes if s != "fine"]
-    pdirs = {s: H.export_mesh(CASE, s, H.RUNS / "skull_contact" / s) for s in mesh_scenes}
+    pdirs = {s: export(s) for s in mesh_scenes}
     ref = "reference" if "reference" in pdirs else mesh_scenes[0]
 
     # penalty convergence on the reference mesh
@@ -182,8 +209,7 @@ def main() -> dict:
     for s in mesh_scenes:
         for kappa in (None, SOFT_KAPPA):
             label = s if kappa is None else f"{s}, κ_HG = {kappa:g}"
-            variant = None if kappa is None else re.sub(r"^hourglass_kappa = [0-9.eE+-]+", f"hourglass_kappa = {kappa}",
-                                                        text, count=1, flags=re.M)
+            variant = case_text(s, kappa)
             H.log(f"tled run skull_contact/{label}")
             r = H.run_solver(CASE, s, H.RUNS / "skull_contact" / s / ("tled" if kappa is None else f"tled_kappa_{kappa:g}"),
                              case_text=variant)
