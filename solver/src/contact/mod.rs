@@ -95,6 +95,9 @@ pub struct Contact {
     cand_dist: Vec<f64>,
     /// δ: nodes within this distance of the master get the exact closest point [m].
     pub exact_depth: f64,
+    /// Check every step, after the correction, that no slave node penetrates (by testing every
+    /// face for masters of up to 5000 triangles, else by the search): for tests; off in runs.
+    pub verify: bool,
 }
 
 /// Result of the search for one point.
@@ -136,6 +139,8 @@ pub struct ContactState {
     pub max_penetration_step: usize,
     pub last: StepContact,
     pub seconds: f64,
+    /// With [`Contact::verify`]: the largest penetration found after a correction, any step.
+    pub max_residual: f64,
 }
 
 /// Per slave node: where it was last searched and how far it may move from there without
@@ -187,6 +192,7 @@ impl Contact {
             cand_faces,
             cand_dist,
             exact_depth,
+            verify: false,
         }
     }
 
@@ -305,6 +311,7 @@ impl Contact {
             max_penetration_step: 0,
             last: StepContact::default(),
             seconds: 0.0,
+            max_residual: 0.0,
         }
     }
 
@@ -356,6 +363,17 @@ impl Contact {
                 state.flags[n] = 1;
             } else {
                 state.flags[n] = 0;
+            }
+        }
+        if self.verify {
+            for &n in slaves {
+                let n = n as usize;
+                let p = [x0[n][0] + u[n][0], x0[n][1] + u[n][1], x0[n][2] + u[n][2]];
+                let pr =
+                    if self.master.triangles.len() <= 5000 { self.project_brute_force(p) } else { self.project(p) };
+                if pr.penetrating {
+                    state.max_residual = state.max_residual.max(pr.distance);
+                }
             }
         }
         if step.corrected > state.max_corrected {
@@ -515,6 +533,10 @@ pub struct ContactReport {
     pub seconds: f64,
     pub share_of_step_time: f64,
     pub steps: usize,
+    /// Only with [`Contact::verify`] (tests): the largest penetration left after any step's
+    /// correction [m].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_residual_penetration_verified: Option<f64>,
     #[serde(skip)]
     pub flags: Vec<u8>,
 }
@@ -542,6 +564,7 @@ impl ContactState {
             seconds: self.seconds,
             share_of_step_time: if loop_seconds > 0.0 { self.seconds / loop_seconds } else { 0.0 },
             steps: self.steps,
+            max_residual_penetration_verified: c.verify.then_some(self.max_residual),
             flags: self.flags.clone(),
         }
     }
