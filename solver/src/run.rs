@@ -343,7 +343,8 @@ fn contact_summary(case: &Case, report: Option<&crate::contact::ContactReport>) 
     match (case.model.contact.as_deref(), report) {
         (Some(c), Some(r)) => {
             let mut v = crate::case::contact_json(c);
-            if let (serde_json::Value::Object(m), Ok(serde_json::Value::Object(rm))) = (&mut v, serde_json::to_value(r)) {
+            if let (serde_json::Value::Object(m), Ok(serde_json::Value::Object(rm))) = (&mut v, serde_json::to_value(r))
+            {
                 m.extend(rm);
             }
             json!({ "contact": v })

@@ -835,7 +835,8 @@ fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
         }
     }
     // Contact.
-    let contact = spec.contact.as_ref().and_then(|cs| build_contact(cs, &node_sets, &spec, &constraints, &mesh, file, &mut c));
+    let contact =
+        spec.contact.as_ref().and_then(|cs| build_contact(cs, &node_sets, &spec, &constraints, &mesh, file, &mut c));
     c.finish()?;
 
     // Build the blocks (precomputation may still reject inverted elements).
@@ -941,7 +942,8 @@ fn build_contact(
             None
         }
     };
-    let built: Option<(Vec<[f64; 3]>, Vec<[usize; 3]>, MasterSource)> = match &cs.master {
+    type Built = (Vec<[f64; 3]>, Vec<[usize; 3]>, MasterSource);
+    let built: Option<Built> = match &cs.master {
         MasterSpec::Ellipsoid { center, semi_axes, divisions } => {
             let mut ok = true;
             for (d, a) in semi_axes.iter().enumerate() {
@@ -1048,8 +1050,7 @@ fn build_contact(
     if c.diagnostics.len() > before {
         return None;
     }
-    let mask = constraints.mask(mesh.num_nodes());
-    let prescribed: Vec<bool> = mask.iter().map(|m| m.iter().any(|&b| b)).collect();
+    let prescribed = constraints.mask(mesh.num_nodes());
     let side = match cs.side {
         ContactSideSpec::Inside => Side::Inside,
         ContactSideSpec::Outside => Side::Outside,
@@ -1059,7 +1060,7 @@ fn build_contact(
     if contact.slaves.is_empty() {
         c.push(
             Diagnostic::new(format!(
-                "slave = '{}': all {} nodes of the set carry a prescribed displacement, none is left for contact",
+                "slave = '{}': all {} nodes of the set have every DOF prescribed, none is left for contact",
                 cs.slave, contact.excluded
             ))
             .in_file(file)

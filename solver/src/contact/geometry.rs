@@ -126,7 +126,7 @@ pub fn ellipsoid_closest_point(p: [f64; 3], a: [f64; 3]) -> ([f64; 3], f64) {
             hi = hi.min(t);
         }
         let mut tn = t - v / dv;
-        if !(tn > lo && tn < hi) || !tn.is_finite() {
+        if !(tn > lo && tn < hi && tn.is_finite()) {
             tn = 0.5 * (lo + hi);
         }
         if (tn - t).abs() <= 1e-15 * (amin2 + t.abs()) {
@@ -148,7 +148,8 @@ mod tests {
     fn triangle_regions() {
         let (a, b, c) = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
         let t = |p| closest_point_triangle(p, a, b, c);
-        assert_eq!(t([0.2, 0.3, 0.7]), ([0.2, 0.3, 0.0], Feature::Face));
+        let (q, f) = t([0.2, 0.3, 0.7]);
+        assert!(f == Feature::Face && dist2(q, [0.2, 0.3, 0.0]) < 1e-30, "{q:?}");
         assert_eq!(t([-1.0, -1.0, 0.5]), (a, Feature::Vertex(0)));
         assert_eq!(t([2.0, -0.5, 0.0]), (b, Feature::Vertex(1)));
         assert_eq!(t([-0.1, 3.0, 1.0]), (c, Feature::Vertex(2)));

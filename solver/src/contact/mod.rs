@@ -30,8 +30,10 @@
 //! open surface), a node inside or behind it penetrates. A penetrating node is moved to q: the
 //! normal correction of frictionless contact, tangential motion untouched. It is applied right
 //! after the displacement update (and the prescribed displacements) of every TLED step or DR
-//! iteration, before the next force evaluation. Slave nodes with a prescribed DOF are left to
-//! their boundary condition (they are not slaves). The per-node work is independent, so it runs
+//! iteration, before the next force evaluation. Slave nodes with all three DOFs prescribed are
+//! left to their boundary condition (they are not slaves); on a node with some DOFs prescribed
+//! (a roller on a symmetry plane) only the free DOFs are corrected, which is exact when the
+//! prescribed directions are tangential to the master (a symmetry plane across it). The per-node work is independent, so it runs
 //! in parallel over chunks of slave nodes; results are applied in slave order (deterministic).
 
 pub mod geometry;
@@ -65,9 +67,18 @@ impl Side {
 /// Where the master surface came from (for mesh.json and the summary).
 #[derive(Debug, Clone, PartialEq)]
 pub enum MasterSource {
-    Ellipsoid { center: [f64; 3], semi_axes: [f64; 3], divisions: usize, max_chord_error: f64 },
-    Stl { file: std::path::PathBuf },
-    Mesh { file: std::path::PathBuf },
+    Ellipsoid {
+        center: [f64; 3],
+        semi_axes: [f64; 3],
+        divisions: usize,
+        max_chord_error: f64,
+    },
+    Stl {
+        file: std::path::PathBuf,
+    },
+    Mesh {
+        file: std::path::PathBuf,
+    },
     /// Built in code (tests).
     Given,
 }
@@ -84,9 +95,11 @@ pub struct Contact {
     pub open: bool,
     /// Name of the slave node set.
     pub slave_set: String,
-    /// Slave nodes (sorted; nodes with a prescribed DOF removed).
+    /// Slave nodes (sorted; nodes with all DOFs prescribed removed).
     pub slaves: Vec<u32>,
-    /// Slave-set nodes left out because they carry a prescribed DOF.
+    /// Per slave, 1 for each free DOF (the correction is applied to these only).
+    pub slave_free: Vec<[bool; 3]>,
+    /// Slave-set nodes left out because all their DOFs are prescribed.
     pub excluded: usize,
     grid: BucketGrid,
     /// Candidates per master vertex: faces and their distance from the vertex (CSR, sorted).
@@ -158,8 +171,8 @@ struct SlaveState {
 const SLAVE_CHUNK: usize = 256;
 
 impl Contact {
-    /// Pre-analyse a master for the given slave nodes (`prescribed[n]`: node n has a prescribed
-    /// DOF, those are left out).
+    /// Pre-analyse a master for the given slave nodes (`prescribed[n][d]`: DOF d of node n is
+    /// prescribed; nodes with all three prescribed are left out; missing entries are free).
     pub fn new(
         master: MasterSurface,
         source: MasterSource,
@@ -167,13 +180,15 @@ impl Contact {
         tolerance: f64,
         slave_set: &str,
         slave_nodes: &[usize],
-        prescribed: &[bool],
+        prescribed: &[[bool; 3]],
     ) -> Self {
-        let mut slaves: Vec<u32> =
-            slave_nodes.iter().filter(|&&n| !prescribed.get(n).copied().unwrap_or(false)).map(|&n| n as u32).collect();
-        slaves.sort_unstable();
-        slaves.dedup();
-        let excluded = slave_nodes.len() - slaves.len();
+        let fixed = |n: usize| prescribed.get(n).copied().unwrap_or([false; 3]);
+        let mut nodes: Vec<usize> = slave_nodes.to_vec();
+        nodes.sort_unstable();
+        nodes.dedup();
+        let slaves: Vec<u32> = nodes.iter().filter(|&&n| !fixed(n).iter().all(|&b| b)).map(|&n| n as u32).collect();
+        let slave_free = slaves.iter().map(|&n| fixed(n as usize).map(|b| !b)).collect();
+        let excluded = nodes.len() - slaves.len();
         let grid = BucketGrid::new(&master.vertices, master.mean_edge);
         let exact_depth = 0.5 * master.max_edge;
         let radius = 2.0 * exact_depth + master.max_edge / 3f64.sqrt();
@@ -186,6 +201,7 @@ impl Contact {
             tolerance,
             slave_set: slave_set.to_string(),
             slaves,
+            slave_free,
             excluded,
             grid,
             cand_offsets,
@@ -357,7 +373,12 @@ impl Contact {
             let (q, pen) = (r.q, r.pen);
             let n = slaves[k] as usize;
             if pen > 0.0 {
-                u[n] = [q[0] - x0[n][0], q[1] - x0[n][1], q[2] - x0[n][2]];
+                let free = self.slave_free[k];
+                for d in 0..3 {
+                    if free[d] {
+                        u[n][d] = q[d] - x0[n][d];
+                    }
+                }
                 step.corrected += 1;
                 step.max_penetration = step.max_penetration.max(pen);
                 state.flags[n] = 1;

@@ -275,7 +275,8 @@ pub fn ellipsoid_chord_error(
 
 /// Local faces of a hex8 (VTK order) and a tet4, each ordered so that its right-hand normal
 /// points out of the cell.
-const HEX8_FACES: [[usize; 4]; 6] = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]];
+const HEX8_FACES: [[usize; 4]; 6] =
+    [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]];
 const TET4_FACES: [[usize; 3]; 4] = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]];
 
 /// The boundary of a volume mesh: the cell faces that belong to one cell only, quads split
