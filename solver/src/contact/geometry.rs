@@ -114,10 +114,9 @@ pub fn ellipsoid_closest_point(p: [f64; 3], a: [f64; 3]) -> ([f64; 3], f64) {
     while f(hi).0 > 0.0 {
         hi *= 2.0;
     }
-    let mut t = if r >= 1.0 { 0.0f64.max(lo) } else { -0.5 * amin2 };
-    if !(t > lo && t < hi) {
-        t = 0.5 * (lo + hi);
-    }
+    // t = 0 is the root for a point on the surface: Newton from there converges in a few
+    // iterations for the points near it that matter here.
+    let mut t = 0.0f64;
     for _ in 0..200 {
         let (v, dv) = f(t);
         if v > 0.0 {

@@ -506,7 +506,7 @@ fn candidates(m: &MasterSurface, radius: f64) -> (Vec<u32>, Vec<u32>, Vec<f64>) 
                     }
                 }
             }
-            list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            list.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             list.dedup_by_key(|e| e.1);
             list
         })

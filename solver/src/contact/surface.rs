@@ -110,7 +110,7 @@ impl MasterSurface {
             let n = cross(sub(b, a), sub(c, a));
             let l = norm(n);
             let size = norm(sub(b, a)).max(norm(sub(c, a)));
-            if !(l > 1e-12 * size * size) {
+            if l <= 1e-12 * size * size || !l.is_finite() {
                 return Err(format!("triangle {i} {t:?} is degenerate (zero area)"));
             }
             face_normals.push(scale(n, 1.0 / l));
