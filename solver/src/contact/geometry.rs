@@ -114,10 +114,9 @@ pub fn ellipsoid_closest_point(p: [f64; 3], a: [f64; 3]) -> ([f64; 3], f64) {
     while f(hi).0 > 0.0 {
         hi *= 2.0;
     }
-    let mut t = if r >= 1.0 { 0.0f64.max(lo) } else { -0.5 * amin2 };
-    if !(t > lo && t < hi) {
-        t = 0.5 * (lo + hi);
-    }
+    // t = 0 is the root for a point on the surface: Newton from there converges in a few
+    // iterations for the points near it that matter here.
+    let mut t = 0.0f64;
     for _ in 0..200 {
         let (v, dv) = f(t);
         if v > 0.0 {
@@ -126,7 +125,7 @@ pub fn ellipsoid_closest_point(p: [f64; 3], a: [f64; 3]) -> ([f64; 3], f64) {
             hi = hi.min(t);
         }
         let mut tn = t - v / dv;
-        if !(tn > lo && tn < hi) || !tn.is_finite() {
+        if !(tn > lo && tn < hi && tn.is_finite()) {
             tn = 0.5 * (lo + hi);
         }
         if (tn - t).abs() <= 1e-15 * (amin2 + t.abs()) {
@@ -148,7 +147,8 @@ mod tests {
     fn triangle_regions() {
         let (a, b, c) = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
         let t = |p| closest_point_triangle(p, a, b, c);
-        assert_eq!(t([0.2, 0.3, 0.7]), ([0.2, 0.3, 0.0], Feature::Face));
+        let (q, f) = t([0.2, 0.3, 0.7]);
+        assert!(f == Feature::Face && dist2(q, [0.2, 0.3, 0.0]) < 1e-30, "{q:?}");
         assert_eq!(t([-1.0, -1.0, 0.5]), (a, Feature::Vertex(0)));
         assert_eq!(t([2.0, -0.5, 0.0]), (b, Feature::Vertex(1)));
         assert_eq!(t([-0.1, 3.0, 1.0]), (c, Feature::Vertex(2)));

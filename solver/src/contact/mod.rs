@@ -30,8 +30,10 @@
 //! open surface), a node inside or behind it penetrates. A penetrating node is moved to q: the
 //! normal correction of frictionless contact, tangential motion untouched. It is applied right
 //! after the displacement update (and the prescribed displacements) of every TLED step or DR
-//! iteration, before the next force evaluation. Slave nodes with a prescribed DOF are left to
-//! their boundary condition (they are not slaves). The per-node work is independent, so it runs
+//! iteration, before the next force evaluation. Slave nodes with all three DOFs prescribed are
+//! left to their boundary condition (they are not slaves); on a node with some DOFs prescribed
+//! (a roller on a symmetry plane) only the free DOFs are corrected, which is exact when the
+//! prescribed directions are tangential to the master (a symmetry plane across it). The per-node work is independent, so it runs
 //! in parallel over chunks of slave nodes; results are applied in slave order (deterministic).
 
 pub mod geometry;
@@ -65,9 +67,18 @@ impl Side {
 /// Where the master surface came from (for mesh.json and the summary).
 #[derive(Debug, Clone, PartialEq)]
 pub enum MasterSource {
-    Ellipsoid { center: [f64; 3], semi_axes: [f64; 3], divisions: usize, max_chord_error: f64 },
-    Stl { file: std::path::PathBuf },
-    Mesh { file: std::path::PathBuf },
+    Ellipsoid {
+        center: [f64; 3],
+        semi_axes: [f64; 3],
+        divisions: usize,
+        max_chord_error: f64,
+    },
+    Stl {
+        file: std::path::PathBuf,
+    },
+    Mesh {
+        file: std::path::PathBuf,
+    },
     /// Built in code (tests).
     Given,
 }
@@ -84,9 +95,11 @@ pub struct Contact {
     pub open: bool,
     /// Name of the slave node set.
     pub slave_set: String,
-    /// Slave nodes (sorted; nodes with a prescribed DOF removed).
+    /// Slave nodes (sorted; nodes with all DOFs prescribed removed).
     pub slaves: Vec<u32>,
-    /// Slave-set nodes left out because they carry a prescribed DOF.
+    /// Per slave, 1 for each free DOF (the correction is applied to these only).
+    pub slave_free: Vec<[bool; 3]>,
+    /// Slave-set nodes left out because all their DOFs are prescribed.
     pub excluded: usize,
     grid: BucketGrid,
     /// Candidates per master vertex: faces and their distance from the vertex (CSR, sorted).
@@ -95,6 +108,9 @@ pub struct Contact {
     cand_dist: Vec<f64>,
     /// δ: nodes within this distance of the master get the exact closest point [m].
     pub exact_depth: f64,
+    /// Check every step, after the correction, that no slave node penetrates (by testing every
+    /// face for masters of up to 5000 triangles, else by the search): for tests; off in runs.
+    pub verify: bool,
 }
 
 /// Result of the search for one point.
@@ -136,6 +152,8 @@ pub struct ContactState {
     pub max_penetration_step: usize,
     pub last: StepContact,
     pub seconds: f64,
+    /// With [`Contact::verify`]: the largest penetration found after a correction, any step.
+    pub max_residual: f64,
 }
 
 /// Per slave node: where it was last searched and how far it may move from there without
@@ -153,8 +171,8 @@ struct SlaveState {
 const SLAVE_CHUNK: usize = 256;
 
 impl Contact {
-    /// Pre-analyse a master for the given slave nodes (`prescribed[n]`: node n has a prescribed
-    /// DOF, those are left out).
+    /// Pre-analyse a master for the given slave nodes (`prescribed[n][d]`: DOF d of node n is
+    /// prescribed; nodes with all three prescribed are left out; missing entries are free).
     pub fn new(
         master: MasterSurface,
         source: MasterSource,
@@ -162,13 +180,15 @@ impl Contact {
         tolerance: f64,
         slave_set: &str,
         slave_nodes: &[usize],
-        prescribed: &[bool],
+        prescribed: &[[bool; 3]],
     ) -> Self {
-        let mut slaves: Vec<u32> =
-            slave_nodes.iter().filter(|&&n| !prescribed.get(n).copied().unwrap_or(false)).map(|&n| n as u32).collect();
-        slaves.sort_unstable();
-        slaves.dedup();
-        let excluded = slave_nodes.len() - slaves.len();
+        let fixed = |n: usize| prescribed.get(n).copied().unwrap_or([false; 3]);
+        let mut nodes: Vec<usize> = slave_nodes.to_vec();
+        nodes.sort_unstable();
+        nodes.dedup();
+        let slaves: Vec<u32> = nodes.iter().filter(|&&n| !fixed(n).iter().all(|&b| b)).map(|&n| n as u32).collect();
+        let slave_free = slaves.iter().map(|&n| fixed(n as usize).map(|b| !b)).collect();
+        let excluded = nodes.len() - slaves.len();
         let grid = BucketGrid::new(&master.vertices, master.mean_edge);
         let exact_depth = 0.5 * master.max_edge;
         let radius = 2.0 * exact_depth + master.max_edge / 3f64.sqrt();
@@ -181,12 +201,14 @@ impl Contact {
             tolerance,
             slave_set: slave_set.to_string(),
             slaves,
+            slave_free,
             excluded,
             grid,
             cand_offsets,
             cand_faces,
             cand_dist,
             exact_depth,
+            verify: false,
         }
     }
 
@@ -305,6 +327,7 @@ impl Contact {
             max_penetration_step: 0,
             last: StepContact::default(),
             seconds: 0.0,
+            max_residual: 0.0,
         }
     }
 
@@ -350,12 +373,28 @@ impl Contact {
             let (q, pen) = (r.q, r.pen);
             let n = slaves[k] as usize;
             if pen > 0.0 {
-                u[n] = [q[0] - x0[n][0], q[1] - x0[n][1], q[2] - x0[n][2]];
+                let free = self.slave_free[k];
+                for d in 0..3 {
+                    if free[d] {
+                        u[n][d] = q[d] - x0[n][d];
+                    }
+                }
                 step.corrected += 1;
                 step.max_penetration = step.max_penetration.max(pen);
                 state.flags[n] = 1;
             } else {
                 state.flags[n] = 0;
+            }
+        }
+        if self.verify {
+            for &n in slaves {
+                let n = n as usize;
+                let p = [x0[n][0] + u[n][0], x0[n][1] + u[n][1], x0[n][2] + u[n][2]];
+                let pr =
+                    if self.master.triangles.len() <= 5000 { self.project_brute_force(p) } else { self.project(p) };
+                if pr.penetrating {
+                    state.max_residual = state.max_residual.max(pr.distance);
+                }
             }
         }
         if step.corrected > state.max_corrected {
@@ -467,7 +506,7 @@ fn candidates(m: &MasterSurface, radius: f64) -> (Vec<u32>, Vec<u32>, Vec<f64>) 
                     }
                 }
             }
-            list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            list.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             list.dedup_by_key(|e| e.1);
             list
         })
@@ -515,6 +554,10 @@ pub struct ContactReport {
     pub seconds: f64,
     pub share_of_step_time: f64,
     pub steps: usize,
+    /// Only with [`Contact::verify`] (tests): the largest penetration left after any step's
+    /// correction [m].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_residual_penetration_verified: Option<f64>,
     #[serde(skip)]
     pub flags: Vec<u8>,
 }
@@ -542,6 +585,7 @@ impl ContactState {
             seconds: self.seconds,
             share_of_step_time: if loop_seconds > 0.0 { self.seconds / loop_seconds } else { 0.0 },
             steps: self.steps,
+            max_residual_penetration_verified: c.verify.then_some(self.max_residual),
             flags: self.flags.clone(),
         }
     }
