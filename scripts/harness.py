@@ -106,7 +106,13 @@ def oracle_key(problem_dir: Path) -> str:
     prob = json.loads((problem_dir / "mesh.json").read_text())
     physics = {k: prob[k] for k in ("element_sets", "node_sets", "boundary_conditions", "loaded_sets")}
     if prob.get("contact") is not None:
-        physics["contact"] = prob["contact"]   # master surface, slave set, side, tolerance
+        # master surface, slave set, side, tolerance; not the description of the Rust solver's
+        # triangulation of an analytic master (the oracle uses the analytic surface)
+        c = json.loads(json.dumps(prob["contact"]))
+        if c.get("master", {}).get("type") == "ellipsoid":
+            for k in ("divisions", "num_triangles", "max_chord_error"):
+                c["master"].pop(k, None)
+        physics["contact"] = c
     for es in physics["element_sets"]:
         es.pop("formulation", None)  # the oracle uses its own element
     h = hashlib.sha256()

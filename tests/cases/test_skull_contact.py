@@ -32,7 +32,8 @@ LIMITS = {"case": (11.0, 2.5), "soft": (2.4, 0.23)}   # max, mean [mm]
 def coarse(tmp_path_factory):
     d = tmp_path_factory.mktemp("skull_coarse")
     H.export_mesh(CASE, "coarse", d)
-    oracle = H.run_oracle(d, "q1p0", ["--contact-penalty", "1e7", "--al-updates", "4"])
+    from report_skull_contact import oracle as contact_oracle   # the report's settings (k = 1e7 Pa/m, AL), same cache entry
+    oracle = contact_oracle(d)
     text = CASE.read_text()
     soft = re.sub(r"^hourglass_kappa = [0-9.eE+-]+", "hourglass_kappa = 0.005", text, count=1, flags=re.M)
     assert soft != text
