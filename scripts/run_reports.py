@@ -12,10 +12,11 @@ import report_cylinder  # noqa: E402
 import report_stability  # noqa: E402
 import report_convergence  # noqa: E402
 import report_error_vs_time  # noqa: E402
+import report_skull_contact  # noqa: E402
 import report_index  # noqa: E402
 
 REPORTS = {"column": report_column.main, "ellipsoid": report_ellipsoid.main, "cylinder": report_cylinder.main,
-           "stability": report_stability.main}
+           "skull_contact": report_skull_contact.main, "stability": report_stability.main}
 # mesh-convergence and error-vs-time studies (one set of cached runs, scripts/conv_studies.py)
 REPORTS.update({"convergence": report_convergence.main, "error_vs_time": report_error_vs_time.main})
 

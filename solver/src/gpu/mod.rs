@@ -111,6 +111,9 @@ impl Gpu {
 
 /// Why the GPU backend cannot run this model (the missing feature), or None.
 pub fn unsupported(model: &Model) -> Option<String> {
+    if model.contact.is_some() {
+        return Some("contact ([contact]) is not implemented on the GPU backend".to_string());
+    }
     for b in &model.blocks {
         if matches!(b, Block::Hex8Full(_)) {
             return Some(format!(

@@ -91,6 +91,8 @@ pub struct TledResult {
     pub history: Vec<EnergySample>,
     /// Mass added by `TledParams::mass_scaling` [kg] (0 without scaling).
     pub added_mass: f64,
+    /// Contact statistics (None without `[contact]`).
+    pub contact: Option<crate::contact::ContactReport>,
 }
 
 /// Lumped nodal masses with selective mass scaling by the factor `f` ≥ 1 on Δt_cr, and the
@@ -255,6 +257,7 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
     // stable step tells whether Δt was above it (see `deformed_dt_cause`).
     let mut u_check = u.clone();
     let mut t_check = 0.0;
+    let mut contact_state = model.contact.as_ref().map(|c| c.state(n));
     let t0 = Instant::now();
 
     for step in 0..steps {
@@ -311,6 +314,11 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
             u_next[i][d] = imposed;
             w_ext += f[i][d] * 0.5 * (imposed - u_prev[i][d]);
             vmax2_fix = vmax2_fix.max((imposed - u_prev[i][d]).powi(2));
+        }
+        // Contact: penetrating slave nodes back onto the master, before the next force
+        // evaluation (the kinetic energy above is that of the unconstrained update).
+        if let (Some(c), Some(cs)) = (model.contact.as_deref(), contact_state.as_mut()) {
+            c.enforce(cs, &model.nodes, &mut u_next);
         }
         let ke2: f64 = chunk_ke.iter().map(|r| r.0).sum::<f64>();
         let vmax2: f64 = chunk_ke.iter().map(|r| r.1).fold(vmax2_fix, f64::max);
@@ -372,6 +380,10 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
     let final_energy =
         EnergySample { step: steps, time: params.end_time, strain: en.strain, hourglass: en.hourglass, ..last };
     let reactions = model.reactions(&f);
+    let contact = match (model.contact.as_deref(), &contact_state) {
+        (Some(c), Some(cs)) => Some(cs.report(c, &model.nodes, &u, loop_seconds)),
+        _ => None,
+    };
     Ok(TledResult {
         status: Status::Completed,
         reactions,
@@ -387,5 +399,6 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         max_velocity: max_v,
         history,
         added_mass,
+        contact,
     })
 }
