@@ -321,6 +321,19 @@ fn block_pressed_onto_a_rigid_plane_slides_freely() {
         worst = worst.max(d(*u, exact));
     }
     assert!(worst < 1e-6, "largest difference from the homogeneous answer {worst:e} m (λl = {ll})");
+    // The same with a closed master from a volume mesh file (a rigid slab below the block, the
+    // body outside it): the boundary faces of the slab's hex mesh.
+    let slab = tled::mesh::generate::box_hex8([-1.0, -1.0, -0.5], [3.0, 3.0, 0.5], [3, 3, 1]);
+    tled::mesh::vtu::write_vtu(&dir.join("slab.vtu"), &slab, &[], &[]).unwrap();
+    let text = format!(
+        "{BLOCK}\n[contact]\nslave = \"bottom\"\nside = \"outside\"\nmaster = {{ type = \"mesh\", file = \"slab.vtu\" }}\n"
+    );
+    let sc = load_str(&text, &dir.join("case.toml"), None).unwrap();
+    let sm = &sc.model.contact.as_ref().unwrap().master;
+    assert!(sm.closed && sm.triangles.len() == 2 * (2 * 9 + 2 * 3 + 2 * 3));
+    let rs = dr::run(&sc.model, &sc.dr, None).unwrap();
+    let diff = r.u.iter().zip(&rs.u).map(|(a, b)| d(*a, *b)).fold(0.0, f64::max);
+    assert!(diff < 1e-9, "plane vs slab: {diff:e} m");
     // The same block on rollers (u_z = 0 at the bottom) gives the same state.
     let rollers = format!("{BLOCK}\n[boundary.roll]\ntype = \"fixed\"\nset = \"bottom\"\ndofs = [\"z\"]\n");
     let rc = load_str(&rollers, &dir.join("case.toml"), None).unwrap();

@@ -976,17 +976,7 @@ fn build_contact(
             }
             ok.then(|| {
                 let (v, t) = surface::ellipsoid_triangulation(*center, *semi_axes, *divisions);
-                let max_chord_error = surface::ellipsoid_chord_error(&v, &t, *center, *semi_axes);
-                (
-                    v,
-                    t,
-                    MasterSource::Ellipsoid {
-                        center: *center,
-                        semi_axes: *semi_axes,
-                        divisions: *divisions,
-                        max_chord_error,
-                    },
-                )
+                (v, t, MasterSource::Ellipsoid { center: *center, semi_axes: *semi_axes, divisions: *divisions })
             })
         }
         MasterSpec::Stl { file: name } => file_of(name, c).and_then(|full| match mesh::stl::read_stl(&full) {
@@ -1184,9 +1174,9 @@ pub fn contact_json(c: &crate::contact::Contact) -> serde_json::Value {
     use serde_json::json;
     let nt = c.master.triangles.len();
     let master = match &c.source {
-        MasterSource::Ellipsoid { center, semi_axes, divisions, max_chord_error } => json!({
+        MasterSource::Ellipsoid { center, semi_axes, divisions } => json!({
             "type": "ellipsoid", "center": center, "semi_axes": semi_axes, "divisions": divisions,
-            "num_triangles": nt, "max_chord_error": max_chord_error,
+            "num_triangles": nt, "max_chord_error": c.max_chord_error(),
         }),
         MasterSource::Stl { file } => json!({"type": "stl", "file": file.display().to_string(), "num_triangles": nt}),
         MasterSource::Mesh { file } => json!({"type": "mesh", "file": file.display().to_string(), "num_triangles": nt}),

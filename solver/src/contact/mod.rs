@@ -71,7 +71,6 @@ pub enum MasterSource {
         center: [f64; 3],
         semi_axes: [f64; 3],
         divisions: usize,
-        max_chord_error: f64,
     },
     Stl {
         file: std::path::PathBuf,
@@ -101,16 +100,25 @@ pub struct Contact {
     pub slave_free: Vec<[bool; 3]>,
     /// Slave-set nodes left out because all their DOFs are prescribed.
     pub excluded: usize,
-    grid: BucketGrid,
-    /// Candidates per master vertex: faces and their distance from the vertex (CSR, sorted).
-    cand_offsets: Vec<u32>,
-    cand_faces: Vec<u32>,
-    cand_dist: Vec<f64>,
+    /// The search structures, built on first use (loading and checking a case stays cheap).
+    prepared: std::sync::OnceLock<Prepared>,
+    /// Largest chord error of a generated ellipsoid, computed on first use.
+    chord: std::sync::OnceLock<f64>,
     /// δ: nodes within this distance of the master get the exact closest point [m].
     pub exact_depth: f64,
     /// Check every step, after the correction, that no slave node penetrates (by testing every
     /// face for masters of up to 5000 triangles, else by the search): for tests; off in runs.
     pub verify: bool,
+}
+
+/// The bucket grid and the candidates per master vertex: faces and their distance from the
+/// vertex (CSR, sorted).
+#[derive(Debug, Clone)]
+struct Prepared {
+    grid: BucketGrid,
+    cand_offsets: Vec<u32>,
+    cand_faces: Vec<u32>,
+    cand_dist: Vec<f64>,
 }
 
 /// Result of the search for one point.
@@ -189,10 +197,7 @@ impl Contact {
         let slaves: Vec<u32> = nodes.iter().filter(|&&n| !fixed(n).iter().all(|&b| b)).map(|&n| n as u32).collect();
         let slave_free = slaves.iter().map(|&n| fixed(n as usize).map(|b| !b)).collect();
         let excluded = nodes.len() - slaves.len();
-        let grid = BucketGrid::new(&master.vertices, master.mean_edge);
         let exact_depth = 0.5 * master.max_edge;
-        let radius = 2.0 * exact_depth + master.max_edge / 3f64.sqrt();
-        let (cand_offsets, cand_faces, cand_dist) = candidates(&master, radius);
         Contact {
             open: !master.closed,
             master,
@@ -203,19 +208,45 @@ impl Contact {
             slaves,
             slave_free,
             excluded,
-            grid,
-            cand_offsets,
-            cand_faces,
-            cand_dist,
+            prepared: std::sync::OnceLock::new(),
+            chord: std::sync::OnceLock::new(),
             exact_depth,
             verify: false,
         }
     }
 
+    fn prep(&self) -> &Prepared {
+        self.prepared.get_or_init(|| {
+            let m = &self.master;
+            let grid = BucketGrid::new(&m.vertices, m.mean_edge);
+            let radius = 2.0 * self.exact_depth + m.max_edge / 3f64.sqrt();
+            let (cand_offsets, cand_faces, cand_dist) = candidates(m, radius);
+            Prepared { grid, cand_offsets, cand_faces, cand_dist }
+        })
+    }
+
+    /// Build the search structures now (else on first use).
+    pub fn prepare(&self) {
+        self.prep();
+    }
+
+    /// Largest distance between a generated ellipsoid master and the analytic ellipsoid [m]
+    /// ([`surface::ellipsoid_chord_error`]); None for other masters.
+    pub fn max_chord_error(&self) -> Option<f64> {
+        match self.source {
+            MasterSource::Ellipsoid { center, semi_axes, .. } => Some(*self.chord.get_or_init(|| {
+                let t: Vec<[usize; 3]> = self.master.triangles.iter().map(|t| t.map(|v| v as usize)).collect();
+                surface::ellipsoid_chord_error(&self.master.vertices, &t, center, semi_axes)
+            })),
+            _ => None,
+        }
+    }
+
     /// Candidate faces of master vertex v: (face, distance from v), sorted.
     pub fn candidates_of(&self, v: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
-        let r = self.cand_offsets[v] as usize..self.cand_offsets[v + 1] as usize;
-        self.cand_faces[r.clone()].iter().zip(&self.cand_dist[r]).map(|(&f, &d)| (f as usize, d))
+        let p = self.prep();
+        let r = p.cand_offsets[v] as usize..p.cand_offsets[v + 1] as usize;
+        p.cand_faces[r.clone()].iter().zip(&p.cand_dist[r]).map(|(&f, &d)| (f as usize, d))
     }
 
     /// Number of own faces of v (the first entries of its candidate list).
@@ -225,12 +256,12 @@ impl Contact {
 
     /// Total candidate entries (own + extras) over all master vertices.
     pub fn num_candidates(&self) -> usize {
-        self.cand_faces.len()
+        self.prep().cand_faces.len()
     }
 
     /// Closest master vertex to `p` and the distance.
     pub fn nearest_vertex(&self, p: [f64; 3]) -> (usize, f64) {
-        let (v, d2) = self.grid.nearest(p);
+        let (v, d2) = self.prep().grid.nearest(p);
         (v, d2.sqrt())
     }
 
@@ -249,16 +280,17 @@ impl Contact {
     /// vertex's candidates, and whether it penetrates.
     #[inline]
     pub fn project(&self, p: [f64; 3]) -> Projection {
-        let (c, dc2) = self.grid.nearest(p);
+        let pr = self.prep();
+        let (c, dc2) = pr.grid.nearest(p);
         let dc = dc2.sqrt();
-        self.project_from(p, c, dc)
+        self.project_from(pr, p, c, dc)
     }
 
     #[inline]
-    fn project_from(&self, p: [f64; 3], c: usize, dc: f64) -> Projection {
+    fn project_from(&self, pr: &Prepared, p: [f64; 3], c: usize, dc: f64) -> Projection {
         let mut best = ([0.0; 3], f64::INFINITY, usize::MAX, Feature::Face);
-        let r = self.cand_offsets[c] as usize..self.cand_offsets[c + 1] as usize;
-        for (&f, &df) in self.cand_faces[r.clone()].iter().zip(&self.cand_dist[r]) {
+        let r = pr.cand_offsets[c] as usize..pr.cand_offsets[c + 1] as usize;
+        for (&f, &df) in pr.cand_faces[r.clone()].iter().zip(&pr.cand_dist[r]) {
             // A face at distance df from C holds no point closer to p than df − dc.
             if df > dc + best.1.sqrt() {
                 break;
@@ -274,7 +306,7 @@ impl Contact {
         for f in 0..self.master.triangles.len() {
             self.test_face(p, f, &mut best);
         }
-        let dc = self.grid.nearest(p).1.sqrt();
+        let dc = self.prep().grid.nearest(p).1.sqrt();
         self.finish(p, best, dc)
     }
 
@@ -316,7 +348,9 @@ impl Contact {
         }
     }
 
+    /// Scratch for a run (builds the search structures if not yet built).
     pub fn state(&self, num_nodes: usize) -> ContactState {
+        self.prepare();
         ContactState {
             result: vec![SlaveState::default(); self.slaves.len()],
             flags: vec![0; num_nodes],
