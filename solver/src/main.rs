@@ -122,6 +122,9 @@ fn main() -> ExitCode {
                         for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
                             eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
                         }
+                        if let Some(c) = &r.contact {
+                            eprintln!("{}", c.summary_line());
+                        }
                         if r.converged() {
                             eprintln!(
                                 "converged: {} iterations, error estimate {:.3e} m < ε = {:.1e} m, A0/Am = {:.3e}, {:.2} s; wrote {}",
@@ -164,6 +167,9 @@ fn main() -> ExitCode {
                     );
                     for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
                         eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
+                    }
+                    if let Some(c) = &r.contact {
+                        eprintln!("{}", c.summary_line());
                     }
                     ExitCode::SUCCESS
                 }

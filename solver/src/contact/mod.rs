@@ -596,6 +596,21 @@ pub struct ContactReport {
     pub flags: Vec<u8>,
 }
 
+impl ContactReport {
+    /// One line for the command line.
+    pub fn summary_line(&self) -> String {
+        format!(
+            "contact: {} of {} slave nodes in contact at the end (at most {}), max penetration before correction {:.4} mm, residual {:.1e} m, {:.1} % of the step time",
+            self.nodes_in_contact_final,
+            self.slave_nodes,
+            self.nodes_in_contact_max,
+            self.max_penetration * 1e3,
+            self.final_residual_penetration,
+            100.0 * self.share_of_step_time
+        )
+    }
+}
+
 impl ContactState {
     /// The run's report: statistics, plus the final-state check at displacement `u`.
     pub fn report(&self, c: &Contact, x0: &[[f64; 3]], u: &[[f64; 3]], loop_seconds: f64) -> ContactReport {
