@@ -486,3 +486,43 @@ fn mesh_json_carries_the_contact_block() {
     let plain = load(&repo().join("cases/ellipsoid/case.toml"), Some("coarse")).unwrap();
     assert!(plain.problem_json("mesh.vtu").get("contact").is_none());
 }
+
+#[test]
+fn enforcement_is_the_same_on_1_and_2_threads() {
+    // 3000 slave nodes (more than one parallel chunk) around a skull, some penetrating.
+    let (v, t) = ellipsoid_triangulation([0.0; 3], [0.08, 0.065, 0.065], 16);
+    let m = MasterSurface::new(v, t, false).unwrap();
+    let mut rng = Rng(5);
+    let x0: Vec<[f64; 3]> = (0..3000)
+        .map(|_| {
+            let s = 0.95 + 0.1 * rng.next();
+            let z = 2.0 * rng.next() - 1.0;
+            let phi = 2.0 * std::f64::consts::PI * rng.next();
+            let r = (1.0 - z * z).sqrt();
+            [0.08 * s * r * phi.cos(), 0.065 * s * r * phi.sin(), 0.065 * s * z]
+        })
+        .collect();
+    let nodes: Vec<usize> = (0..x0.len()).collect();
+    let c = Contact::new(m, MasterSource::Given, Side::Inside, 1e-9, "s", &nodes, &[]);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut st = c.state(x0.len());
+            let mut u = vec![[0.0; 3]; x0.len()];
+            let a = c.enforce(&mut st, &x0, &mut u);
+            // A second step after a small uniform outward motion.
+            for (ui, x) in u.iter_mut().zip(&x0) {
+                for k in 0..3 {
+                    ui[k] += 0.002 * x[k];
+                }
+            }
+            let b = c.enforce(&mut st, &x0, &mut u);
+            (a, b, u, st.flags.clone())
+        })
+    };
+    let (a1, b1, u1, f1) = run(1);
+    let (a2, b2, u2, f2) = run(2);
+    assert!(a1.corrected > 100 && b1.corrected > a1.corrected, "{a1:?} {b1:?}");
+    assert_eq!((a1, b1, &f1), (a2, b2, &f2));
+    assert!(u1.iter().zip(&u2).all(|(p, q)| p.iter().zip(q).all(|(x, y)| x.to_bits() == y.to_bits())));
+}
