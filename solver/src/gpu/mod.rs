@@ -785,6 +785,7 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
         final_energy,
         max_velocity: ctrl.vmax as f64,
         added_mass: 0.0,
+        contact: None,
         history,
     })
 }
@@ -1024,6 +1025,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     mass.fictitious = fm.mass.iter().sum();
     let reactions = model.reactions(&f);
     Ok(DrResult {
+        contact: None,
         status,
         u,
         f_int: f,
