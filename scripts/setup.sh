@@ -20,7 +20,7 @@ echo "[setup] solver: $root/target/release/tled"
 # maturin builds a wheel, pip installs it. Rebuilt only when the solver's or the bindings' sources
 # changed (a stamp keyed by their hash), so a second run is a no-op.
 export PYO3_PYTHON="$root/.venv/bin/python"
-bindings_hash="$(cat Cargo.lock solver/Cargo.toml $(find solver/src solver/python -type f \( -name '*.rs' -o -name '*.py' -o -name '*.toml' \) | sort) | sha256sum | cut -c1-16)"
+bindings_hash="$(cat Cargo.lock solver/Cargo.toml $(find solver/src solver/python -type f \( -name '*.rs' -o -name '*.wgsl' -o -name '*.py' -o -name '*.toml' \) | sort) | sha256sum | cut -c1-16)"
 stamp="$root/target/wheels/.installed-$bindings_hash"
 if [ -f "$stamp" ] && .venv/bin/python -c "import tled" >/dev/null 2>&1; then
   echo "[setup] Python bindings up to date ($bindings_hash)"
