@@ -186,7 +186,9 @@ def main() -> dict:
         raise FileNotFoundError(f"{CASE} is missing (the skull-contact case)")
     available = H.scenes(CASE)
     mesh_scenes = [s for s in MESH_SCENES if s in available or s in EXTRA_SCENES]
-    if os.environ.get("SKULL_REPORT_SKIP_FINE"):
+    if not os.environ.get("SKULL_REPORT_FINE"):
+        # the fine mesh's oracle (17600 hex8, ~75k dofs) ran for over 60 min (22 CPU min, unfinished)
+        # on the shared 2-core machine: opt-in
         mesh_scenes = [s for s in mesh_scenes if s != "fine"]
     pdirs = {s: export(s) for s in mesh_scenes}
     ref = "reference" if "reference" in pdirs else mesh_scenes[0]
@@ -431,6 +433,9 @@ def markdown(o: dict) -> str:
         rel = ", ".join(f"{s} {100 * (c['contact_force_norm_N'] / mc[ref]['contact_force_norm_N'] - 1):+.1f} %"
                         for s, c in mc.items() if s != ref)
         L.append(f"Contact force relative to the {ref} mesh: {rel}.")
+    if "fine" not in mc:
+        L.append("\nThe fine scene (17600 hex8) is not in this run: its oracle solve did not finish within an hour on "
+                 "the shared 2-core machine (22 CPU minutes spent, unfinished); `SKULL_REPORT_FINE=1` includes it.")
     L.append("\nThe prescribed region is mesh-dependent: the patch is the set of surface nodes with z ≥ 0.045 m, and the "
              "area those nodes span (their number is in the table) changes with the mesh, so the force differences mix "
              "discretisation error with a change of the boundary condition; nodal displacements on one mesh (the accuracy "
