@@ -16,9 +16,9 @@ import report_stability as R
 CASE = H.ROOT / "cases" / "extreme" / "case.toml"
 
 
-def variant(tmp_path, name, body):
+def variant(tmp_path, name, body, cli=None):
     text = CASE.read_text() + f"\n[scenes.t]\n{body}\n"
-    return H.run_solver(CASE, "t", tmp_path / name, case_text=text)
+    return H.run_solver(CASE, "t", tmp_path / name, case_text=text, cli=cli)
 
 
 def test_closed_form_reduces_to_linear_elasticity_at_small_strain():
@@ -66,7 +66,7 @@ def test_a_diverging_run_stops_with_a_diagnosis(tmp_path):
 def test_compression_without_hourglass_control_is_not_silent(tmp_path):
     """κ_HG = 0: the zero-energy modes collapse under compression (the reaction is a third of the
     closed form's); the run finishes but must say so."""
-    r = variant(tmp_path, "k0", "solver.hourglass_kappa = 0.0")
+    r = variant(tmp_path, "k0", "solver.hourglass_kappa = 0.0", cli=True)  # the CLI's stderr is checked
     assert r["ok"], r["stderr"]
     cf = R.uniaxial_closed_form(0.5, 3000.0, 0.49)
     p = r["summary"]["reaction_forces"]["top"][2] / 0.01
