@@ -82,3 +82,36 @@ struct BlockU {
     _p1: u32,
     _p2: u32,
 };
+
+// Neo-Hookean (ALGORITHMS.md §1), shared by the hex8 and tet4 force shaders:
+// P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3). Returns cof(F), J, tr C and a.
+struct NeoHookeanParts {
+    cof: array<array<f32, 3>, 3>,
+    jac: f32,
+    tr_c: f32,
+    ca: f32,
+};
+
+fn neo_hookean_parts(f_in: array<array<f32, 3>, 3>, mu: f32) -> NeoHookeanParts {
+    var f = f_in;
+    var r: NeoHookeanParts;
+    r.cof[0][0] = f[1][1] * f[2][2] - f[1][2] * f[2][1];
+    r.cof[0][1] = f[1][2] * f[2][0] - f[1][0] * f[2][2];
+    r.cof[0][2] = f[1][0] * f[2][1] - f[1][1] * f[2][0];
+    r.cof[1][0] = f[0][2] * f[2][1] - f[0][1] * f[2][2];
+    r.cof[1][1] = f[0][0] * f[2][2] - f[0][2] * f[2][0];
+    r.cof[1][2] = f[0][1] * f[2][0] - f[0][0] * f[2][1];
+    r.cof[2][0] = f[0][1] * f[1][2] - f[0][2] * f[1][1];
+    r.cof[2][1] = f[0][2] * f[1][0] - f[0][0] * f[1][2];
+    r.cof[2][2] = f[0][0] * f[1][1] - f[0][1] * f[1][0];
+    r.jac = f[0][0] * r.cof[0][0] + f[0][1] * r.cof[0][1] + f[0][2] * r.cof[0][2];
+    var tr_c = 0.0;
+    for (var i = 0u; i < 3u; i++) {
+        for (var j = 0u; j < 3u; j++) {
+            tr_c += f[i][j] * f[i][j];
+        }
+    }
+    r.tr_c = tr_c;
+    r.ca = mu * pow(max(r.jac, 1e-30), -2.0 / 3.0);
+    return r;
+}

@@ -63,24 +63,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         }
     }
     // Neo-Hookean P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3).
-    var cof: array<array<f32, 3>, 3>;
-    cof[0][0] = f[1][1] * f[2][2] - f[1][2] * f[2][1];
-    cof[0][1] = f[1][2] * f[2][0] - f[1][0] * f[2][2];
-    cof[0][2] = f[1][0] * f[2][1] - f[1][1] * f[2][0];
-    cof[1][0] = f[0][2] * f[2][1] - f[0][1] * f[2][2];
-    cof[1][1] = f[0][0] * f[2][2] - f[0][2] * f[2][0];
-    cof[1][2] = f[0][1] * f[2][0] - f[0][0] * f[2][1];
-    cof[2][0] = f[0][1] * f[1][2] - f[0][2] * f[1][1];
-    cof[2][1] = f[0][2] * f[1][0] - f[0][0] * f[1][2];
-    cof[2][2] = f[0][0] * f[1][1] - f[0][1] * f[1][0];
-    let jac = f[0][0] * cof[0][0] + f[0][1] * cof[0][1] + f[0][2] * cof[0][2];
-    var tr_c = 0.0;
-    for (var i = 0u; i < 3u; i++) {
-        for (var j = 0u; j < 3u; j++) {
-            tr_c += f[i][j] * f[i][j];
-        }
-    }
-    let ca = mu * pow(max(jac, 1e-30), -2.0 / 3.0);
+    let nh = neo_hookean_parts(f, mu);
+    var cof = nh.cof;
+    let jac = nh.jac;
+    let tr_c = nh.tr_c;
+    let ca = nh.ca;
     let cb = kappa * (jac - 1.0) - ca * tr_c / (3.0 * jac);
     var fe: array<array<f32, 8>, 3>;
     for (var i = 0u; i < 3u; i++) {
