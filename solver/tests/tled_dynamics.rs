@@ -105,21 +105,7 @@ fn time_step_at_0_9_critical_is_stable_and_1_5_is_stopped() {
 
 #[test]
 fn same_result_bit_for_bit_on_1_and_2_threads() {
-    let l = 0.1;
-    let mesh = box_hex8([0.0; 3], [l, l, l], [12, 12, 12]);
-    let mut cons = Constraints::default();
-    for (i, x) in mesh.nodes.iter().enumerate() {
-        if x[2].abs() < 1e-12 {
-            for d in 0..3 {
-                cons.push(i, d, 0.0, Curve::Constant);
-            }
-        } else if (x[2] - l).abs() < 1e-12 {
-            cons.push(i, 0, 0.01, Curve::Smooth345 { duration: 0.05 });
-            cons.push(i, 2, -0.01, Curve::Smooth345 { duration: 0.05 });
-        }
-    }
-    let model = hex_model(&mesh, neo(brain(0.49)), 0.075, cons, vec![]);
-    assert!(model.blocks[0].num_chunks() > 1 && model.num_nodes() > tled::model::NODE_CHUNK);
+    let model = sheared_cube_model(0.05);
     let params = TledParams { end_time: 0.2, damping: 5.0, ..Default::default() };
     let go = |t: usize| {
         rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap().install(|| run(&model, &params, None).unwrap())

@@ -232,3 +232,25 @@ pub fn forces(model: &Model, u: &[[f64; 3]]) -> Vec<[f64; 3]> {
     assert!(model.internal_forces_into(u, &mut ws, &mut f).ok(), "an element inverted");
     f
 }
+
+/// A 12³ hex8 cube (edge 0.1 m, neo-Hookean ν = 0.49, κ_HG 0.075), bottom fixed, top sheared
+/// and compressed by 1 cm along a 3-4-5 ramp of `duration`: big enough for several element and
+/// node chunks (the 1- versus 2-thread determinism tests).
+pub fn sheared_cube_model(duration: f64) -> Model {
+    let l = 0.1;
+    let mesh = box_hex8([0.0; 3], [l, l, l], [12, 12, 12]);
+    let mut cons = Constraints::default();
+    for (i, x) in mesh.nodes.iter().enumerate() {
+        if x[2].abs() < 1e-12 {
+            for d in 0..3 {
+                cons.push(i, d, 0.0, Curve::Constant);
+            }
+        } else if (x[2] - l).abs() < 1e-12 {
+            cons.push(i, 0, 0.01, Curve::Smooth345 { duration });
+            cons.push(i, 2, -0.01, Curve::Smooth345 { duration });
+        }
+    }
+    let model = hex_model(&mesh, neo(brain(0.49)), 0.075, cons, vec![]);
+    assert!(model.blocks[0].num_chunks() > 1 && model.num_nodes() > tled::model::NODE_CHUNK);
+    model
+}
