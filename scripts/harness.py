@@ -11,6 +11,7 @@ Conventions (fixed by the column slice; every later case follows them):
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -203,14 +204,19 @@ def run_oracle(problem_dir: Path, element: str, extra: list[str] | None = None, 
     key = oracle_key(problem_dir)
     tag = element + ("-" + "-".join(a.strip("-") for a in extra) if extra else "")
     out = RUNS / "oracle_cache" / key / tag
-    if force or not (out / "result.json").exists():
-        log(f"oracle {element} on {problem_dir} -> {out}")
-        cmd, env = oracle_cmd(problem_dir, element, out, extra, ranks)
-        p = subprocess.run(cmd, capture_output=True, text=True, env=env)
-        if p.returncode != 0:
-            raise RuntimeError(f"oracle failed ({' '.join(cmd)}):\n{p.stderr[-4000:]}")
-    else:
-        log(f"oracle {element}: cached result {out}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # one solve per cache entry even when reports run side by side (run_reports.py --parallel):
+    # the second process waits on the lock and then reads the first one's result
+    with open(out.parent / f".{tag}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if force or not (out / "result.json").exists():
+            log(f"oracle {element} on {problem_dir} -> {out}")
+            cmd, env = oracle_cmd(problem_dir, element, out, extra, ranks)
+            p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            if p.returncode != 0:
+                raise RuntimeError(f"oracle failed ({' '.join(cmd)}):\n{p.stderr[-4000:]}")
+        else:
+            log(f"oracle {element}: cached result {out}")
     res = json.loads((out / "result.json").read_text())
     res["u"] = np.load(out / "displacement.npy")
     res["dir"] = str(out)
