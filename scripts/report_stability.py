@@ -201,6 +201,9 @@ def classify(r: dict, errors: list[tuple[str, float, float]], solver: str) -> di
         cell[name] = v
         if not (v <= thr):
             why.append(f"{name} = {v:.3g} > {thr:g}")
+    if solver != "tled":
+        cell["hourglass_energy_share"] = s.get("hourglass_energy_share")
+    cell["block_hourglass_shares"] = {b["block"]: b["hourglass_energy_share"] for b in s.get("block_energies", [])}
     cell["threshold_failures"] = why
     cell["warnings"] = s.get("warnings", [])
     if why:
@@ -419,11 +422,13 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"| {model} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['nu']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
                  f"{fmt(c.get('wall_seconds'))} | {err} | {note(c)} |")
     L.append("\n## Stiffness contrast (bi-material column, lower half E = 3000 Pa, upper half E × contrast)\n")
-    L.append("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L.append("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | share, lower / upper block | note |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|")
     for c in S["contrast"]:
+        bs = c.get("block_hourglass_shares") or {}
         L.append(f"| 1:{c['contrast']} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
-                 f"{fmt(c.get('wall_seconds'))} | {pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('hourglass_energy_share'))} | {note(c)} |")
+                 f"{fmt(c.get('wall_seconds'))} | {pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('hourglass_energy_share'))} | "
+                 f"{' / '.join(fmt(bs[b]) for b in ('lower', 'upper') if b in bs) or '—'} | {note(c)} |")
     L.append("\n## Compression of the block against the closed form\n")
     L.append("| strain | solver | outcome | λ | s closed form | s solver | P closed form [Pa] | P solver [Pa] | P error | s−1 error | affine dev. | min J | note |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -496,6 +501,14 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
              "falls below it and the run ends in NaN. It was diagnosed, but as \"excessive local deformation … refine "
              "the mesh\" (which makes it worse); now the diagnosis gives the deformed-mesh bound at the last passed "
              "check and the dt_safety to use. Test: `solver/tests/stability.rs::blow_up_from_the_deformed_mesh_stable_step_is_named`.")
+    L.append("- **Per-block hourglass warning** (`integrator::result_warnings`, `BLOCK_HOURGLASS_SHARE_WARN`, "
+             "`summary.json` `block_energies`): the 1:100 bi-material column finished 5.4 % off Q1/P0 with the "
+             "model's hourglass share at 5 %, under the 10 % limit, and no warning. The stiff upper half holds little "
+             "strain energy of its own and half of it is hourglass energy (the soft half bends the interface layer "
+             "against the stiff block's κ_HG (λ + 2μ)). A model of several blocks now warns when one block's hourglass "
+             "share exceeds 20 % (1:10 22 %, 1:100 49 %, 1:1000 53 %; 1:100 at κ_HG 0.005, 0.46 % off: 10.2 %, no "
+             "warning). Test: `solver/tests/stability.rs::a_block_dominated_by_hourglass_energy_is_named_even_when_the_model_share_is_low` "
+             "(fails before: no warning).")
     L.append("- **`solver.mass_scaling`** (new, ALGORITHMS.md §2): selective mass scaling to the target "
              "f × Δt_cr, added mass in `summary.json`; tests in `solver/tests/stability.rs` and "
              "`tests/cases/test_stability.py`.\n")

@@ -379,14 +379,26 @@ impl Model {
         self.sum_energies(u, &ws.average_nodal)
     }
 
-    fn sum_energies(&self, u: &[[f64; 3]], nodal: &[Vec<f64>]) -> Energies {
-        let parts: Vec<Energies> = self
-            .blocks
+    /// Each block's energies at `u`, in block order (allocates; for summaries and diagnoses).
+    pub fn block_energies(&self, u: &[[f64; 3]]) -> Vec<Energies> {
+        let mut values: Vec<Vec<f64>> = self.averages.iter().map(|a| vec![0.0; a.num_values]).collect();
+        let mut nodal: Vec<Vec<f64>> = self.averages.iter().map(|_| vec![0.0; self.num_nodes()]).collect();
+        if !self.averages.is_empty() {
+            self.nodal_averages_into(u, &mut values, &mut nodal);
+        }
+        self.per_block_energies(u, &nodal)
+    }
+
+    fn per_block_energies(&self, u: &[[f64; 3]], nodal: &[Vec<f64>]) -> Vec<Energies> {
+        self.blocks
             .par_iter()
             .zip(&self.block_average)
             .map(|(b, avg)| b.energies(u, avg.map_or(&[][..], |g| &nodal[g][..])))
-            .collect();
-        parts.iter().fold(Energies::default(), |a, b| Energies {
+            .collect()
+    }
+
+    fn sum_energies(&self, u: &[[f64; 3]], nodal: &[Vec<f64>]) -> Energies {
+        self.per_block_energies(u, nodal).iter().fold(Energies::default(), |a, b| Energies {
             strain: a.strain + b.strain,
             hourglass: a.hourglass + b.hourglass,
         })

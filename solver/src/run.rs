@@ -266,6 +266,7 @@ pub fn summary_json(case: &Case, r: &TledResult, total_seconds: f64) -> serde_js
         "final_max_velocity": r.max_velocity,
         "max_abs_displacement": max_u,
         "warnings": crate::integrator::result_warnings(&case.model, &r.u),
+        "block_energies": block_energies(&case.model, &r.u),
         "mass_scaling": case.tled.mass_scaling,
         "added_mass": r.added_mass,
         "total_mass": case.model.mass.iter().sum::<f64>() + r.added_mass,
@@ -328,6 +329,7 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
             "NOT CONVERGED: the iteration limit ({}) was reached with the error estimate {:.3e} m above the tolerance {:.3e} m; the displacement (not_converged.vtu) is not the steady state",
             r.iterations, r.error_estimate, case.dr.tolerance)) },
         "warnings": crate::integrator::result_warnings(model, &r.u),
+        "block_energies": block_energies(model, &r.u),
         "reaction_forces": reactions,
         "final_strain_energy": en.strain,
         "final_hourglass_energy": en.hourglass,
@@ -360,6 +362,26 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
         "history": r.history,
     });
     merged(summary_head(case, "dr"), [summary, dr, contact_summary(case, r.contact.as_ref())])
+}
+
+/// Final strain and hourglass energy of each element block (`summary.json` `block_energies`).
+fn block_energies(model: &crate::model::Model, u: &[[f64; 3]]) -> serde_json::Value {
+    let parts = model.block_energies(u);
+    serde_json::Value::Array(
+        model
+            .blocks
+            .iter()
+            .zip(parts)
+            .map(|(b, e)| {
+                json!({
+                    "block": b.name(),
+                    "strain_energy": e.strain,
+                    "hourglass_energy": e.hourglass,
+                    "hourglass_energy_share": if e.strain > 0.0 { e.hourglass / e.strain } else { 0.0 },
+                })
+            })
+            .collect(),
+    )
 }
 
 /// `{"contact": {...}}`: the case's contact block (as in mesh.json) and the run's figures;
@@ -458,6 +480,40 @@ pub fn run_case_backend(
         #[cfg(not(feature = "gpu"))]
         Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
     }
+}
+
+/// The case's solve on the chosen backend (None: CPU) without writing anything: TLED or DR by
+/// `solver.type`, and its summary (what `summary.json` would hold, with the backend fields). For
+/// callers that keep the results in memory (the Python bindings).
+pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
+    let t0 = std::time::Instant::now();
+    if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
+        let r = match gpu {
+            None => crate::integrator::dr::run(&case.model, &case.dr, None)?,
+            #[cfg(feature = "gpu")]
+            Some(g) => crate::gpu::dr_run(&g.gpu, &case.model, &case.dr, None)?,
+            #[cfg(not(feature = "gpu"))]
+            Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
+        };
+        let s = merged_value(dr_summary_json(case, &r, t0.elapsed().as_secs_f64()), backend_json(gpu));
+        Ok(Solved::Dr(r, s))
+    } else {
+        let r = match gpu {
+            None => tled::run(&case.model, &case.tled, None)?,
+            #[cfg(feature = "gpu")]
+            Some(g) => crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, None)?,
+            #[cfg(not(feature = "gpu"))]
+            Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
+        };
+        let s = merged_value(summary_json(case, &r, t0.elapsed().as_secs_f64()), backend_json(gpu));
+        Ok(Solved::Tled(r, s))
+    }
+}
+
+/// What [`solve_in_memory`] returns: the solver's result and the summary.
+pub enum Solved {
+    Tled(TledResult, serde_json::Value),
+    Dr(DrResult, serde_json::Value),
 }
 
 /// [`run_dr_case`] on the chosen backend (None: CPU).

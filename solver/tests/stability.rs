@@ -181,6 +181,40 @@ fn hourglass_dominated_converged_state_gives_a_warning() {
     assert!(tled::integrator::result_warnings(&c.model, &r.u).is_empty());
 }
 
+/// The bi-material column at 1:100 converges 5.4 % off Q1/P0 on the same mesh (reports/stability.md)
+/// while the model's hourglass share is 5 %, below the 10 % limit: the stiff upper block holds
+/// little strain energy of its own, and half of it (49 %) is hourglass energy. The per-block check
+/// must name that block; the same column with one material in both blocks (2.6 % each) and the
+/// 1:100 column at κ_HG = 0.005 (0.46 % off; 10.2 % in the upper block) must not warn.
+#[test]
+fn a_block_dominated_by_hourglass_energy_is_named_even_when_the_model_share_is_low() {
+    let path = repo_case("cases/stiff/case.toml");
+    let text = std::fs::read_to_string(&path).unwrap()
+        + "\n[scenes.k005]\nreplace = [\"solver\"]\nmaterials.hard.youngs_modulus = 300000.0\n\
+           solver = { type = \"dr\", tolerance = 1e-5, hourglass_kappa = 0.005 }\n";
+    for (scene, named) in [("dr_contrast_100", Some("upper")), ("dr_nu_0p49", None), ("k005", None)] {
+        let c = load_str(&text, &path, Some(scene)).unwrap();
+        let r = tled::integrator::dr::run(&c.model, &c.dr, None).unwrap();
+        assert!(r.converged(), "{scene}");
+        let total = c.model.energies(&r.u);
+        assert!(total.hourglass < tled::integrator::HOURGLASS_SHARE_WARN * total.strain, "{scene}: {total:?}");
+        let w = tled::integrator::result_warnings(&c.model, &r.u);
+        match named {
+            Some(b) => {
+                assert!(w.len() == 1 && w[0].contains(&format!("block '{b}'")), "{scene}: {w:?}");
+                let parts = c.model.block_energies(&r.u);
+                let sum: f64 = parts.iter().map(|e| e.strain).sum();
+                assert!(
+                    (sum - total.strain).abs() <= 1e-12 * total.strain,
+                    "{scene}: blocks {sum} vs model {}",
+                    total.strain
+                );
+            }
+            None => assert!(w.is_empty(), "{scene}: {w:?}"),
+        }
+    }
+}
+
 /// 70 % compression at the default Δt: the elements flatten, their stable step falls below the Δt
 /// chosen in the reference configuration and the run blows up. The diagnosis must name that (it
 /// used to say "excessive local deformation … refine the mesh", which makes it worse), and the

@@ -4,6 +4,7 @@ released during a solve, and the harness giving the same result in-process and t
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import threading
 import time
@@ -154,11 +155,35 @@ def test_stopped_run_raises_with_the_diagnosis(column, tmp_path):
     assert not (tmp_path / "result.vtu").exists()
 
 
-def test_backend_argument(column):
-    with pytest.raises(NotImplementedError, match="gpu"):
-        column.run(backend="gpu")
+def test_backend_argument(column, tmp_path):
     with pytest.raises(ValueError, match="backend = 'tpu'"):
         column.run(backend="tpu")
+    # a case the GPU backend does not implement is refused as `tled run --backend gpu` refuses it
+    hexa = tled.load(ROOT / "cases" / "cylinder" / "case.toml", "hexa_coarse")
+    with pytest.raises(tled.TledError, match="--backend gpu cannot run this case") as e:
+        hexa.run(backend="gpu")
+    assert e.value.exit_status == 2
+
+
+def test_gpu_backend_runs_in_process_and_matches_the_cpu(column, tmp_path):
+    """backend="gpu": the f32 device solve (lavapipe in CI) against the f64 CPU one, in memory and with out=."""
+    short = column_from_arrays(column, solver={**COLUMN_SOLVER, "end_time": 1.0})
+    try:
+        g = short.run(backend="gpu")
+    except tled.TledError as e:
+        if "adapter" in str(e) and os.environ.get("TLED_REQUIRE_GPU") != "1":
+            pytest.skip(f"no GPU adapter: {e}")
+        raise
+    c = short.run(threads=2)
+    assert g.summary["backend"] == "gpu" and g.summary["precision"] == "f32" and g.summary["gpu_adapter"]
+    assert c.summary["backend"] == "cpu"
+    assert g.summary["steps"] == c.summary["steps"] > 100
+    scale = np.abs(c.u).max()
+    assert scale > 1e-3
+    assert np.abs(g.u - c.u).max() < 1e-4 * scale, np.abs(g.u - c.u).max() / scale
+    w = short.run(out=tmp_path, backend="gpu")
+    assert json.loads((tmp_path / "summary.json").read_text())["backend"] == "gpu"
+    assert np.array_equal(w.u, g.u)  # the device solve is deterministic (no atomics)
 
 
 def test_gil_released_during_solve(column):

@@ -10,12 +10,11 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyNotImplementedError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -224,23 +223,19 @@ fn dr_outcome(r: tled::integrator::dr::DrResult, summary: serde_json::Value) -> 
     }
 }
 
-fn solve(case: &tled::case::Case, out: Option<&Path>) -> tled::error::Result<Outcome> {
+fn solve(
+    case: &tled::case::Case,
+    out: Option<&Path>,
+    gpu: Option<&tled::run::GpuHandle>,
+) -> tled::error::Result<Outcome> {
     let dr = case.spec.solver.kind == SolverKind::Dr;
     match (dr, out) {
-        (false, Some(dir)) => tled::run::run_case(case, dir, None).map(|(r, s)| tled_outcome(r, s)),
-        (true, Some(dir)) => tled::run::run_dr_case(case, dir, None).map(|(r, s)| dr_outcome(r, s)),
-        (false, None) => {
-            let t0 = Instant::now();
-            let r = tled::integrator::tled::run(&case.model, &case.tled, None)?;
-            let s = tled::run::summary_json(case, &r, t0.elapsed().as_secs_f64());
-            Ok(tled_outcome(r, s))
-        }
-        (true, None) => {
-            let t0 = Instant::now();
-            let r = tled::integrator::dr::run(&case.model, &case.dr, None)?;
-            let s = tled::run::dr_summary_json(case, &r, t0.elapsed().as_secs_f64());
-            Ok(dr_outcome(r, s))
-        }
+        (false, Some(dir)) => tled::run::run_case_backend(case, dir, None, gpu).map(|(r, s)| tled_outcome(r, s)),
+        (true, Some(dir)) => tled::run::run_dr_case_backend(case, dir, None, gpu).map(|(r, s)| dr_outcome(r, s)),
+        (_, None) => Ok(match tled::run::solve_in_memory(case, gpu)? {
+            tled::run::Solved::Tled(r, s) => tled_outcome(r, s),
+            tled::run::Solved::Dr(r, s) => dr_outcome(r, s),
+        }),
     }
 }
 
@@ -336,25 +331,24 @@ impl PyCase {
         threads: Option<usize>,
         backend: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
-        match backend {
-            "cpu" => {}
-            "gpu" => {
-                return Err(PyNotImplementedError::new_err(
-                    "backend 'gpu': this build of tled has no GPU backend (the solver library offers only 'cpu')",
-                ))
-            }
+        let backend = match backend {
+            "cpu" => tled::run::Backend::Cpu,
+            "gpu" => tled::run::Backend::Gpu,
             other => return Err(PyValueError::new_err(format!("backend = '{other}' is not known (known: cpu, gpu)"))),
-        }
+        };
+        // the CLI's --backend checks: a case the GPU backend cannot run, or no adapter, is bad
+        // input (exit status 2 there, TledError with that status here)
+        let gpu = py.allow_threads(|| tled::run::open_backend(backend, &self.case)).map_err(|e| tled_err(py, &e, 2))?;
         let case = &self.case;
         let result = py.allow_threads(|| -> Result<tled::error::Result<Outcome>, String> {
             match threads {
-                None => Ok(solve(case, out.as_deref())),
+                None => Ok(solve(case, out.as_deref(), gpu.as_ref())),
                 Some(t) => {
                     let pool = rayon::ThreadPoolBuilder::new()
                         .num_threads(t)
                         .build()
                         .map_err(|e| format!("cannot start {t} threads: {e}"))?;
-                    Ok(pool.install(|| solve(case, out.as_deref())))
+                    Ok(pool.install(|| solve(case, out.as_deref(), gpu.as_ref())))
                 }
             }
         });

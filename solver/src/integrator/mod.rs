@@ -82,12 +82,20 @@ pub fn likely_cause(model: &Model, element: usize, dt: f64, dt_cr: f64) -> (Stri
 /// Hourglass energy share above which a finished run carries a warning (see [`result_warnings`]).
 pub const HOURGLASS_SHARE_WARN: f64 = 0.10;
 
+/// The same limit within one block of a model with several (see [`result_warnings`]): twice the
+/// model's, as a block that holds little of the model's strain energy moves the answer less. On the
+/// bi-material column (reports/stability.md) the stiff block holds 49 % at 1:100 (5.4 % off
+/// Q1/P0), 22 % at 1:10 (3.3 % off) and 10.2 % at 1:100 with κ_HG = 0.005 (0.46 % off).
+pub const BLOCK_HOURGLASS_SHARE_WARN: f64 = 0.20;
+
 /// Warnings for a finished run's final state `u` (TLED and DR; written to `summary.json` as
 /// `warnings` and printed by the CLI). The run is not stopped: these are answers that may be
 /// wrong without any instability (reports/stability.md):
 /// - hourglass control holds more than [`HOURGLASS_SHARE_WARN`] of the strain energy: the answer
 ///   depends on the artificial stiffness κ_HG (ν → 0.5, where the control ∝ λ + 2μ over-stiffens;
 ///   bending on a coarse mesh; an instability resolved at the element scale);
+/// - with several blocks, more than [`BLOCK_HOURGLASS_SHARE_WARN`] within one block (a stiff
+///   block beside a soft one, whose interface layer the soft block bends);
 /// - a hex8_ui block without hourglass control whose hourglass modes would hold more than that
 ///   share at the default κ_HG: the uncontrolled modes polluted the answer.
 pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
@@ -99,6 +107,20 @@ pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
             100.0 * en.hourglass / en.strain,
             100.0 * HOURGLASS_SHARE_WARN
         ));
+    } else if model.blocks.len() > 1 {
+        // Several materials: a block's hourglass share is hidden in the model's total when the
+        // block holds little of the strain energy (the stiff half of the 1:100 column).
+        for (b, e) in model.blocks.iter().zip(model.block_energies(u)) {
+            if e.strain > 0.0 && e.hourglass > BLOCK_HOURGLASS_SHARE_WARN * e.strain {
+                out.push(format!(
+                    "block '{}': hourglass control holds {:.1} % of the block's strain energy (above {:.0} %; {:.1} % of the model's): the answer in this block depends on the artificial hourglass stiffness; check with a lower solver.hourglass_kappa, a finer mesh or hex8_full",
+                    b.name(),
+                    100.0 * e.hourglass / e.strain,
+                    100.0 * BLOCK_HOURGLASS_SHARE_WARN,
+                    100.0 * en.hourglass / en.strain.max(f64::MIN_POSITIVE)
+                ));
+            }
+        }
     }
     let kappa_ref = crate::case::schema::DEFAULT_KAPPA_HG;
     for b in &model.blocks {

@@ -37,8 +37,10 @@ from ._native import TledError
 __all__ = ["TledError", "Model", "Result", "load", "from_arrays", "scenes", "BACKENDS", "__version__"]
 __version__ = _native.__version__
 
-#: Backends a run accepts. "gpu" raises NotImplementedError: the solver library has no GPU backend.
-BACKENDS = ("cpu",)
+#: Backends a run accepts: "cpu" (f64, rayon threads) and "gpu" (f32 wgpu compute shaders, on
+#: any adapter wgpu finds; what it cannot run, and a missing adapter, raise TledError with
+#: exit_status 2, as ``tled run --backend gpu`` refuses them).
+BACKENDS = ("cpu", "gpu")
 
 
 @dataclass
@@ -94,7 +96,8 @@ class Model:
 
     def run(self, out: str | PathLike | None = None, threads: int | None = None, backend: str = "cpu") -> Result:
         """Run the case's solver with the GIL released. ``out``: also write the CLI's outputs
-        there (``tled run --out``). ``threads``: worker threads (default all cores)."""
+        there (``tled run --out``). ``threads``: worker threads (default all cores).
+        ``backend``: one of BACKENDS (``tled run --backend``); the summary names it."""
         d = self._case.run(None if out is None else str(out), threads, backend)
         hist = d["history"]
         return Result(
