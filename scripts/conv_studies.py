@@ -21,9 +21,9 @@ cases, default column,cylinder,ellipsoid):
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
   with κ_HG 0.075 (the case's) and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
   ε = 1e-7 runs are the convergence study's); oracles Q1/P0 on every level, Q2/Q1 (degree 6) on
-  5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 15/3, the finest level: its solver error is
-  the same-mesh error, and it is left out of the order fits; 20/4, 57000 dofs, is about 30 min of
-  oracle here).
+  5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4, finer than every solver level; about
+  10 min of serial oracle on this machine when it is quiet. A reference equal to a solver level
+  gives that level only its same-mesh error and leaves it out of the order fits).
 - cylinder (TLED): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium,fine; also
   reference) with Hexa (hex8_full) on the hex mesh and Tet4, ANP, IANP on the tet mesh of the
   level; oracles Q1/P0 on each hex mesh, P2/P1 on the tet meshes in $CONV_CYLINDER_P2P1_LEVELS
@@ -88,7 +88,7 @@ def column_jobs() -> dict:
 
 def ellipsoid_jobs() -> dict:
     levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_LEVELS", "3/1,5/1,7/1,10/2,15/3")]
-    ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "15/3").split("/"))
+    ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "20/4").split("/"))
     mesh = lambda lv: f"mesh.n_core = {lv[0]}\nmesh.n_shell = {lv[1]}"  # noqa: E731
     jobs = []
     for lv in levels:
