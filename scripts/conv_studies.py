@@ -16,14 +16,15 @@ cases, default column,cylinder,ellipsoid):
 - column (TLED, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
   1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here); oracles Q1/P0 on every
-  level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 2,3); reference Q2/Q1 on
+  level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
   n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
   with κ_HG 0.075 (the case's) and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
   ε = 1e-7 runs are the convergence study's); oracles Q1/P0 on every level, Q2/Q1 (degree 6) on
-  5/1; reference Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4, finer than every solver level; about
-  10 min of serial oracle on this machine when it is quiet. A reference equal to a solver level
-  gives that level only its same-mesh error and leaves it out of the order fits).
+  $CONV_ELLIPSOID_Q2Q1_LEVELS (default 3/1,5/1,7/1; 10/2 would be about 60000 dofs); reference
+  Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4, finer than every solver level; about 10 min of
+  serial oracle on this machine when it is quiet. A reference equal to a solver level gives that
+  level only its same-mesh error and leaves it out of the order fits).
 - cylinder (TLED): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium,fine; also
   reference) with Hexa (hex8_full) on the hex mesh and Tet4, ANP, IANP on the tet mesh of the
   level; oracles Q1/P0 on each hex mesh, P2/P1 on the tet meshes in $CONV_CYLINDER_P2P1_LEVELS
@@ -62,7 +63,7 @@ def env_list(name: str, default: str) -> list[str]:
 def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
-    q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "2,3")]
+    q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
     mesh = lambda n: f"mesh.cells = [{n}, {n}, {10 * n}]"  # noqa: E731
     form = {"hex8_ui": ("", ui),
@@ -101,10 +102,11 @@ def ellipsoid_jobs() -> dict:
         if lv != ref:
             jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "scene_body": mesh(lv), "element": "q1p0",
                          "extra": ORACLE_INC, "level": lv, "formulation": "oracle_q1p0"})
-    lv = (5, 1)
-    if lv in levels and lv != ref:
-        jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "scene_body": mesh(lv), "element": "q2q1",
-                     "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
+    q2 = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_Q2Q1_LEVELS", "3/1,5/1,7/1")]
+    for lv in q2:
+        if lv in levels and lv != ref:
+            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "scene_body": mesh(lv), "element": "q2q1",
+                         "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
                  "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
     return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.06, 0.0, 0.0], "point_comp": 0, "point_short": "u_x(0.06, 0, 0)",
