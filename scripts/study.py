@@ -13,8 +13,9 @@ worker):
 case file, so relative mesh paths resolve, and removed afterwards. A job's problem directory is
 ``runs/study/<case>/<variant>/`` (``mesh.vtu`` + ``mesh.json`` from ``tled mesh``).
 
-CPU time: a job records the CPU time (user + system) of the processes it ran (getrusage of the
-children), in ``cpu.json`` beside the cached result; on a shared machine it is the cost of the run
+CPU time: a job records the CPU time (user + system) it cost (getrusage of the worker process and
+its children: the solver runs in-process through the bindings, the oracle as a subprocess), in
+``cpu.json`` beside the cached result; on a shared machine it is the cost of the run
 on one core, whatever the load (wall times grow with the load). A job with "timed" (default true)
 whose cached result has no ``cpu.json`` (made by another script) is run again to measure it; a job
 with "timed": false (e.g. a reference solve) takes any cached result.
@@ -123,15 +124,28 @@ def export(job: dict) -> Path:
     return d
 
 
-def _children_cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+# How cpu_seconds is measured; a cached solver run timed another way is run again. The solver
+# runs in the worker process itself when the bindings are installed (harness.run_solver), so the
+# children's CPU time alone read 0 s for every in-process run: the clock counts both.
+CPU_CLOCK = "self+children"
+
+
+def _cpu() -> float:
+    """User + system CPU time of this process (all its threads) and of its finished children. A
+    worker runs one job at a time (studies time with one worker), so a difference around a job is
+    that job's cost, whether it ran in-process (bindings) or as a subprocess (CLI, oracle)."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def _timed_with_this_clock(cpu_json: Path) -> bool:
+    return cpu_json.exists() and json.loads(cpu_json.read_text()).get("cpu_clock") == CPU_CLOCK
 
 
 def _run_tled(job: dict) -> dict:
     key = solver_key(job)
     out = SOLVER_CACHE / key
-    timed = (out / "cpu.json").exists() or not job.get("timed", True)
+    timed = _timed_with_this_clock(out / "cpu.json") or not job.get("timed", True)
     if timed and (out / "summary.json").exists() and ((out / "result.vtu").exists() or (out / "not_converged.vtu").exists()):
         H.log(f"study {job['case']}/{job['variant']}: cached solver run {out}")
         res = {"ok": True, "summary": json.loads((out / "summary.json").read_text()), "cached": True}
@@ -147,13 +161,14 @@ def _run_tled(job: dict) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
         try:
             H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
-            c0 = _children_cpu()
+            c0 = _cpu()
             res = H.run_solver(p, scene, tmp, threads=job.get("threads"))
-            res["cpu_seconds"] = _children_cpu() - c0
+            res["cpu_seconds"] = _cpu() - c0
         finally:
             p.unlink(missing_ok=True)
         if "summary" in res:
-            H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "process_seconds": res["process_seconds"],
+            H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
+                                                   "process_seconds": res["process_seconds"],
                                                    "loadavg": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
             shutil.rmtree(out, ignore_errors=True)
             os.replace(tmp, out)
@@ -180,11 +195,11 @@ def execute(job: dict) -> dict:
         # a timed job needs the CPU time of its own solve: a cached result without it is solved again
         pre = (cached / "result.json").exists()
         force = job.get("timed", True) and pre and not (cached / "cpu.json").exists()
-        c0 = _children_cpu()
+        c0 = _cpu()
         res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
         ran = force or not pre
         if ran and job.get("timed", True):
-            H.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _children_cpu() - c0, "loadavg": os.getloadavg()[0],
+            H.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
                                                                 "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
         cj = Path(res["dir"]) / "cpu.json"
         if cj.exists():

@@ -87,3 +87,21 @@ def test_study_runner_names_a_failing_job():
 
     with pytest.raises(RuntimeError, match="study job -/bad"):
         S.run_jobs([{"kind": "nonsense", "case": "-", "variant": "bad"}], n_workers=1)
+
+
+def test_study_timing_counts_an_in_process_solver_run(tmp_path, monkeypatch):
+    """A timed solver job records the CPU time of the run whether the solver ran in a child process
+    (CLI) or in the worker itself (bindings): the children's clock alone read 0 s for every
+    in-process run, which put every solver run at zero cost in reports/error_vs_time.md."""
+    import study as S
+
+    monkeypatch.setattr(S, "SOLVER_CACHE", tmp_path / "cache")
+    monkeypatch.setattr(S, "STUDY_RUNS", tmp_path / "study")
+    job = {"kind": "tled", "case": "column", "variant": "timing_n2", "scene_body": "mesh.cells = [2, 2, 20]", "threads": 1}
+    r = S.execute(job)
+    assert r["ok"] and not r["cached"]
+    wall = r["summary"]["wall_seconds"]
+    assert wall > 0.05
+    assert r["cpu_seconds"] >= 0.5 * wall, (r["cpu_seconds"], wall)  # one thread busy through the loop
+    again = S.execute(job)
+    assert again["cached"] and again["cpu_seconds"] == r["cpu_seconds"]
