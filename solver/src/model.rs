@@ -358,16 +358,7 @@ impl Model {
     /// Energies at `u`. With ANP/IANP blocks this allocates the averaging scratch: time loops
     /// use [`Model::energies_with`].
     pub fn energies(&self, u: &[[f64; 3]]) -> Energies {
-        if self.averages.is_empty() {
-            return self.sum_energies(u, &[]);
-        }
-        let mut ws = Workspace {
-            slots: Vec::new(),
-            chunk_checks: Vec::new(),
-            average_values: self.averages.iter().map(|a| vec![0.0; a.num_values]).collect(),
-            average_nodal: self.averages.iter().map(|_| vec![0.0; self.num_nodes()]).collect(),
-        };
-        self.energies_with(u, &mut ws)
+        Energies::total(&self.block_energies(u))
     }
 
     /// Energies at `u`, using the workspace's averaging buffers (no allocation but the
@@ -376,16 +367,18 @@ impl Model {
         if !self.averages.is_empty() {
             self.nodal_averages_into(u, &mut ws.average_values, &mut ws.average_nodal);
         }
-        self.sum_energies(u, &ws.average_nodal)
+        Energies::total(&self.per_block_energies(u, &ws.average_nodal))
     }
 
-    /// Each block's energies at `u`, in block order (allocates; for summaries and diagnoses).
+    /// Each block's energies at `u`, in block order (with ANP/IANP blocks this allocates the
+    /// averaging scratch; for summaries and diagnoses).
     pub fn block_energies(&self, u: &[[f64; 3]]) -> Vec<Energies> {
+        if self.averages.is_empty() {
+            return self.per_block_energies(u, &[]);
+        }
         let mut values: Vec<Vec<f64>> = self.averages.iter().map(|a| vec![0.0; a.num_values]).collect();
         let mut nodal: Vec<Vec<f64>> = self.averages.iter().map(|_| vec![0.0; self.num_nodes()]).collect();
-        if !self.averages.is_empty() {
-            self.nodal_averages_into(u, &mut values, &mut nodal);
-        }
+        self.nodal_averages_into(u, &mut values, &mut nodal);
         self.per_block_energies(u, &nodal)
     }
 
@@ -395,13 +388,6 @@ impl Model {
             .zip(&self.block_average)
             .map(|(b, avg)| b.energies(u, avg.map_or(&[][..], |g| &nodal[g][..])))
             .collect()
-    }
-
-    fn sum_energies(&self, u: &[[f64; 3]], nodal: &[Vec<f64>]) -> Energies {
-        self.per_block_energies(u, nodal).iter().fold(Energies::default(), |a, b| Energies {
-            strain: a.strain + b.strain,
-            hourglass: a.hourglass + b.hourglass,
-        })
     }
 
     /// Smallest element critical time step and the element that sets it.

@@ -127,6 +127,16 @@ pub struct Energies {
     pub hourglass: f64,
 }
 
+impl Energies {
+    /// The sum of per-block energies (in block order, so a model's total is reproducible).
+    pub fn total(parts: &[Energies]) -> Energies {
+        parts.iter().fold(Energies::default(), |a, b| Energies {
+            strain: a.strain + b.strain,
+            hourglass: a.hourglass + b.hourglass,
+        })
+    }
+}
+
 /// One element block.
 #[derive(Debug, Clone)]
 pub enum Block {

@@ -100,7 +100,8 @@ pub const BLOCK_HOURGLASS_SHARE_WARN: f64 = 0.20;
 ///   share at the default κ_HG: the uncontrolled modes polluted the answer.
 pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
     let mut out = Vec::new();
-    let en = model.energies(u);
+    let parts = model.block_energies(u);
+    let en = crate::element::Energies::total(&parts);
     if en.strain > 0.0 && en.hourglass > HOURGLASS_SHARE_WARN * en.strain {
         out.push(format!(
             "hourglass control holds {:.1} % of the strain energy (above {:.0} %): the answer depends on the artificial hourglass stiffness; check with a lower solver.hourglass_kappa, a finer mesh or hex8_full",
@@ -110,7 +111,7 @@ pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
     } else if model.blocks.len() > 1 {
         // Several materials: a block's hourglass share is hidden in the model's total when the
         // block holds little of the strain energy (the stiff half of the 1:100 column).
-        for (b, e) in model.blocks.iter().zip(model.block_energies(u)) {
+        for (b, e) in model.blocks.iter().zip(&parts) {
             if e.strain > 0.0 && e.hourglass > BLOCK_HOURGLASS_SHARE_WARN * e.strain {
                 out.push(format!(
                     "block '{}': hourglass control holds {:.1} % of the block's strain energy (above {:.0} %; {:.1} % of the model's): the answer in this block depends on the artificial hourglass stiffness; check with a lower solver.hourglass_kappa, a finer mesh or hex8_full",
