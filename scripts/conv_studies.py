@@ -65,22 +65,22 @@ def column_jobs() -> dict:
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
-    mesh = lambda n: f"mesh.cells = [{n}, {n}, {10 * n}]"  # noqa: E731
-    form = {"hex8_ui": ("", ui),
-            "hex8_full": ('\nelement_sets = [{ name = "column", material = "tissue", formulation = "hex8_full" }]', full)}
+    mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
+    form = {"hex8_ui": ({}, ui),
+            "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full)}
     q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
     jobs = []
     for n in sorted(set(ui) | set(full)):
-        jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "scene_body": mesh(n), "element": "q1p0",
+        jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q1p0",
                      "extra": ORACLE_INC, "level": n, "formulation": "oracle_q1p0"})
         for f, (body, levels) in form.items():
             if n in levels:
-                jobs.append({"kind": "tled", "case": "column", "variant": f"n{n}_{f}", "scene_body": mesh(n) + body,
+                jobs.append({"kind": "tled", "case": "column", "variant": f"n{n}_{f}", "set": mesh(n) | body,
                              "threads": THREADS, "level": n, "formulation": f})
         if n in q2 and n != ref:
-            jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "scene_body": mesh(n), "element": "q2q1",
+            jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q2q1",
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
-    jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "scene_body": mesh(ref), "element": "q2q1",
+    jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "set": mesh(ref), "element": "q2q1",
                  "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
     return {"case": "column", "levels": sorted(set(ui) | set(full)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
@@ -90,24 +90,24 @@ def column_jobs() -> dict:
 def ellipsoid_jobs() -> dict:
     levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_LEVELS", "3/1,5/1,7/1,10/2,15/3")]
     ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "20/4").split("/"))
-    mesh = lambda lv: f"mesh.n_core = {lv[0]}\nmesh.n_shell = {lv[1]}"  # noqa: E731
+    mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
     jobs = []
     for lv in levels:
         tag = f"c{lv[0]}s{lv[1]}"
         for kappa in (0.075, 0.005):
             for eps in EPS:
                 jobs.append({"kind": "tled", "case": "ellipsoid", "variant": f"{tag}_k{kappa:g}_e{eps:g}",
-                             "scene_body": mesh(lv) + f"\nsolver.hourglass_kappa = {kappa}\nsolver.tolerance = {eps}",
+                             "set": mesh(lv) | {"solver.hourglass_kappa": kappa, "solver.tolerance": eps},
                              "threads": THREADS, "level": lv, "formulation": f"hex8_ui_k{kappa:g}", "eps": eps})
         if lv != ref:
-            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "scene_body": mesh(lv), "element": "q1p0",
+            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "set": mesh(lv), "element": "q1p0",
                          "extra": ORACLE_INC, "level": lv, "formulation": "oracle_q1p0"})
     q2 = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_Q2Q1_LEVELS", "3/1,5/1,7/1")]
     for lv in q2:
         if lv in levels and lv != ref:
-            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "scene_body": mesh(lv), "element": "q2q1",
+            jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "set": mesh(lv), "element": "q2q1",
                          "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
-    jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "scene_body": mesh(ref), "element": "q1p0",
+    jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "set": mesh(ref), "element": "q1p0",
                  "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
     return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.06, 0.0, 0.0], "point_comp": 0, "point_short": "u_x(0.06, 0, 0)",
             "point_name": "u_x at X = (0.06, 0, 0) m, on the long axis 15 mm inside the surface: the lateral bulge (the FE field's "
@@ -146,10 +146,10 @@ def cylinder_jobs() -> dict:
                 base = {"scene": el + CYL_SCENES[lv], "variant": el + CYL_SCENES[lv]}
             else:
                 mp = cylinder_mesh("hex" if el == "hexa" else "tet", lv)
-                body = f'mesh.path = "{mp}"\nelement_sets = [\n' + "".join(
-                    f'  {{ name = "{n}", material = "{m}", formulation = "{f}", cells = {{ tags = [{t}] }} }},\n'
-                    for n, m, t in [("material1", "soft", 1), ("material2", "stiff", 2)]) + "]"
-                base = {"scene_body": body, "variant": f"{el}_{lv}"}
+                body = {"mesh.path": str(mp), "element_sets": [
+                    {"name": n, "material": m, "formulation": f, "cells": {"tags": [t]}}
+                    for n, m, t in [("material1", "soft", 1), ("material2", "stiff", 2)]]}
+                base = {"set": body, "variant": f"{el}_{lv}"}
             common = {"case": "cylinder", "level": lv, **base}
             if solve:
                 jobs.append({"kind": "tled", "threads": THREADS, "formulation": el, **common})

@@ -60,12 +60,31 @@ def scenes(case_toml: Path) -> list[str]:
     return p.stdout.split()
 
 
-def export_mesh(case_toml: Path, scene: str | None, out_dir: Path) -> Path:
-    """``tled mesh``: the mesh and the resolved problem the oracles read."""
+def toml_literal(v) -> str:
+    """A Python value (bool, int, float, str, list, dict) as a TOML value, for ``--set``."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float, str)):
+        return json.dumps(v)  # numbers as repr (exact), strings with TOML-compatible escapes
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_literal(x)}" for k, x in v.items()) + " }"
+    return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+
+
+def set_args(overrides: dict | None) -> list[str]:
+    """``--set key=value`` arguments of ``tled run/mesh/check`` for the overrides (a dict of dotted
+    key paths into the case file: ``{"solver.dt_safety": 0.5}``)."""
+    return [a for k, v in (overrides or {}).items() for a in ("--set", f"{k}={toml_literal(v)}")]
+
+
+def export_mesh(case_toml: Path, scene: str | None, out_dir: Path, overrides: dict | None = None) -> Path:
+    """``tled mesh``: the mesh and the resolved problem the oracles read (of the case with
+    ``overrides`` applied, as :func:`run_solver`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     args = ["mesh", str(case_toml), "--out", str(out_dir / "mesh.vtu")]
     if scene:
         args += ["--scene", scene]
+    args += set_args(overrides)
     p = tled_cmd(*args)
     if p.returncode != 0:
         raise RuntimeError(f"tled mesh failed:\n{p.stderr}")
@@ -79,14 +98,15 @@ def read_vtu_points(path: Path, field: str) -> np.ndarray:
     return np.asarray(m.point_data[field], dtype=float)
 
 
-def run_solver_inprocess(case_toml: Path, scene: str | None, out_dir: Path, threads: int | None = None) -> dict:
+def run_solver_inprocess(case_toml: Path, scene: str | None, out_dir: Path, threads: int | None = None,
+                         overrides: dict | None = None) -> dict:
     """As :func:`run_solver` through the Python bindings (same outputs written to ``out_dir``, the
     arrays taken from memory instead of result.vtu). "stderr" holds the error message, if any;
     "returncode" is the CLI's exit status for the same outcome; "result" the bindings' Result."""
     tled = BINDINGS
     t0 = time.perf_counter()
     try:
-        model = tled.load(case_toml, scene)
+        model = tled.load(case_toml, scene, set=overrides)
         r = model.run(out=out_dir, threads=threads)
     except tled.TledError as e:
         res = {"ok": False, "stderr": str(e), "returncode": e.exit_status, "process_seconds": time.perf_counter() - t0,
@@ -105,25 +125,18 @@ def run_solver_inprocess(case_toml: Path, scene: str | None, out_dir: Path, thre
 
 
 def run_solver(case_toml: Path, scene: str | None, out_dir: Path, threads: int | None = None,
-               case_text: str | None = None, cli: bool | None = None) -> dict:
+               overrides: dict | None = None, cli: bool | None = None) -> dict:
     """``tled run``. Returns {"summary", "u" (N×3), "ok", "stderr"}; on a stopped run ok=False and
-    the diagnosis is in "failure". In-process through the bindings when they are importable
-    (``cli=True`` or ``TLED_HARNESS_CLI=1``: the CLI in a subprocess)."""
-    if case_text is not None:
-        # a variant of the case (e.g. a changed iteration limit), written next to the original so
-        # that relative mesh paths still resolve
-        out_dir.mkdir(parents=True, exist_ok=True)
-        variant = case_toml.parent / f".variant-{os.getpid()}-{out_dir.name}.toml"
-        variant.write_text(case_text)
-        try:
-            return run_solver(variant, scene, out_dir, threads, cli=cli)
-        finally:
-            variant.unlink(missing_ok=True)
+    the diagnosis is in "failure". ``overrides``: values changed on top of the scene, dotted key
+    paths into the case file (``{"solver.max_iterations": 400}``; ``tled run --set``, the bindings'
+    ``set=``). In-process through the bindings when they are importable (``cli=True`` or
+    ``TLED_HARNESS_CLI=1``: the CLI in a subprocess)."""
     if BINDINGS is not None and not cli:
-        return run_solver_inprocess(case_toml, scene, out_dir, threads)
+        return run_solver_inprocess(case_toml, scene, out_dir, threads, overrides)
     args = ["run", str(case_toml), "--out", str(out_dir)]
     if scene:
         args += ["--scene", scene]
+    args += set_args(overrides)
     if threads:
         args += ["--threads", str(threads)]
     t0 = time.perf_counter()

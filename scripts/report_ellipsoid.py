@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import json
-import re
 import sys
 import time
 from pathlib import Path
@@ -25,10 +24,6 @@ import harness as H  # noqa: E402
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
 REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # ALGORITHMS.md §7 case 3, against a hybrid-element static solution
 KAPPA_SCENES = [("reference", 0.075), ("kappa_0p02", 0.02), ("kappa_0p005", 0.005)]
-
-
-def with_max_iterations(text: str, k: int) -> str:
-    return re.sub(r"^max_iterations = \d+", f"max_iterations = {k}", text, count=1, flags=re.M)
 
 
 def history_csv(d: Path) -> dict:
@@ -44,7 +39,6 @@ def run_scene(scene: str, sub: str | None = None, **kw) -> dict:
 
 def main() -> dict:
     t0 = time.time()
-    text = CASE.read_text()
     res: dict = {"runs": {}, "oracles": {}}
     # meshes + oracles: Q1/P0 on the reference mesh and on the coarse one, Q2/Q1 on the coarse one
     pdir = H.export_mesh(CASE, "reference", H.RUNS / "ellipsoid" / "reference")
@@ -60,8 +54,7 @@ def main() -> dict:
     # damped TLED to DR's accuracy: lengthen the run until it is within ε of u_∞
     tled_runs = []
     for end in (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0):
-        variant = re.sub(r"^solver.end_time = [0-9.]+", f"solver.end_time = {end}", text, count=1, flags=re.M)
-        r = run_scene("tled", f"tled_end{end:g}", case_text=variant)
+        r = run_scene("tled", f"tled_end{end:g}", overrides={"solver.end_time": end})
         assert r["ok"], r.get("failure") or r["stderr"]
         err = float(np.abs(r["u"] - u_inf).max())
         tled_runs.append({"end_time": end, "steps": r["summary"]["steps"], "wall_seconds": r["summary"]["wall_seconds"],
@@ -76,7 +69,7 @@ def main() -> dict:
         ks = sorted({int(k) for k in np.linspace(first, total, 14)} | {total})
         pts = []
         for k in ks:
-            r = run_scene(scene, f"stop_{k}", case_text=with_max_iterations(text, k))
+            r = run_scene(scene, f"stop_{k}", overrides={"solver.max_iterations": k})
             if "u" not in r:
                 raise RuntimeError(f"stopped run at {k} iterations gave no state: {r.get('failure') or r['stderr']}")
             pts.append({"iteration": k, "true_error_m": float(np.abs(r["u"] - u_inf).max()),

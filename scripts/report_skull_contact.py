@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -38,10 +37,9 @@ import harness as H  # noqa: E402
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 REFERENCE = {"mean_mm": 0.12}   # ALGORITHMS.md §7 case 4: average nodal difference vs an explicit commercial code
 MESH_SCENES = ("coarse", "medium", "reference", "fine")
-# a resolution between the case's coarse and reference scenes, added by the report (the case file
-# is not the report's): core 8³, two shell layers
-EXTRA_SCENES = {"medium": 'description = "medium mesh: core 8³, two shell layers (report only)."\n'
-                          "mesh.n_core = 8\nmesh.n_shell = 2\n"}
+# a resolution between the case's coarse and reference scenes, added by the report as overrides
+# of the base case (the case file is not the report's): core 8³, two shell layers
+EXTRA_SCENES = {"medium": {"mesh.n_core": 8, "mesh.n_shell": 2}}
 PENALTIES = (1e6, 1e7, 1e8)     # Pa/m
 DEFAULT_K = 1e7
 STIFF_K = 1e8
@@ -49,27 +47,18 @@ AL_UPDATES = 4
 SOFT_KAPPA = 0.005              # the hourglass stiffness that matched the oracle on the indentation case
 
 
-def case_text(scene: str, kappa: float | None = None) -> str | None:
-    """The case text for a report-only scene and/or a changed hourglass stiffness (None: the case as is)."""
-    text = CASE.read_text()
-    if scene in EXTRA_SCENES:
-        text += f"\n[scenes.{scene}]\n" + EXTRA_SCENES[scene]
+def variant(scene: str, kappa: float | None = None) -> tuple[str | None, dict]:
+    """(scene of the case file, overrides) of a mesh scene, report-only scenes included, with the
+    hourglass stiffness changed when ``kappa`` is given."""
+    overrides = dict(EXTRA_SCENES.get(scene, {}))
     if kappa is not None:
-        text = re.sub(r"^hourglass_kappa = [0-9.eE+-]+", f"hourglass_kappa = {kappa}", text, count=1, flags=re.M)
-    return None if text == CASE.read_text() else text
+        overrides["solver.hourglass_kappa"] = kappa
+    return (None if scene in EXTRA_SCENES else scene), overrides
 
 
 def export(scene: str) -> Path:
-    out = H.RUNS / "skull_contact" / scene
-    text = case_text(scene)
-    if text is None:
-        return H.export_mesh(CASE, scene, out)
-    variant = CASE.parent / f".variant-{os.getpid()}-{scene}.toml"
-    variant.write_text(text)
-    try:
-        return H.export_mesh(variant, scene, out)
-    finally:
-        variant.unlink(missing_ok=True)
+    sc, overrides = variant(scene)
+    return H.export_mesh(CASE, sc, H.RUNS / "skull_contact" / scene, overrides)
 
 
 def oracle(pdir: Path, k: float = DEFAULT_K, al: int = AL_UPDATES) -> dict:
@@ -213,15 +202,14 @@ def main() -> dict:
     mesh_conv = {s: oracle_scalars(orcs[s], pdirs[s]) for s in mesh_scenes}
 
     runs, acc, diffs, failures = {}, {}, {}, {}
-    text = CASE.read_text()
-    case_kappa = float(re.search(r"^hourglass_kappa = ([0-9.eE+-]+)", text, flags=re.M).group(1))
+    case_kappa = json.loads((pdirs[ref] / "mesh.json").read_text())["solver"]["hourglass_kappa"]  # the case's κ_HG
     for s in mesh_scenes:
         for kappa in (None, SOFT_KAPPA):
             label = s if kappa is None else f"{s}, κ_HG = {kappa:g}"
-            variant = case_text(s, kappa)
+            sc, overrides = variant(s, kappa)
             H.log(f"tled run skull_contact/{label}")
-            r = H.run_solver(CASE, s, H.RUNS / "skull_contact" / s / ("tled" if kappa is None else f"tled_kappa_{kappa:g}"),
-                             case_text=variant)
+            r = H.run_solver(CASE, sc, H.RUNS / "skull_contact" / s / ("tled" if kappa is None else f"tled_kappa_{kappa:g}"),
+                             overrides=overrides)
             runs[label] = r
             if not r["ok"] and "u" not in r:
                 # the oracle's half of the report is still worth writing; the failure is reported

@@ -82,23 +82,19 @@ def uniaxial_closed_form(lam: float, youngs: float, nu: float) -> dict:
 # ---------------------------------------------------------------------------------------------
 # Runs
 # ---------------------------------------------------------------------------------------------
-def variant_path(case: Path, tag: str, scene_body: str) -> Path:
-    """The case plus one appended scene ``sweep`` (a variant file next to the case, so relative paths
-    resolve); removed by the caller."""
-    text = case.read_text() + f"\n[scenes.sweep]\ndescription = \"stability sweep: {tag}\"\n{scene_body}\n"
-    p = case.parent / f".stability-{os.getpid()}-{tag}.toml"
-    p.write_text(text)
-    return p
+def variant_record(case: Path, scene: str | None, overrides: dict | None) -> dict:
+    """What a cell ran: the case text, the scene and the overrides."""
+    return {"case_text": case.read_text(), "scene": scene, "overrides": overrides or {}}
 
 
-def reuse(d: Path, path: Path) -> dict | None:
-    """Development only (STABILITY_REUSE=1): the stored result of the same case text run by the
-    current binary, instead of a new run."""
+def reuse(d: Path, variant: dict) -> dict | None:
+    """Development only (STABILITY_REUSE=1): the stored result of the same case, scene and
+    overrides run by the current binary, instead of a new run."""
     f = d / "run.json"
     if not f.exists() or f.stat().st_mtime < H.TLED.stat().st_mtime:
         return None
     rec = json.loads(f.read_text())
-    if rec.get("case_text") != path.read_text():
+    if rec.get("variant") != variant:
         return None
     out = d / "tled"
     r = {"ok": rec["returncode"] == 0, "stderr": rec["stderr"], "returncode": rec["returncode"],
@@ -116,30 +112,26 @@ def reuse(d: Path, path: Path) -> dict | None:
     return r
 
 
-def run_cell(case: Path, scene: str | None, tag: str, scene_body: str | None = None, oracle: bool = False) -> dict:
-    """One run (and its oracle on the same mesh, if asked). Returns the harness result plus the run
-    directory, the mesh directory and the oracle."""
+def run_cell(case: Path, scene: str | None, tag: str, overrides: dict | None = None, oracle: bool = False) -> dict:
+    """One run of ``case`` (its ``scene``, with ``overrides``: dotted key paths into the case file,
+    ``tled run --set``), and its oracle on the same mesh if asked. Returns the harness result plus
+    the run directory, the mesh directory and the oracle."""
     d = OUT / tag
-    path = case if scene_body is None else variant_path(case, tag, scene_body)
-    sc = scene if scene_body is None else "sweep"
-    try:
-        orc = None
-        if oracle:
-            try:
-                H.export_mesh(path, sc, d)
-            except RuntimeError as e:  # an input the solver refuses (e.g. Δt above Δt_cr): no oracle
-                H.log(f"no oracle for {tag}: {str(e).splitlines()[-1][:200]}")
-            else:
-                orc = H.run_oracle(d, "q1p0")
-        r = reuse(d, path) if os.environ.get("STABILITY_REUSE") else None
-        if r is None:
-            H.log(f"run {tag}")
-            r = H.run_solver(path, sc, d / "tled")
-            H.write_json_atomic(d / "run.json", {"returncode": r["returncode"], "stderr": r["stderr"],
-                                                 "process_seconds": r["process_seconds"], "case_text": path.read_text()})
-    finally:
-        if path != case:
-            path.unlink(missing_ok=True)
+    orc = None
+    if oracle:
+        try:
+            H.export_mesh(case, scene, d, overrides)
+        except RuntimeError as e:  # an input the solver refuses (e.g. Δt above Δt_cr): no oracle
+            H.log(f"no oracle for {tag}: {str(e).splitlines()[-1][:200]}")
+        else:
+            orc = H.run_oracle(d, "q1p0")
+    variant = variant_record(case, scene, overrides)
+    r = reuse(d, variant) if os.environ.get("STABILITY_REUSE") else None
+    if r is None:
+        H.log(f"run {tag}")
+        r = H.run_solver(case, scene, d / "tled", overrides=overrides)
+        H.write_json_atomic(d / "run.json", {"returncode": r["returncode"], "stderr": r["stderr"],
+                                             "process_seconds": r["process_seconds"], "variant": variant})
     r["dir"] = d / "tled"
     r["mesh_dir"] = d
     r["oracle"] = orc
@@ -214,8 +206,8 @@ def classify(r: dict, errors: list[tuple[str, float, float]], solver: str) -> di
     return cell
 
 
-def block_cell(tag: str, scene: str | None, body: str | None, strain: float, nu: float = 0.49, solver: str = "tled") -> dict:
-    r = run_cell(EXTREME, scene, tag, body)
+def block_cell(tag: str, scene: str | None, overrides: dict | None, strain: float, nu: float = 0.49, solver: str = "tled") -> dict:
+    r = run_cell(EXTREME, scene, tag, overrides)
     cf = uniaxial_closed_form(1 - strain, 3000.0, nu)
     errs = []
     out = {"tag": tag, "solver": solver, "strain": strain, "nu": nu, "closed_form": cf}
@@ -241,9 +233,9 @@ def block_cell(tag: str, scene: str | None, body: str | None, strain: float, nu:
     return out
 
 
-def column_cell(tag: str, case: Path, scene: str | None, body: str | None, solver: str = "tled",
+def column_cell(tag: str, case: Path, scene: str | None, overrides: dict | None, solver: str = "tled",
                 at_rest: bool = True, extra: dict | None = None, q2q1: bool = False) -> dict:
-    r = run_cell(case, scene, tag, body, oracle=True)
+    r = run_cell(case, scene, tag, overrides, oracle=True)
     orc = r["oracle"]
     if q2q1 and orc is not None:
         # the higher-order reference: is TLED or Q1/P0 off? (one solve, cached by input hash)
@@ -285,21 +277,21 @@ def sweeps(only: set[str] | None = None) -> dict:
         S["nu"].append(column_cell(f"nu_{t}_column_tled", STIFF, f"nu_{t}", None, extra={"nu": float(nu), "model": "column"},
                                    q2q1=nu == "0.4999"))
         S["nu"].append(column_cell(f"nu_{t}_column_dr", STIFF, f"dr_nu_{t}", None, solver="dr", extra={"nu": float(nu), "model": "column"}))
-        S["nu"].append(block_cell(f"nu_{t}_block_tled", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]", 0.3, float(nu)))
-        S["nu"].append(block_cell(f"nu_{t}_block_dr", None, f"materials.tissue.poisson_ratio = {nu}\nboundary.press_top.value = [0.0, 0.0, -0.03]\n"
-                                  "replace = [\"solver\"]\nsolver = { type = \"dr\", tolerance = 1e-7 }", 0.3, float(nu), "dr"))
+        S["nu"].append(block_cell(f"nu_{t}_block_tled", None, {"materials.tissue.poisson_ratio": float(nu), "boundary.press_top.value": [0.0, 0.0, -0.03]}, 0.3, float(nu)))
+        S["nu"].append(block_cell(f"nu_{t}_block_dr", None, {"materials.tissue.poisson_ratio": float(nu), "boundary.press_top.value": [0.0, 0.0, -0.03],
+                                  "solver": {"type": "dr", "tolerance": 1e-7}}, 0.3, float(nu), "dr"))
     # stiffness contrast: bi-material column
     S["contrast"] = []
     for c in (10, 100, 1000):
         S["contrast"].append(column_cell(f"contrast_{c}_tled", STIFF, f"contrast_{c}", None, extra={"contrast": c}, q2q1=c == 100))
         S["contrast"].append(column_cell(f"contrast_{c}_dr", STIFF, f"dr_contrast_{c}", None, solver="dr", extra={"contrast": c}))
     # the fix direction for the hourglass over-stiffening: a lower κ_HG (DR: the same equilibrium as TLED, fast)
-    S["nu"].append(column_cell("nu_0p4999_column_dr_kappa0.005", STIFF, None, "replace = [\"solver\"]\nmaterials.hard.youngs_modulus = 3000.0\n"
-                               "materials.soft.poisson_ratio = 0.4999\nmaterials.hard.poisson_ratio = 0.4999\n"
-                               "solver = { type = \"dr\", tolerance = 1e-5, hourglass_kappa = 0.005 }", solver="dr",
+    S["nu"].append(column_cell("nu_0p4999_column_dr_kappa0.005", STIFF, None, {"materials.hard.youngs_modulus": 3000.0,
+                               "materials.soft.poisson_ratio": 0.4999, "materials.hard.poisson_ratio": 0.4999,
+                               "solver": {"type": "dr", "tolerance": 1e-5, "hourglass_kappa": 0.005}}, solver="dr",
                                extra={"nu": 0.4999, "model": "column", "kappa_hg": 0.005}))
-    S["contrast"].append(column_cell("contrast_100_dr_kappa0.005", STIFF, None, "replace = [\"solver\"]\nmaterials.hard.youngs_modulus = 300000.0\n"
-                                     "solver = { type = \"dr\", tolerance = 1e-5, hourglass_kappa = 0.005 }", solver="dr",
+    S["contrast"].append(column_cell("contrast_100_dr_kappa0.005", STIFF, None, {"materials.hard.youngs_modulus": 300000.0,
+                                     "solver": {"type": "dr", "tolerance": 1e-5, "hourglass_kappa": 0.005}}, solver="dr",
                                      extra={"contrast": 100, "kappa_hg": 0.005}))
     # compression against the closed form
     S["compression"] = []
@@ -307,34 +299,33 @@ def sweeps(only: set[str] | None = None) -> dict:
         S["compression"].append(block_cell(f"compress_{pct}_tled", f"compress_{pct}", None, pct / 100))
         S["compression"].append(block_cell(f"compress_{pct}_dr", f"dr_{pct}", None, pct / 100, solver="dr"))
     # without hourglass control (the zero-energy modes are unstable under compression)
-    S["compression"].append(block_cell("compress_50_tled_kappa0", None, "solver.hourglass_kappa = 0.0", 0.5) | {"kappa_hg": 0.0})
-    S["compression"].append(block_cell("compress_50_dr_kappa0", None, "replace = [\"solver\"]\n"
-                                       "solver = { type = \"dr\", tolerance = 1e-7, hourglass_kappa = 0.0 }", 0.5, solver="dr") | {"kappa_hg": 0.0})
+    S["compression"].append(block_cell("compress_50_tled_kappa0", None, {"solver.hourglass_kappa": 0.0}, 0.5) | {"kappa_hg": 0.0})
+    S["compression"].append(block_cell("compress_50_dr_kappa0", None, {"solver": {"type": "dr", "tolerance": 1e-7, "hourglass_kappa": 0.0}}, 0.5, solver="dr") | {"kappa_hg": 0.0})
     # TLED at 80 % with a smaller step (the default step blows up as the elements flatten)
     for pct in (70, 80):
-        S["compression"].append(block_cell(f"compress_{pct}_tled_dt0.3", None, f"boundary.press_top.value = [0.0, 0.0, -0.0{pct // 10}]\n"
-                                           "solver.dt_safety = 0.3", pct / 100) | {"dt_safety": 0.3})
+        S["compression"].append(block_cell(f"compress_{pct}_tled_dt0.3", None, {"boundary.press_top.value": [0.0, 0.0, -pct / 1000],
+                                           "solver.dt_safety": 0.3}, pct / 100) | {"dt_safety": 0.3})
     # Δt / Δt_cr on the column (tension scene)
     S["dt"] = []
     for f in (0.5, 0.9, 1.0, 1.1, 1.2):
-        S["dt"].append(column_cell(f"dt_{f}", COLUMN, None, f"solver.dt_safety = {f}\n" + ("solver.allow_unstable_dt = true\n" if f > 1 else ""),
+        S["dt"].append(column_cell(f"dt_{f}", COLUMN, None, {"solver.dt_safety": f} | ({"solver.allow_unstable_dt": True} if f > 1 else {}),
                                    extra={"dt_factor": f, "allow_unstable_dt": f > 1}))
-    S["dt"].append(column_cell("dt_1.2_not_allowed", COLUMN, None, "solver.dt_safety = 1.2\n", extra={"dt_factor": 1.2, "allow_unstable_dt": False}))
+    S["dt"].append(column_cell("dt_1.2_not_allowed", COLUMN, None, {"solver.dt_safety": 1.2}, extra={"dt_factor": 1.2, "allow_unstable_dt": False}))
     S["dt"].append(block_cell("dt_1.2_block", "dt_1p2", None, 0.5))
     # mass scaling on the column
     S["mass_scaling"] = []
     for f in (1, 2, 5, 10):
-        S["mass_scaling"].append(column_cell(f"mass_scaling_{f}", COLUMN, None, f"solver.mass_scaling = {f}\n", extra={"mass_scaling": f}))
+        S["mass_scaling"].append(column_cell(f"mass_scaling_{f}", COLUMN, None, {"solver.mass_scaling": f}, extra={"mass_scaling": f}))
     # hourglass κ on the column
     S["kappa"] = []
     for k in (0, 0.005, 0.02, 0.05, 0.075, 0.1, 0.2, 0.3):
-        S["kappa"].append(column_cell(f"kappa_{k}", COLUMN, None, f"solver.hourglass_kappa = {k}\n", extra={"kappa_hg": k}))
+        S["kappa"].append(column_cell(f"kappa_{k}", COLUMN, None, {"solver.hourglass_kappa": k}, extra={"kappa_hg": k}))
     # distorted (high aspect ratio) elements: homogeneous block and the column in bending
     S["aspect"] = []
     for ar in (10, 50):
         S["aspect"].append(block_cell(f"aspect_{ar}_block", f"aspect_{ar}", None, 0.3) | {"aspect_ratio": ar})
-    S["aspect"].append(column_cell("aspect_10_column", COLUMN, None, "mesh.cells = [3, 3, 3]\n", extra={"aspect_ratio": 10, "cells": [3, 3, 3]}))
-    S["aspect"].append(column_cell("aspect_50_column", COLUMN, None, "mesh.cells = [15, 15, 3]\n", extra={"aspect_ratio": 50, "cells": [15, 15, 3]}))
+    S["aspect"].append(column_cell("aspect_10_column", COLUMN, None, {"mesh.cells": [3, 3, 3]}, extra={"aspect_ratio": 10, "cells": [3, 3, 3]}))
+    S["aspect"].append(column_cell("aspect_50_column", COLUMN, None, {"mesh.cells": [15, 15, 3]}, extra={"aspect_ratio": 50, "cells": [15, 15, 3]}))
     return S
 
 
@@ -344,7 +335,7 @@ def dt_limit_bisection(lo: float = 1.0, hi: float = 4.0, tol: float = 0.01) -> d
     trials = []
 
     def stable(f: float) -> bool:
-        r = run_cell(COLUMN, None, f"dt_bisect_{f:.4f}", f"solver.dt_safety = {f:.4f}\nsolver.allow_unstable_dt = true\n")
+        r = run_cell(COLUMN, None, f"dt_bisect_{f:.4f}", {"solver.dt_safety": float(f"{f:.4f}"), "solver.allow_unstable_dt": True})
         trials.append({"dt_factor": f, "returncode": r["returncode"]})
         return r["ok"]
 

@@ -3,15 +3,15 @@
 A study is a list of jobs; each job is a plain dict (JSON-serialisable, so it travels to any
 worker):
 
-    {"kind": "tled", "case": "column", "variant": "n4_ui", "scene_body": "mesh.cells = [4, 4, 40]",
+    {"kind": "tled", "case": "column", "variant": "n4_ui", "set": {"mesh.cells": [4, 4, 40]},
      "threads": 1}
-    {"kind": "oracle", "case": "column", "variant": "n4", "scene_body": "...", "element": "q1p0",
+    {"kind": "oracle", "case": "column", "variant": "n4", "set": {...}, "element": "q1p0",
      "extra": ["--increments", "10"]}
 
-``scene_body`` is TOML (the body of a scene table) appended to the case file as a new scene
-``study_<variant>`` (or ``scene`` names an existing scene): the variant file is written next to the
-case file, so relative mesh paths resolve, and removed afterwards. A job's problem directory is
-``runs/study/<case>/<variant>/`` (``mesh.vtu`` + ``mesh.json`` from ``tled mesh``).
+``set`` holds overrides of the case (dotted key paths into the case file, ``tled run --set``; the
+bindings' ``set=``), applied on top of ``scene`` (an existing scene) if the job names one; no case
+file is written. A job's problem directory is ``runs/study/<case>/<variant>/`` (``mesh.vtu`` +
+``mesh.json`` from ``tled mesh``).
 
 CPU time: a job records the CPU time (user + system) it cost (getrusage of the worker process and
 its children: the solver runs in-process through the bindings, the oracle as a subprocess), in
@@ -22,7 +22,7 @@ with "timed": false (e.g. a reference solve) takes any cached result.
 
 Caching: oracle results through harness.run_oracle (runs/oracle_cache, keyed by the hash of the
 oracle's inputs and code). Solver runs in ``runs/study_cache/<key>/``, keyed by the SHA-256 of the
-tled binary, the variant case text, the scene, the mesh files it names and the thread count: a
+tled binary, the case text, the scene, the overrides, the mesh files they name and the thread count: a
 rebuilt solver or a changed case reruns, an unchanged one is read back (with the wall time and
 date of the run that made it, recorded in its summary).
 
@@ -61,20 +61,15 @@ def case_path(case: str) -> Path:
     return H.ROOT / "cases" / case / "case.toml"
 
 
-def variant_text(job: dict) -> tuple[str, str | None]:
-    """(case text, scene) of a job: the case file with the job's scene appended, or the case as it is."""
-    text = case_path(job["case"]).read_text()
-    if job.get("scene_body") is not None:
-        name = "study_" + re.sub(r"[^A-Za-z0-9_-]", "_", job["variant"])
-        return text + f"\n\n[scenes.{name}]\ndescription = \"study variant {job['variant']}\"\n{job['scene_body']}\n", name
-    return text, job.get("scene")
+def variant(job: dict) -> tuple[str | None, dict]:
+    """(scene, overrides) of a job."""
+    return job.get("scene"), dict(job.get("set") or {})
 
 
-def _write_variant(job: dict) -> tuple[Path, str | None]:
-    text, scene = variant_text(job)
-    p = case_path(job["case"]).parent / f".variant-study-{os.getpid()}-{job['variant']}.toml"
-    p.write_text(text)
-    return p, scene
+def variant_id(job: dict) -> str:
+    """What a job's problem depends on besides the case file: its scene and overrides, as text."""
+    scene, overrides = variant(job)
+    return json.dumps({"scene": scene, "set": overrides}, sort_keys=True)
 
 
 def problem_dir(job: dict) -> Path:
@@ -97,13 +92,16 @@ def _tled_binary_hash() -> str:
 
 
 def solver_key(job: dict) -> str:
-    text, scene = variant_text(job)
+    text = case_path(job["case"]).read_text()
     h = hashlib.sha256()
     h.update(_tled_binary_hash().encode())
     h.update(text.encode())
-    h.update(str(scene).encode())
+    h.update(variant_id(job).encode())
     h.update(str(job.get("threads")).encode())
-    for rel in sorted(set(re.findall(r'path = "([^"]+)"', text))):
+    paths = set(re.findall(r'path = "([^"]+)"', text))
+    if "mesh.path" in (job.get("set") or {}):
+        paths.add(str(job["set"]["mesh.path"]))
+    for rel in sorted(paths):
         f = case_path(job["case"]).parent / rel
         if f.exists():
             h.update(f.read_bytes())
@@ -112,15 +110,12 @@ def solver_key(job: dict) -> str:
 
 def export(job: dict) -> Path:
     d = problem_dir(job)
-    if (d / "mesh.json").exists() and (d / ".variant_sha").exists() and \
-            (d / ".variant_sha").read_text() == hashlib.sha256("".join(map(str, variant_text(job))).encode()).hexdigest():
+    sha = hashlib.sha256((case_path(job["case"]).read_text() + variant_id(job)).encode()).hexdigest()
+    if (d / "mesh.json").exists() and (d / ".variant_sha").exists() and (d / ".variant_sha").read_text() == sha:
         return d
-    p, scene = _write_variant(job)
-    try:
-        H.export_mesh(p, scene, d)
-    finally:
-        p.unlink(missing_ok=True)
-    H.write_text_atomic(d / ".variant_sha", hashlib.sha256("".join(map(str, variant_text(job))).encode()).hexdigest())
+    scene, overrides = variant(job)
+    H.export_mesh(case_path(job["case"]), scene, d, overrides)
+    H.write_text_atomic(d / ".variant_sha", sha)
     return d
 
 
@@ -156,16 +151,13 @@ def _run_tled(job: dict) -> dict:
         if (out / "cpu.json").exists():
             res.update({k: v for k, v in json.loads((out / "cpu.json").read_text()).items() if k.endswith("seconds")})
     else:
-        p, scene = _write_variant(job)
+        scene, overrides = variant(job)
         tmp = SOLVER_CACHE / f".{key}.tmp-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
-        try:
-            H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
-            c0 = _cpu()
-            res = H.run_solver(p, scene, tmp, threads=job.get("threads"))
-            res["cpu_seconds"] = _cpu() - c0
-        finally:
-            p.unlink(missing_ok=True)
+        H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
+        c0 = _cpu()
+        res = H.run_solver(case_path(job["case"]), scene, tmp, threads=job.get("threads"), overrides=overrides)
+        res["cpu_seconds"] = _cpu() - c0
         if "summary" in res:
             H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
                                                    "process_seconds": res["process_seconds"],

@@ -162,7 +162,7 @@ pub fn run_gpu(
     let mut rows = Vec::new();
     for path in cases {
         let case = crate::case::load(path, None)?;
-        let solver = if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
+        let solver = if case.solver == crate::case::SolverKind::Dr {
             Solver::Dr(case.dr.clone())
         } else {
             Solver::Tled(case.tled.clone())

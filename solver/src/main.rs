@@ -30,6 +30,11 @@ enum Command {
         /// A scene (named variant) of the case.
         #[arg(long)]
         scene: Option<String>,
+        /// Override one value of the case after the scene merge: KEY.PATH=VALUE (a TOML value,
+        /// e.g. materials.hard.youngs_modulus=3e5, mesh.cells=[2,2,20], solver.type=dr);
+        /// repeatable. Validated like the file.
+        #[arg(long = "set", value_name = "KEY.PATH=VALUE", value_parser = parse_override)]
+        set: Vec<tled::case::Override>,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -45,9 +50,21 @@ enum Command {
         out: PathBuf,
         #[arg(long)]
         scene: Option<String>,
+        /// Override one value of the case after the scene merge: KEY.PATH=VALUE (a TOML value,
+        /// e.g. materials.hard.youngs_modulus=3e5, mesh.cells=[2,2,20], solver.type=dr);
+        /// repeatable. Validated like the file.
+        #[arg(long = "set", value_name = "KEY.PATH=VALUE", value_parser = parse_override)]
+        set: Vec<tled::case::Override>,
     },
     /// Validate a case (and every scene) without running it.
-    Check { case: PathBuf },
+    Check {
+        case: PathBuf,
+        /// Override one value of the case and of every scene: KEY.PATH=VALUE (a TOML value,
+        /// e.g. materials.hard.youngs_modulus=3e5, mesh.cells=[2,2,20], solver.type=dr);
+        /// repeatable. Validated like the file.
+        #[arg(long = "set", value_name = "KEY.PATH=VALUE", value_parser = parse_override)]
+        set: Vec<tled::case::Override>,
+    },
     /// List a case's scenes.
     Scenes { case: PathBuf },
     /// Benchmark the hex8 kernel and the whole step on an n³ block.
@@ -73,6 +90,10 @@ enum Command {
     },
 }
 
+fn parse_override(s: &str) -> Result<tled::case::Override, String> {
+    tled::case::Override::parse(s).map_err(|e| e.diagnostics.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("; "))
+}
+
 fn fail(e: &tled::error::Error, code: u8) -> ExitCode {
     eprintln!("{e}");
     ExitCode::from(code)
@@ -91,7 +112,7 @@ fn stop_code() -> u8 {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { case, out, scene, threads, backend } => {
+        Command::Run { case, out, scene, set, threads, backend } => {
             if let Err(e) = tled::interrupt::install() {
                 eprintln!("warning: {e}; Ctrl-C will kill the run without cleaning up");
             }
@@ -101,10 +122,13 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             }
-            let case = match tled::case::load(&case, scene.as_deref()) {
+            let case = match tled::case::load_with(&case, scene.as_deref(), &set) {
                 Ok(c) => c,
                 Err(e) => return fail(&e, 2),
             };
+            for w in &case.warnings {
+                eprintln!("warning: {w}");
+            }
             let gpu = match tled::run::open_backend(backend, &case) {
                 Ok(g) => g,
                 Err(e) => return fail(&e, 2),
@@ -113,7 +137,7 @@ fn main() -> ExitCode {
             if let Some(g) = &gpu {
                 eprintln!("backend: GPU, {} (f32)", g.gpu.describe());
             }
-            let dr = case.spec.solver.kind == tled::case::schema::SolverKind::Dr;
+            let dr = case.solver == tled::case::SolverKind::Dr;
             if dr {
                 eprintln!(
                     "{}: {} nodes, {} elements, dynamic relaxation to ε = {:e} m",
@@ -210,8 +234,8 @@ fn main() -> ExitCode {
                 Err(e) => fail(&e, stop_code()),
             }
         }
-        Command::Mesh { case, out, scene } => {
-            let case = match tled::case::load(&case, scene.as_deref()) {
+        Command::Mesh { case, out, scene, set } => {
+            let case = match tled::case::load_with(&case, scene.as_deref(), &set) {
                 Ok(c) => c,
                 Err(e) => return fail(&e, 2),
             };
@@ -223,15 +247,21 @@ fn main() -> ExitCode {
                 Err(e) => fail(&e, 4),
             }
         }
-        Command::Check { case } => {
+        Command::Check { case, set } => {
             let mut errors = Vec::new();
             let scenes = match tled::case::scene_names(&case) {
                 Ok(s) => s,
                 Err(e) => return fail(&e, 2),
             };
             for scene in std::iter::once(None).chain(scenes.iter().map(|s| Some(s.as_str()))) {
-                match tled::case::load(&case, scene) {
-                    Ok(c) if c.spec.solver.kind == tled::case::schema::SolverKind::Dr => {
+                let loaded = tled::case::load_with(&case, scene, &set);
+                if let Ok(c) = &loaded {
+                    for w in &c.warnings {
+                        eprintln!("warning: {}: {w}", c.label());
+                    }
+                }
+                match loaded {
+                    Ok(c) if c.solver == tled::case::SolverKind::Dr => {
                         println!(
                             "ok: {} ({} nodes, {} elements, dynamic relaxation to ε = {:e} m, at most {} iterations)",
                             c.label(),

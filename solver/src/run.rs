@@ -202,12 +202,18 @@ fn run_case_with(
     Ok((result, summary))
 }
 
+/// The version of `summary.json`'s layout, documented in `docs/summary.md`: raised when a key
+/// is renamed, removed or changes meaning (adding a key keeps it).
+pub const SUMMARY_SCHEMA_VERSION: u32 = 1;
+
 /// The provenance and model fields every `summary.json` starts with.
 fn summary_head(case: &Case, solver: &str) -> serde_json::Map<String, serde_json::Value> {
     let model = &case.model;
     let v = json!({
+        "schema_version": SUMMARY_SCHEMA_VERSION,
         "case": case.name,
         "scene": case.scene,
+        "overrides": case.overrides,
         "description": case.description,
         "case_file": case.path.display().to_string(),
         "solver": solver,
@@ -220,7 +226,7 @@ fn summary_head(case: &Case, solver: &str) -> serde_json::Map<String, serde_json
         "element_sets": case.element_sets.iter().map(|s| json!({
             "name": s.name, "formulation": s.formulation.name(), "material": s.material_name,
             "elements": s.conn.len() / s.formulation.cell_kind().nodes_per_cell()})).collect::<Vec<_>>(),
-        "hourglass_kappa": case.spec.solver.hourglass_kappa,
+        "hourglass_kappa": case.hourglass_kappa,
     });
     match v {
         serde_json::Value::Object(m) => m,
@@ -487,7 +493,7 @@ pub fn run_case_backend(
 /// callers that keep the results in memory (the Python bindings).
 pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
     let t0 = std::time::Instant::now();
-    if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
+    if case.solver == crate::case::SolverKind::Dr {
         let r = match gpu {
             None => crate::integrator::dr::run(&case.model, &case.dr, None)?,
             #[cfg(feature = "gpu")]

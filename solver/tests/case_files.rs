@@ -66,7 +66,7 @@ fn column_case_and_its_scenes_load() {
     let scenes = tled::case::scene_names(&path).unwrap();
     assert_eq!(scenes, ["compression", "compression_nohg", "tension", "tension_nohg"]);
     let comp = load(&path, Some("compression_nohg")).unwrap();
-    assert_eq!(comp.spec.solver.hourglass_kappa, 0.0);
+    assert_eq!(comp.hourglass_kappa, 0.0);
     let k = comp.model.constraints.value.iter().cloned().fold(0.0, f64::min);
     assert_eq!(k, -0.3);
     assert!(comp.description.contains("compression"));

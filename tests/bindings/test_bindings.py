@@ -129,18 +129,45 @@ def test_invalid_array_input_names_the_field(column):
 def test_case_file_error_is_the_cli_message(tmp_path):
     text = COLUMN.read_text().replace("poisson_ratio = 0.49", "poisson_ratio = 0.5").replace(
         "damping = 2.0", "damping = -1.0")
-    bad = COLUMN.parent / f".bindings-test-{tmp_path.name}.toml"
+    assert text != COLUMN.read_text()
+    bad = tmp_path / "case.toml"  # the column's mesh is a generated box: no relative path to resolve
     bad.write_text(text)
-    try:
-        p = H.tled_cmd("run", str(bad), "--out", str(tmp_path / "out"))
-        with pytest.raises(tled.TledError) as e:
-            tled.load(bad)
-    finally:
-        bad.unlink()
+    p = H.tled_cmd("run", str(bad), "--out", str(tmp_path / "out"))
+    with pytest.raises(tled.TledError) as e:
+        tled.load(bad)
     assert p.returncode == 2 == e.value.exit_status
     assert str(e.value) == p.stderr.strip()
     locs = [d["location"] for d in e.value.diagnostics]
     assert "materials.tissue.poisson_ratio" in locs and "solver.damping" in locs
+
+
+def test_overrides_apply_on_top_of_the_scene(tmp_path):
+    """``set=`` as ``tled run --set``: on top of the scene, the same values as the CLI's."""
+    base = tled.load(COLUMN, "tension")
+    m = tled.load(COLUMN, "tension", set={"materials.tissue.youngs_modulus": 6000.0, "mesh.cells": [2, 2, 10],
+                                           "solver.end_time": 0.5})
+    assert (base.num_elements, m.num_elements) == (270, 40)
+    assert base.element_sets[0]["youngs_modulus"] == 3000.0 and m.element_sets[0]["youngs_modulus"] == 6000.0
+    r = m.run(out=tmp_path / "py")
+    p = H.tled_cmd("run", str(COLUMN), "--scene", "tension", "--out", str(tmp_path / "cli"),
+                   *H.set_args({"materials.tissue.youngs_modulus": 6000.0, "mesh.cells": [2, 2, 10], "solver.end_time": 0.5}))
+    assert p.returncode == 0, p.stderr
+    cli = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert r.summary["overrides"] == cli["overrides"] == ["materials.tissue.youngs_modulus=6000.0", "mesh.cells=[2, 2, 10]",
+                                                           "solver.end_time=0.5"]
+    assert r.summary["steps"] == cli["steps"] and r.summary["end_time"] == 0.5
+    u_cli = H.read_vtu_points(tmp_path / "cli" / "result.vtu", "displacement")
+    assert np.abs(np.asarray(r.u) - u_cli).max() <= 1e-12 * np.abs(u_cli).max()
+
+
+def test_bad_override_names_the_key_and_the_value():
+    with pytest.raises(tled.TledError, match=r"solver\.end_time.*abc") as e:
+        tled.load(COLUMN, set={"solver.end_time": "abc"})
+    assert e.value.exit_status == 2
+    with pytest.raises(tled.TledError, match=r"poisson_ratio = 0\.7.*override materials\.tissue\.poisson_ratio=0\.7"):
+        tled.load(COLUMN, "tension", set={"materials.tissue.poisson_ratio": 0.7})
+    with pytest.raises(tled.TledError, match=r"not a case value"):
+        tled.load(COLUMN, set={"solver.end_time": object()})
 
 
 def test_stopped_run_raises_with_the_diagnosis(column, tmp_path):

@@ -97,7 +97,7 @@ def test_study_timing_counts_an_in_process_solver_run(tmp_path, monkeypatch):
 
     monkeypatch.setattr(S, "SOLVER_CACHE", tmp_path / "cache")
     monkeypatch.setattr(S, "STUDY_RUNS", tmp_path / "study")
-    job = {"kind": "tled", "case": "column", "variant": "timing_n2", "scene_body": "mesh.cells = [2, 2, 20]", "threads": 1}
+    job = {"kind": "tled", "case": "column", "variant": "timing_n2", "set": {"mesh.cells": [2, 2, 20]}, "threads": 1}
     r = S.execute(job)
     assert r["ok"] and not r["cached"]
     wall = r["summary"]["wall_seconds"]

@@ -14,7 +14,6 @@ contact was wired) differs from this oracle by 29.4 mm max, 25.0 mm mean, so eve
 fail.
 """
 import json
-import re
 
 import numpy as np
 import pytest
@@ -34,12 +33,9 @@ def coarse(tmp_path_factory):
     H.export_mesh(CASE, "coarse", d)
     from report_skull_contact import oracle as contact_oracle   # the report's settings (k = 1e7 Pa/m, AL), same cache entry
     oracle = contact_oracle(d)
-    text = CASE.read_text()
-    soft = re.sub(r"^hourglass_kappa = [0-9.eE+-]+", "hourglass_kappa = 0.005", text, count=1, flags=re.M)
-    assert soft != text
     runs = {}
-    for name, variant in (("case", None), ("soft", soft)):
-        r = H.run_solver(CASE, "coarse", d / name, case_text=variant)
+    for name, overrides in (("case", None), ("soft", {"solver.hourglass_kappa": 0.005})):
+        r = H.run_solver(CASE, "coarse", d / name, overrides=overrides)
         assert r["ok"], r.get("failure") or r["stderr"]
         assert r["summary"]["status"] == "converged"
         runs[name] = r

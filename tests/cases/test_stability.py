@@ -16,9 +16,8 @@ import report_stability as R
 CASE = H.ROOT / "cases" / "extreme" / "case.toml"
 
 
-def variant(tmp_path, name, body, cli=None):
-    text = CASE.read_text() + f"\n[scenes.t]\n{body}\n"
-    return H.run_solver(CASE, "t", tmp_path / name, case_text=text, cli=cli)
+def variant(tmp_path, name, overrides, cli=None):
+    return H.run_solver(CASE, None, tmp_path / name, overrides=overrides, cli=cli)
 
 
 def test_closed_form_reduces_to_linear_elasticity_at_small_strain():
@@ -49,13 +48,13 @@ def test_50_percent_compression_matches_the_closed_form(tmp_path, scene):
 
 
 def test_dt_above_the_bound_without_allow_unstable_dt_is_refused(tmp_path):
-    r = variant(tmp_path, "refused", "solver.dt_safety = 1.2")
+    r = variant(tmp_path, "refused", {"solver.dt_safety": 1.2})
     assert r["returncode"] == 2
     assert "solver.dt_safety" in r["stderr"] and "allow_unstable_dt" in r["stderr"]
 
 
 def test_a_diverging_run_stops_with_a_diagnosis(tmp_path):
-    r = variant(tmp_path, "diverge", "solver.dt_safety = 3.0\nsolver.allow_unstable_dt = true")
+    r = variant(tmp_path, "diverge", {"solver.dt_safety": 3.0, "solver.allow_unstable_dt": True})
     assert r["returncode"] == 3
     f = json.loads((tmp_path / "diverge" / "failure.json").read_text())
     assert f["status"] == "failed"
@@ -66,7 +65,7 @@ def test_a_diverging_run_stops_with_a_diagnosis(tmp_path):
 def test_compression_without_hourglass_control_is_not_silent(tmp_path):
     """κ_HG = 0: the zero-energy modes collapse under compression (the reaction is a third of the
     closed form's); the run finishes but must say so."""
-    r = variant(tmp_path, "k0", "solver.hourglass_kappa = 0.0", cli=True)  # the CLI's stderr is checked
+    r = variant(tmp_path, "k0", {"solver.hourglass_kappa": 0.0}, cli=True)  # the CLI's stderr is checked
     assert r["ok"], r["stderr"]
     cf = R.uniaxial_closed_form(0.5, 3000.0, 0.49)
     p = r["summary"]["reaction_forces"]["top"][2] / 0.01
@@ -77,7 +76,7 @@ def test_compression_without_hourglass_control_is_not_silent(tmp_path):
 
 def test_mass_scaling_reports_added_mass_and_raises_dt(tmp_path):
     r0 = H.run_solver(CASE, "compress_50", tmp_path / "m1")
-    r = variant(tmp_path, "m2", "solver.mass_scaling = 2.0")
+    r = variant(tmp_path, "m2", {"solver.mass_scaling": 2.0})
     assert r["ok"], r["stderr"]
     s, s0 = r["summary"], r0["summary"]
     assert s["dt_cr"] == pytest.approx(2 * s0["dt_cr"], rel=1e-12)

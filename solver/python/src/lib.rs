@@ -18,7 +18,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use tled::case::schema::SolverKind;
+use tled::case::SolverKind;
 use tled::error::{Diagnostic, Error};
 use tled::mesh::{CellBlock, CellKind, Mesh};
 
@@ -73,11 +73,75 @@ struct PyCase {
     case: tled::case::Case,
 }
 
-/// Load and validate a case file (optionally one of its scenes).
+/// A Python value as a TOML value (bool, int, float, str, and lists and dicts of them).
+fn toml_value(v: &Bound<'_, PyAny>) -> Option<tled::case::overrides::toml::Value> {
+    use pyo3::types::{PyBool, PyFloat, PyInt, PyString};
+    if v.is_instance_of::<PyBool>() {
+        return v.extract::<bool>().ok().map(tled::case::overrides::toml::Value::Boolean);
+    }
+    if v.is_instance_of::<PyInt>() {
+        return v.extract::<i64>().ok().map(tled::case::overrides::toml::Value::Integer);
+    }
+    if v.is_instance_of::<PyFloat>() {
+        return v.extract::<f64>().ok().map(tled::case::overrides::toml::Value::Float);
+    }
+    if v.is_instance_of::<PyString>() {
+        return v.extract::<String>().ok().map(tled::case::overrides::toml::Value::String);
+    }
+    if let Ok(d) = v.downcast::<PyDict>() {
+        let mut t = tled::case::overrides::toml::Table::new();
+        for (k, x) in d.iter() {
+            t.insert(k.extract::<String>().ok()?, toml_value(&x)?);
+        }
+        return Some(tled::case::overrides::toml::Value::Table(t));
+    }
+    if let Ok(items) = v.try_iter() {
+        return items.map(|x| x.ok().and_then(|x| toml_value(&x))).collect::<Option<Vec<_>>>().map(tled::case::overrides::toml::Value::Array);
+    }
+    // numpy scalars and the like
+    v.extract::<f64>().ok().map(tled::case::overrides::toml::Value::Float)
+}
+
+/// `set={"key.path": value}` as overrides.
+fn overrides(py: Python<'_>, path: &Path, set: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<tled::case::Override>> {
+    let mut out = Vec::new();
+    for (k, v) in set.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract().map_err(|_| {
+            invalid(py, Diagnostic::new(format!("set: the key {k} is not a string")).in_file(path).at("set"))
+        })?;
+        let Some(value) = toml_value(&v) else {
+            return Err(invalid(
+                py,
+                Diagnostic::new(format!(
+                    "set[{key:?}] = {v}: not a case value (bool, int, float, str, or a list or dict of them)"
+                ))
+                .in_file(path)
+                .at(key),
+            ));
+        };
+        if key.is_empty() || key.split('.').any(|p| p.trim().is_empty()) {
+            return Err(invalid(
+                py,
+                Diagnostic::new(format!("set: the key '{key}' is not a dotted path (a.b.c)")).in_file(path).at("set"),
+            ));
+        }
+        out.push(tled::case::Override::new(key, value));
+    }
+    Ok(out)
+}
+
+/// Load and validate a case file (optionally one of its scenes, and with overrides
+/// `set = {"key.path": value}` applied on top of it).
 #[pyfunction]
-#[pyo3(signature = (path, scene=None))]
-fn load_case(py: Python<'_>, path: PathBuf, scene: Option<String>) -> PyResult<PyCase> {
-    py.allow_threads(|| tled::case::load(&path, scene.as_deref()))
+#[pyo3(signature = (path, scene=None, set=None))]
+fn load_case(
+    py: Python<'_>,
+    path: PathBuf,
+    scene: Option<String>,
+    set: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PyCase> {
+    let set = overrides(py, &path, set)?;
+    py.allow_threads(|| tled::case::load_with(&path, scene.as_deref(), &set))
         .map(|case| PyCase { case })
         .map_err(|e| tled_err(py, &e, INVALID_INPUT))
 }
@@ -228,7 +292,7 @@ fn solve(
     out: Option<&Path>,
     gpu: Option<&tled::run::GpuHandle>,
 ) -> tled::error::Result<Outcome> {
-    let dr = case.spec.solver.kind == SolverKind::Dr;
+    let dr = case.solver == SolverKind::Dr;
     match (dr, out) {
         (false, Some(dir)) => tled::run::run_case_backend(case, dir, None, gpu).map(|(r, s)| tled_outcome(r, s)),
         (true, Some(dir)) => tled::run::run_dr_case_backend(case, dir, None, gpu).map(|(r, s)| dr_outcome(r, s)),
@@ -258,7 +322,7 @@ impl PyCase {
     /// "tled" or "dr".
     #[getter]
     fn solver_type(&self) -> &'static str {
-        match self.case.spec.solver.kind {
+        match self.case.solver {
             SolverKind::Tled => "tled",
             SolverKind::Dr => "dr",
         }
@@ -286,13 +350,7 @@ impl PyCase {
             d.set_item("name", &es.name)?;
             d.set_item("formulation", es.formulation.name())?;
             d.set_item("material", &es.material_name)?;
-            d.set_item(
-                "model",
-                match es.model {
-                    tled::case::schema::MaterialModel::NeoHookean => "neo_hookean",
-                    tled::case::schema::MaterialModel::Svk => "svk",
-                },
-            )?;
+            d.set_item("model", es.model.name())?;
             d.set_item("youngs_modulus", es.material.elastic.youngs_modulus)?;
             d.set_item("poisson_ratio", es.material.elastic.poisson_ratio)?;
             d.set_item("density", es.material.elastic.density)?;

@@ -2,12 +2,16 @@
 //! field and the value), then build the mesh and the [`Model`]. The solver never sees an
 //! unchecked value.
 
+pub mod overrides;
 pub mod schema;
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use schema::*;
+
+pub use overrides::Override;
+pub use schema::{CurveKind, MaterialModel, SolverKind};
 
 use crate::element::{Block, Formulation, MaterialLaw, MaterialSpec as ElementMaterial};
 use crate::error::{Collector, Diagnostic, Error, Result};
@@ -29,6 +33,25 @@ pub struct ElementSet {
     pub conn: Vec<usize>,
 }
 
+/// A validated boundary condition, as the problem description (`mesh.json`) reports it.
+#[derive(Debug, Clone)]
+pub struct BoundaryCondition {
+    pub name: String,
+    pub set: String,
+    /// The prescribed DOFs (0 = x, 1 = y, 2 = z).
+    pub dofs: Vec<usize>,
+    /// A prescribed displacement; None: fixed (u = 0).
+    pub displacement: Option<PrescribedDisplacement>,
+}
+
+/// `type = "displacement"`: the final value and its curve, as given.
+#[derive(Debug, Clone)]
+pub struct PrescribedDisplacement {
+    pub value: [f64; 3],
+    pub curve: CurveKind,
+    pub duration: Option<f64>,
+}
+
 /// A validated, built case.
 #[derive(Debug, Clone)]
 pub struct Case {
@@ -39,11 +62,20 @@ pub struct Case {
     pub mesh: Mesh,
     pub element_sets: Vec<ElementSet>,
     pub node_sets: BTreeMap<String, Vec<usize>>,
-    pub spec: CaseFile,
+    /// The boundary conditions as given (by name), for the problem description.
+    pub boundary: Vec<BoundaryCondition>,
+    /// Which solver the case asks for (`solver.type`).
+    pub solver: SolverKind,
+    /// κ_HG of the hex8_ui element sets (`solver.hourglass_kappa`).
+    pub hourglass_kappa: f64,
     pub model: Model,
     pub tled: TledParams,
     /// Dynamic-relaxation parameters (defaults unless `solver.type = "dr"`).
     pub dr: DrParams,
+    /// What validation found suspicious but not wrong (printed by `tled check` and `tled run`).
+    pub warnings: Vec<String>,
+    /// The overrides applied (`key=value`, as given), for the summary.
+    pub overrides: Vec<String>,
 }
 
 /// Levenshtein distance, for "did you mean" hints.
@@ -98,98 +130,134 @@ fn merge(base: &mut toml::Table, over: &toml::Table) {
     }
 }
 
-fn deserialize_case(text: &str, file: &Path, scene: Option<&str>) -> Result<CaseFile> {
-    let report = |path: String, msg: String, line: Option<usize>| {
-        let hint = hint_for_serde_message(&msg);
-        let mut loc = if path.is_empty() || path == "." { String::new() } else { path };
-        if let Some(l) = line {
-            loc = if loc.is_empty() { format!("line {l}") } else { format!("line {l}, field {loc}") };
-        }
-        if let Some(s) = scene {
-            loc = format!("scene '{s}': {loc}");
-        }
-        let mut d = Diagnostic::new(msg).in_file(file);
-        if !loc.is_empty() {
-            d = d.at(loc);
-        }
-        if let Some(h) = hint {
-            d = d.hint(h);
-        }
-        Error::one(d)
-    };
-    let first_line = |m: &str| {
-        m.lines().find(|l| !l.trim().is_empty() && !l.starts_with("TOML parse error")).unwrap_or(m).trim().to_string()
-    };
-    match scene {
-        None => {
-            let de = toml::Deserializer::parse(text).map_err(|e| {
-                let line = e.span().map(|s| line_of(text, s.start));
-                report(String::new(), e.message().trim().to_string(), line)
-            })?;
-            serde_path_to_error::deserialize(de).map_err(|e| {
-                let line = e.inner().span().map(|s| line_of(text, s.start));
-                report(e.path().to_string(), first_line(e.inner().message()), line)
-            })
-        }
-        Some(name) => {
-            let mut table: toml::Table = toml::from_str(text).map_err(|e| {
-                let line = e.span().map(|s| line_of(text, s.start));
-                report(String::new(), e.message().trim().to_string(), line)
-            })?;
-            let scenes = table.get("scenes").and_then(|s| s.as_table()).cloned().unwrap_or_default();
-            let Some(over) = scenes.get(name).and_then(|s| s.as_table()) else {
-                let names: Vec<&str> = scenes.keys().map(|s| s.as_str()).collect();
-                let mut d = Diagnostic::new(format!(
-                    "no scene named '{name}' (scenes: {})",
-                    if names.is_empty() { "none".into() } else { names.join(", ") }
-                ))
-                .in_file(file)
-                .at("scenes");
-                if let Some(h) = did_you_mean(name, names.iter().copied()) {
-                    d = d.hint(h);
-                }
-                return Err(d.into());
-            };
-            let mut over = over.clone();
-            let scene_description = over.remove("description");
-            // `replace = ["solver"]`: these top-level tables are replaced by the scene's, not
-            // merged (e.g. a scene that switches the solver type drops the other solver's keys).
-            if let Some(replace) = over.remove("replace") {
-                let names: Vec<String> = match replace {
-                    toml::Value::Array(a) => a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect(),
-                    other => {
-                        return Err(Diagnostic::new(format!("replace = {other} must be a list of table names"))
-                            .in_file(file)
-                            .at(format!("scenes.{name}.replace"))
-                            .into())
-                    }
-                };
-                for n in names {
-                    table.remove(&n);
-                }
-            }
-            merge(&mut table, &over);
-            if let Some(d) = scene_description {
-                let base = table.get("description").and_then(|v| v.as_str()).unwrap_or("").to_string();
-                let sd = d.as_str().unwrap_or("").to_string();
-                table.insert(
-                    "description".into(),
-                    toml::Value::String(if base.is_empty() { sd } else { format!("{base} Scene: {sd}") }),
-                );
-            }
-            let merged = toml::to_string(&table).map_err(|e| Error::msg(e.to_string()))?;
-            let de =
-                toml::Deserializer::parse(&merged).map_err(|e| report(String::new(), e.message().to_string(), None))?;
-            serde_path_to_error::deserialize(de)
-                .map_err(|e| report(e.path().to_string(), first_line(e.inner().message()), None))
+/// A diagnostic for a problem the TOML parser or serde found: `path` the field, `line` where the
+/// base file has it (absent for merged text), `scene` the scene being merged.
+fn parse_diagnostic(file: &Path, scene: Option<&str>, path: String, msg: String, line: Option<usize>) -> Diagnostic {
+    let hint = hint_for_serde_message(&msg);
+    let mut loc = if path.is_empty() || path == "." { String::new() } else { path };
+    if let Some(l) = line {
+        loc = if loc.is_empty() { format!("line {l}") } else { format!("line {l}, field {loc}") };
+    }
+    if let Some(s) = scene {
+        loc = format!("scene '{s}': {loc}");
+    }
+    let mut d = Diagnostic::new(msg).in_file(file);
+    if !loc.is_empty() {
+        d = d.at(loc);
+    }
+    if let Some(h) = hint {
+        d = d.hint(h);
+    }
+    d
+}
+
+fn first_line(m: &str) -> String {
+    m.lines().find(|l| !l.trim().is_empty() && !l.starts_with("TOML parse error")).unwrap_or(m).trim().to_string()
+}
+
+/// Parse a case file, check every scene it defines (a typo in any scene is an error whichever
+/// scene runs), then merge the chosen scene and apply the overrides.
+fn deserialize_case(text: &str, file: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<CaseFile> {
+    let report = |path: String, msg: String, line: Option<usize>| Error::one(parse_diagnostic(file, None, path, msg, line));
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        let line = e.span().map(|s| line_of(text, s.start));
+        report(String::new(), e.message().trim().to_string(), line)
+    })?;
+    let base: CaseFile = serde_path_to_error::deserialize(de).map_err(|e| {
+        let line = e.inner().span().map(|s| line_of(text, s.start));
+        report(e.path().to_string(), first_line(e.inner().message()), line)
+    })?;
+    let table: toml::Table = toml::from_str(text).map_err(|e| report(String::new(), e.message().to_string(), None))?;
+    let mut c = Collector::default();
+    for name in base.scenes.keys() {
+        if let Err(e) = merged_spec(&table, file, Some(name), &[]) {
+            c.diagnostics.extend(e.diagnostics);
         }
     }
+    c.finish()?;
+    if scene.is_none() && overrides.is_empty() {
+        return Ok(base);
+    }
+    merged_spec(&table, file, scene, overrides)
+}
+
+/// The case with `scene` merged in and `overrides` applied, deserialized.
+fn merged_spec(table: &toml::Table, file: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<CaseFile> {
+    let mut table = table.clone();
+    if let Some(name) = scene {
+        merge_scene(&mut table, file, name)?;
+    }
+    for o in overrides {
+        o.apply(&mut table, file)?;
+    }
+    let report = |path: String, msg: String| Error::one(parse_diagnostic(file, scene, path, msg, None));
+    let merged = toml::to_string(&table).map_err(|e| Error::msg(e.to_string()))?;
+    let de = toml::Deserializer::parse(&merged).map_err(|e| report(String::new(), e.message().to_string()))?;
+    serde_path_to_error::deserialize(de)
+        .map_err(|e| annotate(report(e.path().to_string(), first_line(e.inner().message())), overrides))
+}
+
+/// Merge scene `name` of `table` into it.
+fn merge_scene(table: &mut toml::Table, file: &Path, name: &str) -> Result<()> {
+    let scenes = table.get("scenes").and_then(|s| s.as_table()).cloned().unwrap_or_default();
+    let Some(over) = scenes.get(name).and_then(|s| s.as_table()) else {
+        let names: Vec<&str> = scenes.keys().map(|s| s.as_str()).collect();
+        let mut d = Diagnostic::new(format!(
+            "no scene named '{name}' (scenes: {})",
+            if names.is_empty() { "none".into() } else { names.join(", ") }
+        ))
+        .in_file(file)
+        .at("scenes");
+        if let Some(h) = did_you_mean(name, names.iter().copied()) {
+            d = d.hint(h);
+        }
+        return Err(d.into());
+    };
+    let mut over = over.clone();
+    let scene_description = over.remove("description");
+    // `replace = ["solver"]`: these top-level tables are replaced by the scene's, not
+    // merged (e.g. a scene that switches the solver type drops the other solver's keys).
+    if let Some(replace) = over.remove("replace") {
+        let names: Vec<String> = match replace {
+            toml::Value::Array(a) => a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect(),
+            other => {
+                return Err(Diagnostic::new(format!("replace = {other} must be a list of table names"))
+                    .in_file(file)
+                    .at(format!("scenes.{name}.replace"))
+                    .into())
+            }
+        };
+        for n in names {
+            table.remove(&n);
+        }
+    }
+    merge(table, &over);
+    if let Some(d) = scene_description {
+        let base = table.get("description").and_then(|v| v.as_str()).unwrap_or("").to_string();
+        let sd = d.as_str().unwrap_or("").to_string();
+        table.insert(
+            "description".into(),
+            toml::Value::String(if base.is_empty() { sd } else { format!("{base} Scene: {sd}") }),
+        );
+    }
+    Ok(())
+}
+
+/// Name the override in every diagnostic about a key it set.
+fn annotate(mut e: Error, overrides: &[Override]) -> Error {
+    for d in &mut e.diagnostics {
+        let Some(loc) = &d.location else { continue };
+        if let Some(o) = overrides.iter().find(|o| o.concerns(loc)) {
+            d.message = format!("{} (set by the override {})", d.message, o.display());
+        }
+    }
+    e
 }
 
 /// Names of the scenes a case file defines.
 pub fn scene_names(path: &Path) -> Result<Vec<String>> {
     let text = read_text(path)?;
-    let spec = deserialize_case(&text, path, None)?;
+    let spec = deserialize_case(&text, path, None, &[])?;
     Ok(spec.scenes.keys().cloned().collect())
 }
 
@@ -200,14 +268,26 @@ fn read_text(path: &Path) -> Result<String> {
 
 /// Load, validate and build a case (optionally one of its scenes).
 pub fn load(path: &Path, scene: Option<&str>) -> Result<Case> {
+    load_with(path, scene, &[])
+}
+
+/// As [`load`], with `overrides` applied on top of the scene merge.
+pub fn load_with(path: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<Case> {
     let text = read_text(path)?;
-    load_str(&text, path, scene)
+    load_str_with(&text, path, scene, overrides)
 }
 
 /// As [`load`], from text (`path` names the file in messages and resolves relative mesh paths).
 pub fn load_str(text: &str, path: &Path, scene: Option<&str>) -> Result<Case> {
-    let spec = deserialize_case(text, path, scene)?;
-    build(spec, path, scene)
+    load_str_with(text, path, scene, &[])
+}
+
+/// As [`load_with`], from text.
+pub fn load_str_with(text: &str, path: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<Case> {
+    let spec = deserialize_case(text, path, scene, overrides)?;
+    let mut case = build(spec, path, scene).map_err(|e| annotate(e, overrides))?;
+    case.overrides = overrides.iter().map(Override::display).collect();
+    Ok(case)
 }
 
 fn in_range(c: &mut Collector, file: &Path, field: &str, v: f64, ok: bool, what: &str) {
@@ -336,8 +416,12 @@ fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Option<Mesh> {
 
 fn select_nodes(name: &str, s: &NodeSetSpec, mesh: &Mesh, file: &Path, c: &mut Collector) -> Option<Vec<usize>> {
     let field = format!("node_sets.{name}");
-    if s.plane.is_none() && s.bbox.is_none() && s.mesh_set.is_none() {
-        c.push(Diagnostic::new("a node set needs at least one of `plane`, `box`, `mesh_set`").in_file(file).at(field));
+    if s.plane.is_none() && s.bbox.is_none() && s.mesh_set.is_none() && s.ids.is_none() && s.nearest.is_none() {
+        c.push(
+            Diagnostic::new("a node set needs at least one of `plane`, `box`, `mesh_set`, `ids`, `nearest`")
+                .in_file(file)
+                .at(field),
+        );
         return None;
     }
     let (lo, hi) = mesh.bounds();
@@ -349,7 +433,33 @@ fn select_nodes(name: &str, s: &NodeSetSpec, mesh: &Mesh, file: &Path, c: &mut C
         );
         return None;
     }
+    if let Some(p) = s.nearest {
+        return nearest_node(&field, p, tol, s, mesh, file, c).map(|n| vec![n]);
+    }
     let mut keep: Vec<bool> = vec![true; mesh.num_nodes()];
+    if let Some(ids) = &s.ids {
+        let n = mesh.num_nodes();
+        let bad: Vec<usize> = ids.iter().copied().filter(|&i| i >= n).collect();
+        if !bad.is_empty() || ids.is_empty() {
+            c.push(
+                Diagnostic::new(if ids.is_empty() {
+                    "ids = [] selects no node".to_string()
+                } else {
+                    format!("ids = {bad:?}: no such node (the mesh has nodes 0 .. {})", n.saturating_sub(1))
+                })
+                .in_file(file)
+                .at(format!("{field}.ids")),
+            );
+            return None;
+        }
+        let mut member = vec![false; n];
+        for &i in ids {
+            member[i] = true;
+        }
+        for (k, m) in keep.iter_mut().zip(member) {
+            *k &= m;
+        }
+    }
     if let Some(ms) = &s.mesh_set {
         match mesh.node_sets.get(ms) {
             Some(nodes) => {
@@ -400,6 +510,63 @@ fn select_nodes(name: &str, s: &NodeSetSpec, mesh: &Mesh, file: &Path, c: &mut C
         return None;
     }
     Some(nodes)
+}
+
+/// DR: the pseudo duration of a curve given without one: the longest duration given (so that it
+/// ends with the others, at iteration `solver.load_iterations`), or 1.
+fn dr_pseudo_duration(spec: &CaseFile) -> f64 {
+    spec.boundary
+        .values()
+        .filter_map(|b| match b {
+            BoundarySpec::Displacement { duration: Some(t), .. } if *t > 0.0 && t.is_finite() => Some(*t),
+            _ => None,
+        })
+        .fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.max(t))))
+        .unwrap_or(1.0)
+}
+
+/// `nearest = [x, y, z]`: the node closest to the point, which must lie within `tol` of it.
+fn nearest_node(
+    field: &str,
+    p: [f64; 3],
+    tol: f64,
+    s: &NodeSetSpec,
+    mesh: &Mesh,
+    file: &Path,
+    c: &mut Collector,
+) -> Option<usize> {
+    if s.plane.is_some() || s.bbox.is_some() || s.mesh_set.is_some() || s.ids.is_some() {
+        c.push(
+            Diagnostic::new("`nearest` selects one node and is not combined with `plane`, `box`, `mesh_set` or `ids`")
+                .in_file(file)
+                .at(format!("{field}.nearest")),
+        );
+        return None;
+    }
+    if p.iter().any(|x| !x.is_finite()) {
+        c.push(Diagnostic::new(format!("nearest = {p:?} is not finite")).in_file(file).at(format!("{field}.nearest")));
+        return None;
+    }
+    let dist = |x: &[f64; 3]| (0..3).map(|d| (x[d] - p[d]).powi(2)).sum::<f64>().sqrt();
+    let (best, d) = mesh
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(i, x)| (i, dist(x)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    if d > tol {
+        c.push(
+            Diagnostic::new(format!(
+                "nearest = {p:?}: the closest node, {best} at {:?}, is {d:.3e} m away, beyond the tolerance {tol:.3e} m",
+                mesh.nodes[best]
+            ))
+            .in_file(file)
+            .at(format!("{field}.nearest"))
+            .hint("give the node's coordinates, or a larger tolerance"),
+        );
+        return None;
+    }
+    Some(best)
 }
 
 fn material_of(name: &str, m: &schema::MaterialSpec, file: &Path, c: &mut Collector) -> Option<ElementMaterial> {
@@ -799,8 +966,36 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
                             .at(format!("{field}.value")),
                     );
                 }
+                let dropped: Vec<&str> = (0..3)
+                    .filter(|&d| value[d] != 0.0 && !dofs.iter().any(|a| a.index() == d))
+                    .map(|d| ["x", "y", "z"][d])
+                    .collect();
+                if !dropped.is_empty() {
+                    c.push(
+                        Diagnostic::new(format!(
+                            "value = {value:?} has a non-zero {} component, but dofs = {:?} leaves it free",
+                            dropped.join(", "),
+                            dofs.iter().map(|a| ["x", "y", "z"][a.index()]).collect::<Vec<_>>()
+                        ))
+                        .in_file(file)
+                        .at(format!("{field}.value"))
+                        .hint("add the component to dofs, or set it to 0"),
+                    );
+                }
+                let dr = spec.solver.kind == SolverKind::Dr;
                 let curve = match (curve, duration) {
-                    (CurveKind::Constant, _) => Some(Curve::Constant),
+                    (CurveKind::Constant, None) => Some(Curve::Constant),
+                    (CurveKind::Constant, Some(t)) => {
+                        c.push(
+                            Diagnostic::new(format!(
+                                "duration = {t} with curve = \"constant\": a constant curve applies the whole value from the start and has no duration"
+                            ))
+                            .in_file(file)
+                            .at(format!("{field}.duration"))
+                            .hint("to ramp the load, use curve = \"smooth345\" or \"linear\"; else remove duration"),
+                        );
+                        None
+                    }
                     (k, Some(t)) if *t > 0.0 && t.is_finite() => Some(match k {
                         CurveKind::Smooth345 => Curve::Smooth345 { duration: *t },
                         _ => Curve::Linear { duration: *t },
@@ -813,11 +1008,18 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
                         );
                         None
                     }
+                    // DR: the load is given in iterations (solver.load_iterations); a curve
+                    // without a duration spans all of them (see `dr_pseudo_duration`).
+                    (k, None) if dr => Some(match k {
+                        CurveKind::Smooth345 => Curve::Smooth345 { duration: dr_pseudo_duration(&spec) },
+                        _ => Curve::Linear { duration: dr_pseudo_duration(&spec) },
+                    }),
                     (_, None) => {
                         c.push(
-                            Diagnostic::new(format!("curve '{curve:?}' needs a duration [s]"))
+                            Diagnostic::new(format!("curve = \"{}\" needs a duration [s]", curve.name()))
                                 .in_file(file)
-                                .at(format!("{field}.duration")),
+                                .at(format!("{field}.duration"))
+                                .hint("under solver.type = \"dr\" the load is given in iterations (solver.load_iterations) instead"),
                         );
                         None
                     }
@@ -883,6 +1085,47 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
             None => {}
         }
     }
+    let boundary: Vec<BoundaryCondition> = spec
+        .boundary
+        .iter()
+        .map(|(name, bc)| match bc {
+            BoundarySpec::Fixed { set, dofs } => BoundaryCondition {
+                name: name.clone(),
+                set: set.clone(),
+                dofs: dofs.iter().map(|a| a.index()).collect(),
+                displacement: None,
+            },
+            BoundarySpec::Displacement { set, value, dofs, curve, duration } => BoundaryCondition {
+                name: name.clone(),
+                set: set.clone(),
+                dofs: dofs.iter().map(|a| a.index()).collect(),
+                displacement: Some(PrescribedDisplacement { value: *value, curve: *curve, duration: *duration }),
+            },
+        })
+        .collect();
+    // Rigid-body modes left open by the boundary conditions.
+    let mut warnings = Vec::new();
+    let open = open_rigid_modes(&mesh.nodes, owner.keys().copied());
+    if !open.is_empty() && c.is_empty() {
+        let held = if spec.contact.is_some() { " unless the contact holds it" } else { "" };
+        warnings.push(format!(
+            "{}: the boundary conditions leave {} rigid-body mode{} free ({}): the body can move without strain{held}",
+            file.display(),
+            open.len(),
+            if open.len() == 1 { "" } else { "s" },
+            open.join("; ")
+        ));
+    }
+    for (bname, bc) in &spec.boundary {
+        if let BoundarySpec::Displacement { curve: CurveKind::Constant, value, .. } = bc {
+            if spec.solver.kind == SolverKind::Dr && value.iter().any(|v| *v != 0.0) {
+                warnings.push(format!(
+                    "{}: boundary.{bname}: curve = \"constant\" under dynamic relaxation applies the whole displacement at the first iteration (smooth345 or linear ramp it over solver.load_iterations)",
+                    file.display()
+                ));
+            }
+        }
+    }
     // Contact.
     let contact =
         spec.contact.as_ref().and_then(|cs| build_contact(cs, &node_sets, &spec, &constraints, &mesh, file, &mut c));
@@ -936,11 +1179,65 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         mesh,
         element_sets,
         node_sets,
-        spec,
+        boundary,
+        solver: spec.solver.kind,
+        hourglass_kappa: spec.solver.hourglass_kappa,
         model,
         tled,
         dr,
+        warnings,
+        overrides: Vec::new(),
     })
+}
+
+/// The rigid-body modes (translations along, rotations about x, y, z) the prescribed DOFs leave
+/// free: the null space of Σ r rᵀ over the prescribed DOFs, r the six modes' values at the DOF
+/// (rotations about the centroid, scaled by the bounding-box diagonal).
+pub fn open_rigid_modes(nodes: &[[f64; 3]], prescribed: impl IntoIterator<Item = (usize, usize)>) -> Vec<String> {
+    let n = nodes.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for x in nodes {
+        for d in 0..3 {
+            c[d] += x[d] / n;
+        }
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for x in nodes {
+        for d in 0..3 {
+            lo[d] = lo[d].min(x[d]);
+            hi[d] = hi[d].max(x[d]);
+        }
+    }
+    let len = (0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+    let mut a = nalgebra::Matrix6::<f64>::zeros();
+    let mut count = 0usize;
+    for (node, d) in prescribed {
+        let y: [f64; 3] = std::array::from_fn(|k| (nodes[node][k] - c[k]) / len);
+        // (e_a × y)_d for a = x, y, z
+        let rot = [[0.0, -y[2], y[1]], [y[2], 0.0, -y[0]], [-y[1], y[0], 0.0]];
+        let mut r = nalgebra::Vector6::<f64>::zeros();
+        r[d] = 1.0;
+        for k in 0..3 {
+            r[3 + k] = rot[k][d];
+        }
+        a += r * r.transpose();
+        count += 1;
+    }
+    let eig = nalgebra::SymmetricEigen::new(a);
+    let names = ["translation along x", "translation along y", "translation along z", "rotation about x", "rotation about y", "rotation about z"];
+    let threshold = 1e-10 * (count.max(1) as f64);
+    let mut open = Vec::new();
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if l > threshold {
+            continue;
+        }
+        let v = eig.eigenvectors.column(i);
+        let parts: Vec<&str> = (0..6).filter(|&k| v[k].abs() > 0.1).map(|k| names[k]).collect();
+        open.push(parts.join(" + "));
+    }
+    open.sort();
+    open
 }
 
 /// Validate `[contact]` and pre-analyse its master surface (every problem names the field).
@@ -1160,7 +1457,7 @@ impl Case {
                     "num_cells": es.conn.len() / es.formulation.cell_kind().nodes_per_cell(),
                     "material": {
                         "name": es.material_name,
-                        "model": match es.model { MaterialModel::NeoHookean => "neo_hookean", MaterialModel::Svk => "svk" },
+                        "model": es.model.name(),
                         "E": es.material.elastic.youngs_modulus, "nu": es.material.elastic.poisson_ratio,
                         "rho": es.material.elastic.density,
                         "mu": es.material.elastic.mu(), "kappa": es.material.elastic.kappa(),
@@ -1169,17 +1466,15 @@ impl Case {
             })
             .collect();
         let bcs: Vec<_> = self
-            .spec
             .boundary
             .iter()
-            .map(|(name, bc)| match bc {
-                BoundarySpec::Fixed { set, dofs } => json!({
-                    "name": name, "kind": "fixed", "set": set, "dofs": dofs.iter().map(|a| a.index()).collect::<Vec<_>>()
+            .map(|bc| match &bc.displacement {
+                None => json!({
+                    "name": bc.name, "kind": "fixed", "set": bc.set, "dofs": bc.dofs
                 }),
-                BoundarySpec::Displacement { set, value, dofs, curve, duration } => json!({
-                    "name": name, "kind": "displacement", "set": set, "value": value,
-                    "dofs": dofs.iter().map(|a| a.index()).collect::<Vec<_>>(),
-                    "curve": format!("{curve:?}").to_lowercase(), "duration": duration,
+                Some(d) => json!({
+                    "name": bc.name, "kind": "displacement", "set": bc.set, "value": d.value,
+                    "dofs": bc.dofs, "curve": d.curve.name(), "duration": d.duration,
                 }),
             })
             .collect();
@@ -1195,9 +1490,10 @@ impl Case {
             "node_sets": self.node_sets,
             "boundary_conditions": bcs,
             "loaded_sets": self.model.loaded_sets.iter().map(|s| s.name.clone()).collect::<Vec<_>>(),
-            "solver": {"type": match self.spec.solver.kind { SolverKind::Tled => "tled", SolverKind::Dr => "dr" },
-                       "end_time": self.spec.solver.end_time, "damping": self.spec.solver.damping,
-                       "hourglass_kappa": self.spec.solver.hourglass_kappa},
+            "solver": {"type": self.solver.name(),
+                       "end_time": (self.solver == SolverKind::Tled).then_some(self.tled.end_time),
+                       "damping": self.tled.damping,
+                       "hourglass_kappa": self.hourglass_kappa},
         });
         if let Some(c) = &self.model.contact {
             v["contact"] = contact_json(c);

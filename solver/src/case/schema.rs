@@ -81,6 +81,16 @@ pub enum MaterialModel {
     Svk,
 }
 
+impl MaterialModel {
+    /// The name as written in a case file.
+    pub fn name(self) -> &'static str {
+        match self {
+            MaterialModel::NeoHookean => "neo_hookean",
+            MaterialModel::Svk => "svk",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialSpec {
@@ -164,7 +174,8 @@ impl Axis {
     }
 }
 
-/// A node set: the nodes meeting every criterion given (intersection).
+/// A node set: the nodes meeting every criterion given (intersection), or the one node
+/// `nearest` a point.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NodeSetSpec {
@@ -173,7 +184,12 @@ pub struct NodeSetSpec {
     pub bbox: Option<BoxSpec>,
     /// A node set of the mesh file, by name.
     pub mesh_set: Option<String>,
-    /// Geometric tolerance [m] for plane and box (default 1e-6 × bounding-box diagonal).
+    /// Nodes by index (0-based, as in result.vtu).
+    pub ids: Option<Vec<usize>>,
+    /// The one node nearest this point [m]; it must lie within `tolerance` of it. Not combined
+    /// with the other criteria.
+    pub nearest: Option<[f64; 3]>,
+    /// Geometric tolerance [m] for plane, box and nearest (default 1e-6 × bounding-box diagonal).
     pub tolerance: Option<f64>,
 }
 
@@ -183,6 +199,17 @@ pub enum CurveKind {
     Smooth345,
     Linear,
     Constant,
+}
+
+impl CurveKind {
+    /// The name as written in a case file.
+    pub fn name(self) -> &'static str {
+        match self {
+            CurveKind::Smooth345 => "smooth345",
+            CurveKind::Linear => "linear",
+            CurveKind::Constant => "constant",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -197,13 +224,16 @@ pub enum BoundarySpec {
     /// u = value · s(t/duration) on the given DOFs.
     Displacement {
         set: String,
-        /// Final displacement [m], all three components (those not in `dofs` are ignored).
+        /// Final displacement [m], all three components (a non-zero component not in `dofs` is
+        /// an error).
         value: [f64; 3],
         #[serde(default = "all_dofs")]
         dofs: Vec<Axis>,
         #[serde(default = "default_curve")]
         curve: CurveKind,
-        /// Loading time T [s] (required for smooth345 and linear).
+        /// Loading time T [s]: TLED: required for smooth345 and linear; DR: optional pseudo
+        /// time (the load is given in iterations, `solver.load_iterations`; durations only set
+        /// the curves' relative lengths). Not allowed with `constant`.
         duration: Option<f64>,
     },
 }
@@ -222,6 +252,16 @@ pub enum SolverKind {
     Tled,
     /// Adaptive dynamic relaxation (steady state).
     Dr,
+}
+
+impl SolverKind {
+    /// The name as written in a case file.
+    pub fn name(self) -> &'static str {
+        match self {
+            SolverKind::Tled => "tled",
+            SolverKind::Dr => "dr",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -273,9 +313,8 @@ pub struct SolverSpec {
     pub hold_iterations: Option<usize>,
 }
 
-pub const DEFAULT_KAPPA_HG: f64 = 0.075;
 fn default_kappa() -> f64 {
-    DEFAULT_KAPPA_HG
+    crate::element::hex8::DEFAULT_KAPPA_HG
 }
 fn default_check() -> usize {
     100

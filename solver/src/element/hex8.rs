@@ -25,6 +25,10 @@ use crate::material::{von_mises, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
+/// The default hourglass stiffness κ_HG of hex8_ui element sets (`solver.hourglass_kappa`;
+/// docs/algorithms.md §4: 0.05–0.1).
+pub const DEFAULT_KAPPA_HG: f64 = 0.075;
+
 /// Hourglass base vectors Γ_aα = [ηζ, ξζ, ξη, ξηζ] at the nodes.
 pub const GAMMA: [[f64; 4]; 8] = {
     let mut g = [[0.0; 4]; 8];

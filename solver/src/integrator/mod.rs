@@ -123,7 +123,7 @@ pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
             }
         }
     }
-    let kappa_ref = crate::case::schema::DEFAULT_KAPPA_HG;
+    let kappa_ref = crate::element::hex8::DEFAULT_KAPPA_HG;
     for b in &model.blocks {
         if let crate::element::Block::Hex8Ui(h) = b {
             if h.kappa_hg == 0.0 {

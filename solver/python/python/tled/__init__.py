@@ -110,9 +110,11 @@ class Model:
         return f"<tled.Model {self.label}: {self.num_nodes} nodes, {self.num_elements} elements, {self.solver_type}>"
 
 
-def load(path: str | PathLike, scene: str | None = None) -> Model:
-    """Load and validate a case file (optionally one of its scenes)."""
-    return Model(_native.load_case(str(path), scene))
+def load(path: str | PathLike, scene: str | None = None, set: Mapping[str, Any] | None = None) -> Model:
+    """Load and validate a case file (optionally one of its scenes). ``set`` overrides values on
+    top of the scene: ``{"materials.hard.youngs_modulus": 3e5, "mesh.cells": [2, 2, 20]}``, the
+    keys dotted paths into the case file, validated like the file (``tled run --set``)."""
+    return Model(_native.load_case(str(path), scene, None if set is None else dict(set)))
 
 
 def scenes(path: str | PathLike) -> list[str]:
