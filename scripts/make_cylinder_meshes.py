@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Meshes of the bi-material cylinder (ALGORITHMS.md §7, case 2), reproducibly.
+"""Meshes of the bi-material cylinder (docs/algorithms.md §7, case 2), reproducibly.
 
 Cylinder: diameter 0.1 m, height 0.2 m, axis z, base at z = 0. Four sections of 0.05 m along the
 height, alternating material 1 and material 2 from the bottom (tag 1, 2, 1, 2; cell data `tag`).

@@ -17,7 +17,7 @@ import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 SCENES = ["tension", "tension_nohg", "compression", "compression_nohg"]
-REFERENCE_MAX_REL = 0.014  # the reference's figure (ALGORITHMS.md §7, case 1), hourglass control on
+REFERENCE_MAX_REL = 0.014  # the reference's figure (docs/algorithms.md §7, case 1), hourglass control on
 
 
 def solve_all() -> dict:

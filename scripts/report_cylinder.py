@@ -1,4 +1,4 @@
-"""Bi-material cylinder report (ALGORITHMS.md §7, case 2): Tet4, ANP and IANP against Hexa
+"""Bi-material cylinder report (docs/algorithms.md §7, case 2): Tet4, ANP and IANP against Hexa
 (hex8_full) and against the FEniCSx u-p oracles (Q1/P0 on the hex mesh, P2/P1 on a tet mesh).
 
 Writes reports/cylinder.md, reports/cylinder.json and reports/cylinder.png.
@@ -36,7 +36,7 @@ LEVELS = {
 }
 TETS = ["tet4", "anp", "ianp"]
 LABEL = {"hexa": "Hexa", "tet4": "Tet4", "anp": "ANP", "ianp": "IANP"}
-REFERENCE_MAX_MM = {"tet4": 3.8, "anp": 2.3, "ianp": 1.5}  # ALGORITHMS.md §7 case 2, vs Hexa
+REFERENCE_MAX_MM = {"tet4": 3.8, "anp": 2.3, "ianp": 1.5}  # docs/algorithms.md §7 case 2, vs Hexa
 ORACLE_EXTRA = ["--increments", "10"]
 LOADED = "top_half"
 INTERFACES = [0.05, 0.10, 0.15]  # section planes z [m]

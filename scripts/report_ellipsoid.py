@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
-REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # ALGORITHMS.md §7 case 3, against a hybrid-element static solution
+REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # docs/algorithms.md §7 case 3, against a hybrid-element static solution
 KAPPA_SCENES = [("reference", 0.075), ("kappa_0p02", 0.02), ("kappa_0p005", 0.005)]
 
 
@@ -181,7 +181,7 @@ def markdown(o: dict, tled_final: dict) -> str:
     L.append(f"| oracle Q1/P0 | — | — | — | {q1r:.4f} | — |")
     L.append(f"\nThe reference found {REFERENCE['max_mm']} mm max (at the edge of the displaced area) and {REFERENCE['mean_mm']} mm "
              "mean against a hybrid-element static solution.\n")
-    L.append("The hourglass stiffness of ALGORITHMS.md §4, k = κ_HG (λ+2μ) V0 Σ(∂h/∂X)²/8, scales with the P-wave modulus, "
+    L.append("The hourglass stiffness of docs/algorithms.md §4, k = κ_HG (λ+2μ) V0 Σ(∂h/∂X)²/8, scales with the P-wave modulus, "
              "about 52 μ at ν = 0.49. On this mesh (cube-sphere elements are far from parallelepipeds, so smooth fields have "
              "hourglass content) the spec's κ_HG = 0.075 makes the model too stiff: the hourglass control carries a large share "
              "of the strain energy and the reaction is too high. κ_HG = 0.005 reaches the reference's accuracy. The case keeps "

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
-REFERENCE = {"mean_mm": 0.12}   # ALGORITHMS.md §7 case 4: average nodal difference vs an explicit commercial code
+REFERENCE = {"mean_mm": 0.12}   # docs/algorithms.md §7 case 4: average nodal difference vs an explicit commercial code
 MESH_SCENES = ("coarse", "medium", "reference", "fine")
 # a resolution between the case's coarse and reference scenes, added by the report as overrides
 # of the base case (the case file is not the report's): core 8³, two shell layers

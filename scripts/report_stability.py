@@ -1,4 +1,4 @@
-"""Stability on stiff and extreme cases (issue 7, item 4): a sweep of real runs, each classified as
+"""Stability on stiff and extreme cases: a sweep of real runs, each classified as
 
 - ``stable``            TLED finished and the answer is right (checks below);
 - ``converged``         DR converged and the answer is right;
@@ -473,7 +473,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"Higher-order check, `{c['tag']}`: against FEniCSx Q2/Q1 on the same mesh the TLED error is "
                  f"{c['vs_q2q1']['max_rel']*100:.2f} % max ({c['vs_q2q1']['mean_rel']*100:.2f} % mean), Q1/P0's own is "
                  f"{c['q1p0_vs_q2q1']['max_rel']*100:.2f} % max.\n")
-    L.append("At ν = 0.4999 the hourglass control (stiffness ∝ λ + 2μ, ALGORITHMS.md §4) over-stiffens the column as the "
+    L.append("At ν = 0.4999 the hourglass control (stiffness ∝ λ + 2μ, docs/algorithms.md §4) over-stiffens the column as the "
              "bulk modulus grows against μ; κ_HG = 0.005 brings the error against Q1/P0 down (rows κ_HG 0.005 above), "
              "as it does for the 1:100 contrast.\n")
     L.append("## Fixes made in the solver (this sweep)\n")
@@ -500,7 +500,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
              "share exceeds 20 % (1:10 22 %, 1:100 49 %, 1:1000 53 %; 1:100 at κ_HG 0.005, 0.46 % off: 10.2 %, no "
              "warning). Test: `solver/tests/stability.rs::a_block_dominated_by_hourglass_energy_is_named_even_when_the_model_share_is_low` "
              "(fails before: no warning).")
-    L.append("- **`solver.mass_scaling`** (new, ALGORITHMS.md §2): selective mass scaling to the target "
+    L.append("- **`solver.mass_scaling`** (new, docs/algorithms.md §2): selective mass scaling to the target "
              "f × Δt_cr, added mass in `summary.json`; tests in `solver/tests/stability.rs` and "
              "`tests/cases/test_stability.py`.\n")
     bad = [c for cells in S.values() for c in cells if c["outcome"] in ("silent-garbage", "error")]

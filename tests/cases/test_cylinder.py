@@ -1,4 +1,4 @@
-"""The bi-material cylinder (ALGORITHMS.md §7, case 2) on the coarse meshes, end to end through the
+"""The bi-material cylinder (docs/algorithms.md §7, case 2) on the coarse meshes, end to end through the
 CLI: `tled mesh` → `tled run` for Hexa, Tet4, ANP, IANP → comparison at the tet mesh's surface
 nodes (Hexa's trilinear interpolant, scripts/meshinterp.py), and the FEniCSx Q1/P0 oracle on the
 coarse hex mesh.
