@@ -14,11 +14,13 @@ pub struct Diagnostic {
     pub message: String,
     /// An optional suggestion ("did you mean ...", "reduce dt_safety ...").
     pub hint: Option<String>,
+    /// An output could not be written (the CLI's exit status 4, whatever the command).
+    pub output: bool,
 }
 
 impl Diagnostic {
     pub fn new(message: impl Into<String>) -> Self {
-        Diagnostic { file: None, location: None, message: message.into(), hint: None }
+        Diagnostic { file: None, location: None, message: message.into(), hint: None, output: false }
     }
     pub fn in_file(mut self, file: impl AsRef<Path>) -> Self {
         self.file = Some(file.as_ref().to_path_buf());
@@ -34,6 +36,10 @@ impl Diagnostic {
     pub fn hint(mut self, hint: impl Into<String>) -> Self {
         self.hint = Some(hint.into());
         self
+    }
+    /// "`path`: cannot write: `e`", marked as an output failure (exit status 4).
+    pub fn unwritable(path: &Path, e: impl fmt::Display) -> Self {
+        Diagnostic { output: true, ..Diagnostic::new(format!("{}: cannot write: {e}", path.display())) }
     }
 }
 
@@ -65,6 +71,19 @@ impl Error {
     }
     pub fn msg(message: impl Into<String>) -> Self {
         Error::one(Diagnostic::new(message))
+    }
+    /// An output could not be written ([`Diagnostic::unwritable`]).
+    pub fn unwritable(path: &Path, e: impl fmt::Display) -> Self {
+        Error::one(Diagnostic::unwritable(path, e))
+    }
+    /// The CLI's exit status for this error: 4 when an output could not be written, else
+    /// `otherwise` (what the command's failure means: 2 invalid input, 3 a stopped run).
+    pub fn exit_status(&self, otherwise: u8) -> u8 {
+        if self.diagnostics.iter().any(|d| d.output) {
+            4
+        } else {
+            otherwise
+        }
     }
     /// True if any diagnostic's text contains `needle` (used by tests).
     pub fn mentions(&self, needle: &str) -> bool {

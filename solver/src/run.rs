@@ -1,7 +1,9 @@
 //! Running a case and writing its outputs: TLED (`result.vtu`, `summary.json`, `energy.csv`) or
-//! DR (`result.vtu`, `summary.json`, `dr_history.csv`). Every file is written to a temporary name
-//! and renamed; a failed run writes only `failure.json` (status "failed", with the diagnosis) and
-//! removes stale results. A DR run that reaches its iteration limit is not a result: it writes
+//! DR (`result.vtu`, `summary.json`, `dr_history.csv`). The set is written into a staging
+//! directory while the output directory is locked, and swapped in when complete ([`Staging`]): a
+//! run that cannot write an output leaves the previous results untouched (exit status 4); a
+//! stopped run's set is `failure.json` alone (status "failed", with the diagnosis), which
+//! replaces the previous results. A DR run that reaches its iteration limit is not a result: it writes
 //! `not_converged.vtu` (no `result.vtu`) and a `summary.json` with `"status": "not_converged"`.
 
 use std::path::Path;
@@ -56,37 +58,117 @@ pub fn timestamp() -> String {
 /// Write the case's mesh (cells in element-set order, `block` = set index, node sets as
 /// `set_<name>`) and the resolved problem `<stem>.json` for the oracles.
 pub fn write_mesh(case: &Case, vtu_path: &Path) -> Result<()> {
+    if vtu_path.extension().is_some_and(|e| e == "json") {
+        return Err(Error::one(
+            crate::error::Diagnostic::unwritable(
+                vtu_path,
+                "the mesh would be overwritten by the problem JSON written beside it (same name)",
+            )
+            .hint("give the mesh a .vtu name; the problem is written to NAME.json"),
+        ));
+    }
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
     let ids: Vec<i32> = (0..mesh.num_nodes() as i32).collect();
     write_vtu(vtu_path, &mesh, &[("node_id", Field::Int(&ids))], &[("block", Field::Int(&blocks))])
-        .map_err(|e| Error::msg(format!("{}: cannot write: {e}", vtu_path.display())))?;
+        .map_err(|e| io_err(vtu_path, e))?;
     let json_path = vtu_path.with_extension("json");
     let name = vtu_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     write_json(&json_path, &case.problem_json(&name))
-        .map_err(|e| Error::msg(format!("{}: cannot write: {e}", json_path.display())))
+        .map_err(|e| io_err(&json_path, e))
 }
 
-/// Every output either solver writes: removed before a run so nothing stale remains.
-const STALE: [&str; 6] =
+/// Every output either solver writes: a run's set replaces all of them, so nothing stale remains.
+const OUTPUTS: [&str; 6] =
     ["result.vtu", "summary.json", "energy.csv", "failure.json", "dr_history.csv", "not_converged.vtu"];
 
 fn io_err(p: &Path, e: std::io::Error) -> Error {
-    Error::msg(format!("{}: cannot write: {e}", p.display()))
+    Error::unwritable(p, e)
 }
 
-/// Create `out_dir` and remove every output a previous run may have left there, so nothing
-/// stale can be mistaken for this run's result.
-fn prepare_out_dir(out_dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(out_dir).map_err(|e| io_err(out_dir, e))?;
-    for stale in STALE {
-        let _ = std::fs::remove_file(out_dir.join(stale));
+/// A run's outputs, written into a staging directory `OUT/.staging-PID` while `OUT` is locked
+/// (an exclusive lock on the directory itself: a second run into `OUT` meanwhile is refused) and
+/// swapped in by [`Staging::commit`] only when the whole set is written: a run that fails to
+/// write an output (disk full, ...) leaves the previous results untouched. Dropped without a
+/// commit, the staging directory is removed. A killed run's staging directory and temporary
+/// files are removed by the next run into `OUT`.
+struct Staging {
+    out: std::path::PathBuf,
+    stage: std::path::PathBuf,
+    _lock: std::fs::File,
+}
+
+impl Staging {
+    fn begin(out_dir: &Path) -> Result<Staging> {
+        crate::io::check_dir_target(out_dir).map_err(|e| io_err(out_dir, e))?;
+        std::fs::create_dir_all(out_dir).map_err(|e| io_err(out_dir, e))?;
+        let lock = std::fs::File::open(out_dir).map_err(|e| io_err(out_dir, e))?;
+        match lock.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(Error::one(
+                    crate::error::Diagnostic::unwritable(out_dir, "another tled run is writing into this directory")
+                        .hint("wait for it to finish or choose another --out"),
+                ))
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io_err(out_dir, e)),
+        }
+        crate::io::remove_dead_temporaries(out_dir, None);
+        let stage = out_dir.join(format!(".staging-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&stage);
+        std::fs::create_dir(&stage).map_err(|e| io_err(&stage, e))?;
+        Ok(Staging { out: out_dir.to_path_buf(), stage, _lock: lock })
     }
-    Ok(())
+
+    /// Where output `name` is written before the swap.
+    fn path(&self, name: &str) -> std::path::PathBuf {
+        self.stage.join(name)
+    }
+
+    /// Swap the staged set in: the previous set's marker (`summary.json` / `failure.json`) goes
+    /// first, so a reader never sees an old marker beside new files; then the staged files, the
+    /// previous outputs that are not in this set are removed, and this set's marker (`marker`)
+    /// comes last. Renames within one directory tree: nothing here can run out of space.
+    fn commit(self, marker: &str) -> Result<()> {
+        let staged: Vec<&str> = OUTPUTS.into_iter().filter(|n| self.path(n).is_file()).collect();
+        // Every target must be a regular file or absent before anything is touched.
+        for name in OUTPUTS {
+            let p = self.out.join(name);
+            crate::io::check_file_target(&p).map_err(|e| io_err(&p, e))?;
+        }
+        for m in ["summary.json", "failure.json"] {
+            remove_output(&self.out.join(m))?;
+        }
+        for name in staged.iter().filter(|&&n| n != marker) {
+            std::fs::rename(self.path(name), self.out.join(name)).map_err(|e| io_err(&self.out.join(name), e))?;
+        }
+        for name in OUTPUTS.iter().filter(|n| !staged.contains(n)) {
+            remove_output(&self.out.join(name))?;
+        }
+        let m = self.out.join(marker);
+        std::fs::rename(self.path(marker), &m).map_err(|e| io_err(&m, e))
+    }
 }
 
-/// A stopped run writes only `failure.json` (status "failed", the diagnosis) and returns its error.
-fn write_failure(case: &Case, out_dir: &Path, solver: &str, mut e: Error) -> Error {
+impl Drop for Staging {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.stage);
+    }
+}
+
+/// Remove a previous output (refusing to touch anything that is not a regular file).
+fn remove_output(p: &Path) -> Result<()> {
+    crate::io::check_file_target(p).map_err(|e| io_err(p, e))?;
+    match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(io_err(p, e)),
+        _ => Ok(()),
+    }
+}
+
+/// A stopped run writes only `failure.json` (status "failed", the diagnosis) and returns its
+/// error; the failure replaces the previous results (they are not this case's results any more).
+/// If `failure.json` cannot be written, the previous results stay and the error says why.
+fn write_failure(case: &Case, stage: Staging, solver: &str, mut e: Error) -> Error {
     // Errors that name a case field (e.g. solver.a0 against Am) belong to the case file.
     for d in &mut e.diagnostics {
         if d.file.is_none() && d.location.as_deref().is_some_and(|l| l.starts_with("solver.")) {
@@ -101,14 +183,29 @@ fn write_failure(case: &Case, out_dir: &Path, solver: &str, mut e: Error) -> Err
         "note": "no result was written: the run was stopped (see the diagnosis)",
         "date": timestamp(),
     });
-    let p = out_dir.join("failure.json");
-    match write_json(&p, &failure) {
-        Ok(()) => e,
-        Err(w) => {
-            e.diagnostics.push(io_err(&p, w).diagnostics.remove(0));
-            e
+    let p = stage.path("failure.json");
+    let written =
+        write_json(&p, &failure).map_err(|w| io_err(&stage.out.join("failure.json"), w)).and_then(|()| stage.commit("failure.json"));
+    if let Err(w) = written {
+        e.diagnostics.extend(w.diagnostics);
+    }
+    e
+}
+
+/// A run with contact that stopped (not by a signal) also names the contact settings: a bad
+/// contact set-up (the wrong side, a master too close) shows as a blow-up.
+fn with_contact_note(case: &Case, mut e: Error) -> Error {
+    if let Some(c) = case.model.contact.as_deref() {
+        if !crate::interrupt::requested() && !e.diagnostics.iter().any(|d| d.output) {
+            e.diagnostics.push(
+                crate::error::Diagnostic::new(format!("the run had {}", c.describe()))
+                    .in_file(&case.path)
+                    .at("contact")
+                    .hint("check contact.side (inside: the body lies inside the closed master) and the initial gap"),
+            );
         }
     }
+    e
 }
 
 /// The reference mesh with the nodal displacement and internal force, per-element J, von Mises
@@ -144,9 +241,8 @@ fn write_csv(path: &Path, header: &str, rows: impl Iterator<Item = String>) -> R
 }
 
 /// `summary.json` is written last: its presence marks a complete result.
-fn write_summary(out_dir: &Path, summary: &serde_json::Value) -> Result<()> {
-    let p = out_dir.join("summary.json");
-    write_json(&p, summary).map_err(|e| io_err(&p, e))
+fn write_summary(p: &Path, summary: &serde_json::Value) -> Result<()> {
+    write_json(p, summary).map_err(|e| io_err(p, e))
 }
 
 /// Reaction resultants per loaded set, as a JSON object.
@@ -181,15 +277,18 @@ fn run_case_with(
     solve: impl FnOnce() -> Result<TledResult>,
     backend: serde_json::Value,
 ) -> Result<(TledResult, serde_json::Value)> {
-    prepare_out_dir(out_dir)?;
+    let stage = Staging::begin(out_dir)?;
     let t0 = Instant::now();
-    let result = solve().map_err(|e| write_failure(case, out_dir, "tled", e))?;
+    let result = match solve() {
+        Ok(r) => r,
+        Err(e) => return Err(write_failure(case, stage, "tled", with_contact_note(case, e))),
+    };
     let total = t0.elapsed().as_secs_f64();
     let summary = merged_value(summary_json(case, &result, total), backend);
     let flags = result.contact.as_ref().map(|c| &c.flags[..]);
-    write_fields(case, &out_dir.join("result.vtu"), &result.u, &result.f_int, flags)?;
+    write_fields(case, &stage.path("result.vtu"), &result.u, &result.f_int, flags)?;
     write_csv(
-        &out_dir.join("energy.csv"),
+        &stage.path("energy.csv"),
         "step,time,kinetic,strain,hourglass,external_work,damping_dissipation",
         result.history.iter().map(|s| {
             format!(
@@ -198,7 +297,8 @@ fn run_case_with(
             )
         }),
     )?;
-    write_summary(out_dir, &summary)?;
+    write_summary(&stage.path("summary.json"), &summary)?;
+    stage.commit("summary.json")?;
     Ok((result, summary))
 }
 
@@ -293,16 +393,19 @@ fn run_dr_case_with(
     solve: impl FnOnce() -> Result<DrResult>,
     backend: serde_json::Value,
 ) -> Result<(DrResult, serde_json::Value)> {
-    prepare_out_dir(out_dir)?;
+    let stage = Staging::begin(out_dir)?;
     let t0 = Instant::now();
-    let result = solve().map_err(|e| write_failure(case, out_dir, "dr", e))?;
+    let result = match solve() {
+        Ok(r) => r,
+        Err(e) => return Err(write_failure(case, stage, "dr", with_contact_note(case, e))),
+    };
     let total = t0.elapsed().as_secs_f64();
     let summary = merged_value(dr_summary_json(case, &result, total), backend);
     let name = if result.converged() { "result.vtu" } else { "not_converged.vtu" };
     let flags = result.contact.as_ref().map(|c| &c.flags[..]);
-    write_fields(case, &out_dir.join(name), &result.u, &result.f_int, flags)?;
+    write_fields(case, &stage.path(name), &result.u, &result.f_int, flags)?;
     write_csv(
-        &out_dir.join("dr_history.csv"),
+        &stage.path("dr_history.csv"),
         "iteration,A0,rho,error_estimate,max_du,rayleigh_quotient,raised_elements",
         result.history.iter().map(|s| {
             format!(
@@ -311,7 +414,8 @@ fn run_dr_case_with(
             )
         }),
     )?;
-    write_summary(out_dir, &summary)?;
+    write_summary(&stage.path("summary.json"), &summary)?;
+    stage.commit("summary.json")?;
     Ok((result, summary))
 }
 
@@ -489,22 +593,24 @@ pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
     let t0 = std::time::Instant::now();
     if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
         let r = match gpu {
-            None => crate::integrator::dr::run(&case.model, &case.dr, None)?,
+            None => crate::integrator::dr::run(&case.model, &case.dr, None),
             #[cfg(feature = "gpu")]
-            Some(g) => crate::gpu::dr_run(&g.gpu, &case.model, &case.dr, None)?,
+            Some(g) => crate::gpu::dr_run(&g.gpu, &case.model, &case.dr, None),
             #[cfg(not(feature = "gpu"))]
             Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
-        };
+        }
+        .map_err(|e| with_contact_note(case, e))?;
         let s = merged_value(dr_summary_json(case, &r, t0.elapsed().as_secs_f64()), backend_json(gpu));
         Ok(Solved::Dr(r, s))
     } else {
         let r = match gpu {
-            None => tled::run(&case.model, &case.tled, None)?,
+            None => tled::run(&case.model, &case.tled, None),
             #[cfg(feature = "gpu")]
-            Some(g) => crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, None)?,
+            Some(g) => crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, None),
             #[cfg(not(feature = "gpu"))]
             Some(_) => unreachable!("a GpuHandle cannot exist without the gpu feature"),
-        };
+        }
+        .map_err(|e| with_contact_note(case, e))?;
         let s = merged_value(summary_json(case, &r, t0.elapsed().as_secs_f64()), backend_json(gpu));
         Ok(Solved::Tled(r, s))
     }
