@@ -15,6 +15,12 @@ pub fn request() {
     REQUESTED.store(true, Ordering::Relaxed);
 }
 
+/// Withdraw a stop request (an in-process caller, the Python bindings, after the interrupted
+/// run returned: the next run starts normally).
+pub fn clear() {
+    REQUESTED.store(false, Ordering::Relaxed);
+}
+
 /// Has a stop been asked for?
 #[inline]
 pub fn requested() -> bool {

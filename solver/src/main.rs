@@ -96,6 +96,9 @@ fn main() -> ExitCode {
                 eprintln!("warning: {e}; Ctrl-C will kill the run without cleaning up");
             }
             if let Some(t) = threads {
+                if let Err(e) = tled::case::limits::check_threads(t) {
+                    return fail(&e, 2);
+                }
                 if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(t).build_global() {
                     eprintln!("error: cannot start {t} threads: {e}");
                     return ExitCode::from(2);
@@ -180,7 +183,7 @@ fn main() -> ExitCode {
                             ExitCode::from(5)
                         }
                     }
-                    Err(e) => fail(&e, stop_code()),
+                    Err(e) => fail(&e, e.exit_status(stop_code())),
                 };
             }
             let result = tled::run::run_case_backend(&case, &out, Some(&mut cb), gpu.as_ref());
@@ -207,7 +210,7 @@ fn main() -> ExitCode {
                     }
                     ExitCode::SUCCESS
                 }
-                Err(e) => fail(&e, stop_code()),
+                Err(e) => fail(&e, e.exit_status(stop_code())),
             }
         }
         Command::Mesh { case, out, scene } => {
@@ -225,12 +228,17 @@ fn main() -> ExitCode {
         }
         Command::Check { case } => {
             let mut errors = Vec::new();
-            let scenes = match tled::case::scene_names(&case) {
+            // Read once: the case may be a pipe (/dev/stdin).
+            let text = match tled::case::read_text(&case) {
+                Ok(t) => t,
+                Err(e) => return fail(&e, 2),
+            };
+            let scenes = match tled::case::scene_names_str(&text, &case) {
                 Ok(s) => s,
                 Err(e) => return fail(&e, 2),
             };
             for scene in std::iter::once(None).chain(scenes.iter().map(|s| Some(s.as_str()))) {
-                match tled::case::load(&case, scene) {
+                match tled::case::load_str(&text, &case, scene) {
                     Ok(c) if c.spec.solver.kind == tled::case::schema::SolverKind::Dr => {
                         println!(
                             "ok: {} ({} nodes, {} elements, dynamic relaxation to ε = {:e} m, at most {} iterations)",
@@ -242,14 +250,20 @@ fn main() -> ExitCode {
                         );
                     }
                     Ok(c) => {
-                        let (dt_cr, _) = c.model.critical_dt();
+                        // The run's own Δt (the explicit solver.dt, or dt_safety × Δt_cr; mass
+                        // scaling included): the case passed the check, so choose_dt succeeds.
+                        let (dt, dt_cr) = match tled::integrator::tled::choose_dt(&c.model, &c.tled) {
+                            Ok((dt, dt_cr, _)) => (dt, dt_cr),
+                            Err(_) => (f64::NAN, c.model.critical_dt().0),
+                        };
                         println!(
-                            "ok: {} ({} nodes, {} elements, Δt_cr = {:.4e} s, {} steps)",
+                            "ok: {} ({} nodes, {} elements, Δt_cr = {:.4e} s, Δt = {:.4e} s, {} steps)",
                             c.label(),
                             c.model.num_nodes(),
                             c.model.num_elements(),
                             dt_cr,
-                            (c.tled.end_time / (0.9 * dt_cr)).ceil()
+                            dt,
+                            (c.tled.end_time / dt).ceil().max(1.0)
                         );
                     }
                     Err(e) => errors.push(e),

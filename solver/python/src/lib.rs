@@ -28,7 +28,7 @@ create_exception!(
     PyValueError,
     "An invalid input or a run stopped by the solver's checks; the message is the CLI's. \
      Attributes: diagnostics (list of dicts: file, location, message, hint), exit_status (the \
-     CLI's: 2 invalid input, 3 run stopped by a diagnosis)."
+     CLI's: 2 invalid input, 3 run stopped by a diagnosis, 4 an output could not be written)."
 );
 
 /// The CLI's exit statuses, carried by the exception.
@@ -339,22 +339,56 @@ impl PyCase {
         // the CLI's --backend checks: a case the GPU backend cannot run, or no adapter, is bad
         // input (exit status 2 there, TledError with that status here)
         let gpu = py.allow_threads(|| tled::run::open_backend(backend, &self.case)).map_err(|e| tled_err(py, &e, 2))?;
+        if let Some(t) = threads {
+            tled::case::limits::check_threads(t).map_err(|e| tled_err(py, &e, INVALID_INPUT))?;
+        }
         let case = &self.case;
-        let result = py.allow_threads(|| -> Result<tled::error::Result<Outcome>, String> {
-            match threads {
-                None => Ok(solve(case, out.as_deref(), gpu.as_ref())),
-                Some(t) => {
-                    let pool = rayon::ThreadPoolBuilder::new()
+        let gpu = gpu.as_ref();
+        let out = out.as_deref();
+        // The solve runs on its own thread; this one waits without the GIL and polls for
+        // signals: Ctrl-C asks the solver to stop at its next step and raises KeyboardInterrupt
+        // once it has (nothing is half-written; the interpreter stays usable).
+        let result = std::thread::scope(|scope| -> PyResult<Result<tled::error::Result<Outcome>, String>> {
+            let (tx, rx) = std::sync::mpsc::channel();
+            scope.spawn(move || {
+                let r = match threads {
+                    None => Ok(solve(case, out, gpu)),
+                    Some(t) => rayon::ThreadPoolBuilder::new()
                         .num_threads(t)
                         .build()
-                        .map_err(|e| format!("cannot start {t} threads: {e}"))?;
-                    Ok(pool.install(|| solve(case, out.as_deref(), gpu.as_ref())))
+                        .map_err(|e| format!("cannot start {t} threads: {e}"))
+                        .map(|pool| pool.install(|| solve(case, out, gpu))),
+                };
+                let _ = tx.send(r);
+            });
+            let mut signal: Option<PyErr> = None;
+            loop {
+                match py.allow_threads(|| rx.recv_timeout(std::time::Duration::from_millis(50))) {
+                    Ok(r) => {
+                        return match signal {
+                            Some(e) => {
+                                tled::interrupt::clear();
+                                Err(e)
+                            }
+                            None => Ok(r),
+                        }
+                    }
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                        if signal.is_none() {
+                            if let Err(e) = py.check_signals() {
+                                tled::interrupt::request();
+                                signal = Some(e);
+                            }
+                        }
+                    }
+                    // The solver thread panicked: the scope re-raises its panic.
+                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(Err("the solver thread panicked".into())),
                 }
             }
-        });
+        })?;
         let outcome = match result {
             Err(msg) => return Err(PyValueError::new_err(msg)),
-            Ok(Err(e)) => return Err(tled_err(py, &e, RUN_STOPPED)),
+            Ok(Err(e)) => return Err(tled_err(py, &e, e.exit_status(RUN_STOPPED))),
             Ok(Ok(o)) => o,
         };
         let (j, vm) = py.allow_threads(|| case.model.element_fields(&outcome.u));
