@@ -2,6 +2,7 @@
 //! field and the value), then build the mesh and the [`Model`]. The solver never sees an
 //! unchecked value.
 
+pub mod limits;
 pub mod schema;
 
 use std::collections::{BTreeMap, HashSet};
@@ -188,14 +189,18 @@ fn deserialize_case(text: &str, file: &Path, scene: Option<&str>) -> Result<Case
 
 /// Names of the scenes a case file defines.
 pub fn scene_names(path: &Path) -> Result<Vec<String>> {
-    let text = read_text(path)?;
-    let spec = deserialize_case(&text, path, None)?;
+    scene_names_str(&read_text(path)?, path)
+}
+
+/// As [`scene_names`], from the case file's text.
+pub fn scene_names_str(text: &str, path: &Path) -> Result<Vec<String>> {
+    let spec = deserialize_case(text, path, None)?;
     Ok(spec.scenes.keys().cloned().collect())
 }
 
-fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path)
-        .map_err(|e| Diagnostic::new(format!("cannot read the case file: {e}")).in_file(path).into())
+/// The case file's text (at most [`limits::MAX_CASE_FILE_BYTES`]).
+pub fn read_text(path: &Path) -> Result<String> {
+    limits::read_case_file(path)
 }
 
 /// Load, validate and build a case (optionally one of its scenes).
@@ -285,6 +290,10 @@ fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Option<Mesh> {
                     ok = false;
                 }
             }
+            if let Some(d) = limits::ellipsoid_cells(*n_core, *n_shell, file) {
+                c.push(d);
+                ok = false;
+            }
             ok.then(|| mesh::generate::ellipsoid_hex8(*semi_axes, *n_core, *n_shell))
         }
         MeshSpec::File { path, scale } => {
@@ -296,8 +305,12 @@ fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Option<Mesh> {
             }
             let full = file.parent().unwrap_or(Path::new(".")).join(path);
             if !full.is_file() {
+                let what = match std::fs::metadata(&full) {
+                    Ok(m) => format!("not a regular file ({})", crate::io::file_type_name(&m)),
+                    Err(_) => "no such file".to_string(),
+                };
                 c.push(
-                    Diagnostic::new(format!("mesh.path = '{path}': no such file ({})", full.display()))
+                    Diagnostic::new(format!("mesh.path = '{path}': {what} ({})", full.display()))
                         .in_file(file)
                         .at("mesh.path"),
                 );
@@ -322,6 +335,10 @@ fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Option<Mesh> {
                                 *v *= scale;
                             }
                         }
+                    }
+                    if let Some(d) = limits::scaled_coordinates(&m, *scale, file) {
+                        c.push(d);
+                        return None;
                     }
                     Some(m)
                 }
@@ -922,6 +939,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         history_every: spec.output.history_every,
         mass_scaling: spec.solver.mass_scaling.unwrap_or(1.0),
     };
+    limits::check(&model, &spec, &tled, &dr, file)?;
     let name = spec.name.clone().unwrap_or_else(|| {
         file.canonicalize()
             .ok()

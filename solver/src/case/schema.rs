@@ -306,6 +306,10 @@ pub struct ContactSpec {
     pub open: bool,
     /// Residual penetration allowed after correction [m] (default 1e-6).
     pub tolerance: Option<f64>,
+    /// Accept slave nodes that start inside the master by more than the tolerance (the first
+    /// step snaps them onto it); otherwise that is an input error naming the deepest node.
+    #[serde(default)]
+    pub resolve_initial_penetration: bool,
     pub master: MasterSpec,
 }
 

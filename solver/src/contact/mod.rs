@@ -137,6 +137,18 @@ pub struct Projection {
     pub vertex_distance: f64,
 }
 
+/// What [`Contact::initial_penetration`] finds: the slave nodes penetrating beyond the tolerance
+/// before the first step, and the deepest of them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialPenetration {
+    /// How many slave nodes penetrate by more than the tolerance.
+    pub nodes: usize,
+    /// The deepest: its mesh node index, penetration [m] and position [m].
+    pub node: usize,
+    pub depth: f64,
+    pub position: [f64; 3],
+}
+
 /// Per-step outcome of [`Contact::enforce`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepContact {
@@ -443,6 +455,49 @@ impl Contact {
         state.last = step;
         state.seconds += t0.elapsed().as_secs_f64();
         step
+    }
+
+    /// The slave nodes penetrating the master by more than `tolerance` in the reference
+    /// configuration `x0` (before any step): how many, and the deepest (node, penetration [m],
+    /// position). None if none does. Nothing would be corrected gently: the first step would
+    /// snap every such node onto the master.
+    pub fn initial_penetration(&self, x0: &[[f64; 3]]) -> Option<InitialPenetration> {
+        let mut worst: Option<InitialPenetration> = None;
+        let mut count = 0;
+        for &n in &self.slaves {
+            let p = x0[n as usize];
+            let pr = self.project(p);
+            if pr.penetrating && pr.distance > self.tolerance {
+                count += 1;
+                if worst.is_none_or(|w| pr.distance > w.depth) {
+                    worst = Some(InitialPenetration { nodes: 0, node: n as usize, depth: pr.distance, position: p });
+                }
+            }
+        }
+        worst.map(|w| InitialPenetration { nodes: count, ..w })
+    }
+
+    /// The contact settings, for messages of runs that stopped with contact: "contact: slave
+    /// set 'S', side = inside, master ..., tolerance ...".
+    pub fn describe(&self) -> String {
+        let master = match &self.source {
+            MasterSource::Ellipsoid { center, semi_axes, divisions } => {
+                format!("ellipsoid centre {center:?} semi-axes {semi_axes:?} m ({divisions} divisions)")
+            }
+            MasterSource::Stl { file } => format!("STL {}", file.display()),
+            MasterSource::Mesh { file } => format!("boundary of {}", file.display()),
+            MasterSource::Given => "given surface".to_string(),
+        };
+        format!(
+            "contact: slave set '{}' ({} nodes), side = \"{}\", master {} ({} triangles, {}), tolerance {:e} m",
+            self.slave_set,
+            self.slaves.len(),
+            self.side.name(),
+            master,
+            self.master.triangles.len(),
+            if self.master.closed { "closed" } else { "open" },
+            self.tolerance
+        )
     }
 
     /// Largest penetration of the slave nodes at the displacement u (0 if none) and how many

@@ -127,6 +127,20 @@ impl MasterSurface {
             max_edge: 0.0,
             mean_edge: 0.0,
         };
+        if s.closed {
+            // A closed surface folded flat (two sheets back to back) has no inside: refused, as
+            // its orientation (and so the contact side) would be arbitrary.
+            let area: f64 = s.triangles.iter().map(|t| {
+                let [a, b, c] = t.map(|v| s.vertices[v as usize]);
+                0.5 * norm(cross(sub(b, a), sub(c, a)))
+            }).sum();
+            let vol = s.signed_volume();
+            if !(vol.abs() > 1e-9 * area.powf(1.5)) {
+                return Err(format!(
+                    "the surface is closed but encloses no volume (volume {vol:.3e} m³ for a surface area of {area:.3e} m²): it is folded flat"
+                ));
+            }
+        }
         if s.closed && s.signed_volume() < 0.0 {
             for t in &mut s.triangles {
                 t.swap(1, 2);
