@@ -706,8 +706,15 @@ pub fn tled_run(gpu: &Gpu, model: &Model, params: &TledParams, progress: Option<
     let mut f = vec![[0.0; 3]; n];
     let mut ws = model.workspace();
     let check_every = params.check_every.max(1);
-    let energy_floor =
-        1e-15 * model.blocks.iter().map(|b| b.material().elastic.p_modulus() * b.reference_volume()).sum::<f64>();
+    // Energies below this are round-off, not motion. The device computes in f32: displacements
+    // carry a round-off of f32::EPSILON of the coordinates, a strain round-off of up to ~100
+    // f32::EPSILON on a mesh 100 elements across; the floor is the energy of that strain (the CPU
+    // loop's, the energy of a strain of 3e-8, is below what f32 resolves).
+    let strain_round_off = 100.0 * f32::EPSILON as f64;
+    let energy_floor = 0.5
+        * strain_round_off
+        * strain_round_off
+        * model.blocks.iter().map(|b| b.material().elastic.p_modulus() * b.reference_volume()).sum::<f64>();
     let mut history = Vec::new();
     let mut last = EnergySample::default();
     let mut ctrl = initial_ctrl();

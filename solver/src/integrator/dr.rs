@@ -413,7 +413,8 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     let mut chunk_red = vec![(0.0f64, 0.0f64); nchunks];
     let mut ws = model.workspace();
     let refresh = params.refresh_every.max(1);
-    let mut history = Vec::with_capacity(params.max_iterations / refresh + 2);
+    // Grown as it fills: max_iterations is a limit, not a plan (1e9 would preallocate gigabytes).
+    let mut history = Vec::with_capacity((params.max_iterations / refresh + 2).min(1024));
     let mut next_refresh = 0usize;
     // The Rayleigh window [k, n] is usable (false right after a watchdog restart).
     let mut window_valid = false;

@@ -322,8 +322,10 @@ impl<'a> Parser<'a> {
     fn run(mut self) -> Result<Mesh> {
         while let Some(t) = self.next_tok() {
             if self.version.is_none() && t.s != "$MeshFormat" {
-                return Err(self
-                    .err_at(t.line, format!("not a Gmsh MSH file: expected $MeshFormat first, found {}", show(t.s))));
+                // The content is not quoted: a file that is not a mesh may be anything (a
+                // secret, a binary); a section header is quoted, it is the format's own word.
+                let found = if t.s.starts_with('$') { show(t.s) } else { "text that is not a section header".into() };
+                return Err(self.err_at(t.line, format!("not a Gmsh MSH file: expected $MeshFormat first, found {found}")));
             }
             let Some(name) = t.s.strip_prefix('$') else {
                 return Err(self.err_at(t.line, format!("unexpected {} outside of a section", show(t.s))));

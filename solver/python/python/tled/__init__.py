@@ -140,9 +140,22 @@ def from_arrays(
     - ``node_sets``: name → node indices; ``boundary``, ``solver``, ``output``: the case file's
       tables as dicts. Validation and messages are the case file's (``label`` = "<arrays NAME>").
     """
+    label = f"<arrays {name}>"
+    for arg, value in (("node_sets", node_sets), ("boundary", boundary), ("solver", solver)):
+        _require_mapping(value, arg, label)
+    for arg, value in (("materials", materials), ("output", output)):
+        if value is not None:
+            _require_mapping(value, arg, label)
+    for bname, b in boundary.items():
+        _require_mapping(b, f"boundary.{bname}", label)
+    for mname, m in (materials or {}).items():
+        _require_mapping(m, f"materials.{mname}", label)
+    if isinstance(element_sets, (str, bytes, Mapping)) or not isinstance(element_sets, Sequence):
+        raise TypeError(f"{label}: element_sets must be a list of dicts, not {type(element_sets).__name__}")
     mats = {k: dict(v) for k, v in (materials or {}).items()}
     sets, blocks = [], []
     for i, es in enumerate(element_sets):
+        _require_mapping(es, f"element_sets[{i}]", label)
         es = dict(es)
         unknown = set(es) - {"name", "conn", "formulation", "material"}
         if unknown or "conn" not in es:
@@ -160,7 +173,7 @@ def from_arrays(
             mat_name = mat
         sets.append({"name": set_name, "material": mat_name, "formulation": es.get("formulation"),
                      "cells": {"tags": [i]}})
-        blocks.append(np.ascontiguousarray(es["conn"], dtype=np.int64))
+        blocks.append(_indices(es["conn"], f"element_sets[{i}].conn", label))
     spec = {
         "name": name, "description": description, "materials": mats, "element_sets": sets,
         "node_sets": {k: {"mesh_set": k} for k in node_sets},
@@ -168,7 +181,65 @@ def from_arrays(
     }
     if output is not None:
         spec["output"] = dict(output)
-    ns = {k: np.ascontiguousarray(v, dtype=np.int64).reshape(-1) for k, v in node_sets.items()}
-    native = _native.case_from_arrays(np.ascontiguousarray(nodes, dtype=np.float64), blocks, ns,
-                                      json.dumps(spec), f"<arrays {name}>")
+    ns = {k: _indices(v, f"node_sets.{k}", label).reshape(-1) for k, v in node_sets.items()}
+    try:
+        _check_finite(spec, "", label)
+        spec_json = json.dumps(spec, default=_json_scalar, allow_nan=False)
+    except RecursionError:
+        raise TypeError(f"{label}: the case tables contain themselves (a circular reference)") from None
+    native = _native.case_from_arrays(_coordinates(nodes, label), blocks, ns, spec_json, label)
     return Model(native)
+
+
+def _require_mapping(value: Any, what: str, label: str) -> None:
+    if not isinstance(value, Mapping):
+        raise TypeError(f"{label}: {what} must be a dict (a case-file table), not {type(value).__name__}")
+
+
+def _numeric(a: Any, what: str, label: str) -> np.ndarray:
+    """``a`` as an array of real numbers (TypeError for complex, text, objects, booleans)."""
+    try:
+        arr = np.asarray(a)
+    except (ValueError, TypeError) as e:
+        raise TypeError(f"{label}: {what} is not an array of numbers ({e})") from None
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{label}: {what} must hold real numbers; got dtype {arr.dtype}")
+    return arr
+
+
+def _coordinates(nodes: Any, label: str) -> np.ndarray:
+    return np.ascontiguousarray(_numeric(nodes, "nodes", label), dtype=np.float64)
+
+
+def _indices(a: Any, what: str, label: str) -> np.ndarray:
+    """Node indices as int64: integer arrays as they are; a float array only if every value is
+    a whole number (a fractional index is a ValueError, never truncated)."""
+    arr = _numeric(a, what, label)
+    if arr.dtype.kind == "f":
+        bad = ~np.isfinite(arr) | (arr != np.round(arr))
+        if bad.any():
+            k = np.argwhere(bad)[0]
+            raise ValueError(f"{label}: {what}[{', '.join(map(str, k))}] = {arr[tuple(k)]!r} is not a whole "
+                             f"number: node indices are integers")
+    return np.ascontiguousarray(arr, dtype=np.int64)
+
+
+def _check_finite(obj: Any, path: str, label: str) -> None:
+    """Name a NaN or infinite number in the case tables (JSON has none)."""
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            _check_finite(v, f"{path}.{k}" if path else str(k), label)
+    elif isinstance(obj, (list, tuple, np.ndarray)):
+        for i, v in enumerate(obj):
+            _check_finite(v, f"{path}[{i}]", label)
+    elif isinstance(obj, (float, np.floating)) and not np.isfinite(obj):
+        raise ValueError(f"{label}: {path} = {float(obj)} is not a finite number")
+
+
+def _json_scalar(x: Any) -> Any:
+    """numpy scalars and arrays in the case tables, as JSON numbers and lists."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"{type(x).__name__} is not a case-file value (numbers, strings, booleans, lists, dicts)")
