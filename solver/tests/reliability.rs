@@ -272,7 +272,7 @@ fn check_refuses_what_the_run_stops_on_at_step_zero() {
         ("end_time = 1e300", box_case("type = \"tled\"\nend_time = 1e300"), "solver.end_time"),
         (
             "a0 above Am",
-            box_case("type = \"dr\"\ntolerance = 1e-6\na0 = 1e30").replace("curve = \"smooth345\"\nduration = 0.5\n", ""),
+            box_case("type = \"dr\"\ntolerance = 1e-6\na0 = 1e30"),
             "solver.a0",
         ),
     ];
@@ -412,8 +412,7 @@ fn a_closed_master_of_zero_volume_is_refused() {
 #[test]
 fn dr_history_is_grown_not_reserved_for_the_iteration_limit() {
     let dir = temp_dir("dr-history");
-    let text = box_case("type = \"dr\"\ntolerance = 1e-6\nmax_iterations = 1000000000\nrefresh_every = 10")
-        .replace("curve = \"smooth345\"\nduration = 0.5\n", "");
+    let text = box_case("type = \"dr\"\ntolerance = 1e-6\nmax_iterations = 1000000000\nrefresh_every = 10");
     let case = write_case(&dir, &text);
     let out = dir.join("out");
     let script = format!(
