@@ -362,8 +362,12 @@ impl PyCase {
                 let _ = tx.send(r);
             });
             let mut signal: Option<PyErr> = None;
+            let mut rx = rx;
             loop {
-                match py.allow_threads(|| rx.recv_timeout(std::time::Duration::from_millis(50))) {
+                // The receiver is Send, not Sync: it travels into the GIL-free closure and back.
+                let (got, back) = py.allow_threads(move || (rx.recv_timeout(std::time::Duration::from_millis(50)), rx));
+                rx = back;
+                match got {
                     Ok(r) => {
                         return match signal {
                             Some(e) => {
