@@ -14,13 +14,25 @@ pub struct Diagnostic {
     pub message: String,
     /// An optional suggestion ("did you mean ...", "reduce dt_safety ...").
     pub hint: Option<String>,
-    /// An output could not be written (the CLI's exit status 4, whatever the command).
-    pub output: bool,
+    /// What the problem is, where that decides the CLI's exit status whatever the command.
+    pub kind: Kind,
+}
+
+/// The class of a [`Diagnostic`] that fixes the exit status (otherwise the command's default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Kind {
+    /// The command's default (2 for loading and checking, 3 for a stopped run).
+    #[default]
+    Default,
+    /// Invalid input found when a run starts (exit status 2): nothing was written.
+    Input,
+    /// An output could not be written (exit status 4).
+    Output,
 }
 
 impl Diagnostic {
     pub fn new(message: impl Into<String>) -> Self {
-        Diagnostic { file: None, location: None, message: message.into(), hint: None, output: false }
+        Diagnostic { file: None, location: None, message: message.into(), hint: None, kind: Kind::Default }
     }
     pub fn in_file(mut self, file: impl AsRef<Path>) -> Self {
         self.file = Some(file.as_ref().to_path_buf());
@@ -39,7 +51,12 @@ impl Diagnostic {
     }
     /// "`path`: cannot write: `e`", marked as an output failure (exit status 4).
     pub fn unwritable(path: &Path, e: impl fmt::Display) -> Self {
-        Diagnostic { output: true, ..Diagnostic::new(format!("{}: cannot write: {e}", path.display())) }
+        Diagnostic { kind: Kind::Output, ..Diagnostic::new(format!("{}: cannot write: {e}", path.display())) }
+    }
+    /// Mark as invalid input found when a run starts (exit status 2).
+    pub fn input(mut self) -> Self {
+        self.kind = Kind::Input;
+        self
     }
 }
 
@@ -76,11 +93,14 @@ impl Error {
     pub fn unwritable(path: &Path, e: impl fmt::Display) -> Self {
         Error::one(Diagnostic::unwritable(path, e))
     }
-    /// The CLI's exit status for this error: 4 when an output could not be written, else
-    /// `otherwise` (what the command's failure means: 2 invalid input, 3 a stopped run).
+    /// The CLI's exit status for this error: 4 when an output could not be written, 2 for
+    /// invalid input found when a run started, else `otherwise` (what the command's failure
+    /// means: 2 invalid input, 3 a stopped run).
     pub fn exit_status(&self, otherwise: u8) -> u8 {
-        if self.diagnostics.iter().any(|d| d.output) {
+        if self.diagnostics.iter().any(|d| d.kind == Kind::Output) {
             4
+        } else if self.diagnostics.iter().any(|d| d.kind == Kind::Input) {
+            2
         } else {
             otherwise
         }

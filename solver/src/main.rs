@@ -238,7 +238,9 @@ fn main() -> ExitCode {
                 Err(e) => return fail(&e, 2),
             };
             for scene in std::iter::once(None).chain(scenes.iter().map(|s| Some(s.as_str()))) {
-                match tled::case::load_str(&text, &case, scene) {
+                let loaded = tled::case::load_str(&text, &case, scene)
+                    .and_then(|c| tled::case::limits::initial_contact(&c).map(|()| c));
+                match loaded {
                     Ok(c) if c.spec.solver.kind == tled::case::schema::SolverKind::Dr => {
                         println!(
                             "ok: {} ({} nodes, {} elements, dynamic relaxation to ε = {:e} m, at most {} iterations)",

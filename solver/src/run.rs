@@ -196,7 +196,7 @@ fn write_failure(case: &Case, stage: Staging, solver: &str, mut e: Error) -> Err
 /// contact set-up (the wrong side, a master too close) shows as a blow-up.
 fn with_contact_note(case: &Case, mut e: Error) -> Error {
     if let Some(c) = case.model.contact.as_deref() {
-        if !crate::interrupt::requested() && !e.diagnostics.iter().any(|d| d.output) {
+        if !crate::interrupt::requested() && !e.diagnostics.iter().any(|d| d.kind == crate::error::Kind::Output) {
             e.diagnostics.push(
                 crate::error::Diagnostic::new(format!("the run had {}", c.describe()))
                     .in_file(&case.path)
@@ -277,6 +277,7 @@ fn run_case_with(
     solve: impl FnOnce() -> Result<TledResult>,
     backend: serde_json::Value,
 ) -> Result<(TledResult, serde_json::Value)> {
+    crate::case::limits::initial_contact(case)?;
     let stage = Staging::begin(out_dir)?;
     let t0 = Instant::now();
     let result = match solve() {
@@ -393,6 +394,7 @@ fn run_dr_case_with(
     solve: impl FnOnce() -> Result<DrResult>,
     backend: serde_json::Value,
 ) -> Result<(DrResult, serde_json::Value)> {
+    crate::case::limits::initial_contact(case)?;
     let stage = Staging::begin(out_dir)?;
     let t0 = Instant::now();
     let result = match solve() {
@@ -590,6 +592,7 @@ pub fn run_case_backend(
 /// `solver.type`, and its summary (what `summary.json` would hold, with the backend fields). For
 /// callers that keep the results in memory (the Python bindings).
 pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
+    crate::case::limits::initial_contact(case)?;
     let t0 = std::time::Instant::now();
     if case.spec.solver.kind == crate::case::schema::SolverKind::Dr {
         let r = match gpu {

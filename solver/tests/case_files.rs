@@ -157,10 +157,9 @@ fn solver_values_are_checked() {
     assert!(e.contains("not both"), "{e}");
     let e = err_of(&BASE.replace("duration = 1.0", "duration = 0.0"));
     assert!(e.contains("boundary.pull.duration") && e.contains("0"), "{e}");
-    // a time step above the stable limit is refused before the run
-    let c = load_str(&BASE.replace("end_time = 1.0", "end_time = 1.0\ndt = 0.5"), &file(), None).unwrap();
-    let e = tled::integrator::tled::run(&c.model, &c.tled, None).unwrap_err();
-    assert!(e.mentions("above the stable limit"), "{e}");
+    // a time step above the stable limit is refused when the case is loaded (tled check)
+    let e = err_of(&BASE.replace("end_time = 1.0", "end_time = 1.0\ndt = 0.5"));
+    assert!(e.contains("above the stable limit") && e.contains("solver.dt"), "{e}");
 }
 
 #[test]

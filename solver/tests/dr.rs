@@ -372,16 +372,9 @@ fn dr_fields_are_validated_and_kept_apart_from_tled() {
     );
     let e = err(DR_CASE.replace("load_iterations = 100", "load_iterations = 100\nmax_iterations = 50"));
     assert!(e.contains("solver.load_iterations = 100 must be below"), "{e}");
-    // A fixed A0 above Am is refused at the start of the run, naming the field.
-    let case = tled::case::load_str(
-        &DR_CASE.replace("load_iterations = 100", "load_iterations = 100\na0 = 1e12"),
-        &file,
-        None,
-    )
-    .unwrap();
-    assert_eq!(case.dr.a0, A0Mode::Fixed(1e12));
-    let e = dr::run(&case.model, &case.dr, None).unwrap_err();
-    assert!(e.mentions("solver.a0") && e.mentions("Am"), "{e}");
+    // A fixed A0 above Am is refused when the case is loaded (tled check), naming the field.
+    let e = err(DR_CASE.replace("load_iterations = 100", "load_iterations = 100\na0 = 1e12"));
+    assert!(e.contains("solver.a0") && e.contains("Am"), "{e}");
 }
 
 #[test]

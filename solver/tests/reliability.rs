@@ -367,10 +367,12 @@ fn skull_case(semi_axes: &str, side: &str, extra: &str) -> String {
     .replace("n_shell = 2", "n_shell = 1")
 }
 
+/// Load the case and check its start state (as a run does before its first step).
 fn load_skull(dir: &Path, text: &str) -> tled::error::Result<tled::case::Case> {
     let file = dir.join("case.toml");
     std::fs::write(&file, text).unwrap();
-    tled::case::load(&file, None)
+    let case = tled::case::load(&file, None)?;
+    tled::case::limits::initial_contact(&case).map(|()| case)
 }
 
 #[test]
@@ -387,6 +389,16 @@ fn contact_refuses_slave_nodes_that_start_through_the_master() {
     // The wrong side for a brain inside its skull: every slave node "penetrates".
     let e = load_skull(&dir, &skull_case("[0.080, 0.065, 0.065]", "outside", "")).err().expect("refused");
     assert!(e.to_string().contains("side = \"outside\""), "{e}");
+    // The command line: `check` and `run` refuse it as invalid input, nothing written.
+    let file = dir.join("case.toml");
+    std::fs::write(&file, skull_case("[0.073, 0.065, 0.065]", "inside", "")).unwrap();
+    let o = tled(&["check", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("start inside the master"), "{}", stderr(&o));
+    let out = dir.join("out");
+    let o = run_into(&file, &out);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
     // Asked for: accepted.
     load_skull(&dir, &skull_case("[0.073, 0.065, 0.065]", "inside", "\nresolve_initial_penetration = true")).unwrap();
     // The case as it is: accepted.

@@ -1,8 +1,8 @@
 //! Check-time limits: what a run would stop on before its first step is an input error of the
 //! case (so `tled check` reports it, exit status 2, naming the field): coordinates that are not
-//! finite (after `mesh.scale`), generated meshes too large for memory, nodes no element uses, a time step above the stable limit, a
-//! step count beyond reason, a fixed DR `a0` outside (0, Am), and contact slave nodes that start
-//! inside the master.
+//! finite (after `mesh.scale`), generated meshes too large for memory, nodes no element uses, a
+//! time step above the stable limit, a step count beyond reason, a fixed DR `a0` outside (0, Am); and, when a run starts and in
+//! `tled check`, contact slave nodes that start inside the master ([`initial_contact`]).
 
 use std::path::Path;
 
@@ -93,28 +93,38 @@ pub fn check(model: &Model, spec: &CaseFile, tled: &TledParams, dr: &DrParams, f
         SolverKind::Tled => check_tled(model, tled, file, &mut c),
         SolverKind::Dr => check_dr(model, dr, file, &mut c),
     }
-    if let (Some(contact), Some(cs)) = (model.contact.as_deref(), spec.contact.as_ref()) {
-        if !cs.resolve_initial_penetration && c.is_empty() {
-            if let Some(p) = contact.initial_penetration(&model.nodes) {
-                c.push(
-                    Diagnostic::new(format!(
-                        "{} node(s) of the slave set '{}' start inside the master (side = \"{}\") by more than the tolerance {:e} m: the deepest, node {} at {:?}, by {:.4e} m",
-                        p.nodes,
-                        contact.slave_set,
-                        contact.side.name(),
-                        contact.tolerance,
-                        p.node,
-                        p.position,
-                        p.depth
-                    ))
-                    .in_file(file)
-                    .at("contact.slave")
-                    .hint("the first step would snap them onto the master; move the master or the mesh, check contact.side, or set contact.resolve_initial_penetration = true to accept that"),
-                );
-            }
-        }
-    }
     c.finish()
+}
+
+/// Contact slave nodes that start on the wrong side of the master by more than the tolerance
+/// (unless `contact.resolve_initial_penetration`): an input error naming the slave set, the
+/// deepest node, where it is and how deep. Checked when a run starts (before the first step)
+/// and by `tled check`, not on every load: it needs the master's search structures (about a
+/// second for a 50 000-triangle skull), which only a run or a check should pay for.
+pub fn initial_contact(case: &crate::case::Case) -> Result<()> {
+    let (Some(contact), Some(cs)) = (case.model.contact.as_deref(), case.spec.contact.as_ref()) else {
+        return Ok(());
+    };
+    if cs.resolve_initial_penetration {
+        return Ok(());
+    }
+    let Some(p) = contact.initial_penetration(&case.model.nodes) else { return Ok(()) };
+    Err(crate::error::Error::one(
+        Diagnostic::new(format!(
+            "{} node(s) of the slave set '{}' start inside the master (side = \"{}\") by more than the tolerance {:e} m: the deepest, node {} at {:?}, by {:.4e} m",
+            p.nodes,
+            contact.slave_set,
+            contact.side.name(),
+            contact.tolerance,
+            p.node,
+            p.position,
+            p.depth
+        ))
+        .in_file(&case.path)
+        .at("contact.slave")
+        .hint("the first step would snap them onto the master; move the master or the mesh, check contact.side, or set contact.resolve_initial_penetration = true to accept that")
+        .input(),
+    ))
 }
 
 fn check_tled(model: &Model, p: &TledParams, file: &Path, c: &mut Collector) {
