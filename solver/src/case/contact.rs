@@ -156,6 +156,7 @@ pub(super) fn build_contact(
     };
     let mut contact = Contact::new(master, source, side, tolerance, &cs.slave, &slaves, &prescribed);
     contact.open = cs.open;
+    contact.resolve_initial_penetration = cs.resolve_initial_penetration;
     if contact.slaves.is_empty() {
         c.push(
             Diagnostic::new(format!(

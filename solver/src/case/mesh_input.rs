@@ -71,6 +71,10 @@ pub(super) fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Opti
                     ok = false;
                 }
             }
+            if let Some(d) = limits::ellipsoid_cells(*n_core, *n_shell, file) {
+                c.push(d);
+                ok = false;
+            }
             ok.then(|| mesh::generate::ellipsoid_hex8(*semi_axes, *n_core, *n_shell))
         }
         MeshSpec::File { path, scale } => {
@@ -82,8 +86,12 @@ pub(super) fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Opti
             }
             let full = file.parent().unwrap_or(Path::new(".")).join(path);
             if !full.is_file() {
+                let what = match std::fs::metadata(&full) {
+                    Ok(m) => format!("not a regular file ({})", crate::io::file_type_name(&m)),
+                    Err(_) => "no such file".to_string(),
+                };
                 c.push(
-                    Diagnostic::new(format!("mesh.path = '{path}': no such file ({})", full.display()))
+                    Diagnostic::new(format!("mesh.path = '{path}': {what} ({})", full.display()))
                         .in_file(file)
                         .at("mesh.path"),
                 );
@@ -108,6 +116,10 @@ pub(super) fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Opti
                                 *v *= scale;
                             }
                         }
+                    }
+                    if let Some(d) = limits::scaled_coordinates(&m, *scale, file) {
+                        c.push(d);
+                        return None;
                     }
                     Some(m)
                 }

@@ -9,6 +9,7 @@ mod hints;
 mod materials;
 mod mesh_input;
 mod node_sets;
+pub mod limits;
 pub mod overrides;
 mod output;
 mod scenes;
@@ -100,14 +101,18 @@ pub struct Case {
 
 /// Names of the scenes a case file defines.
 pub fn scene_names(path: &Path) -> Result<Vec<String>> {
-    let text = read_text(path)?;
-    let spec = deserialize_case(&text, path, None, &[])?;
+    scene_names_str(&read_text(path)?, path)
+}
+
+/// As [`scene_names`], from the case file's text.
+pub fn scene_names_str(text: &str, path: &Path) -> Result<Vec<String>> {
+    let spec = deserialize_case(text, path, None, &[])?;
     Ok(spec.scenes.keys().cloned().collect())
 }
 
-fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path)
-        .map_err(|e| Diagnostic::new(format!("cannot read the case file: {e}")).in_file(path).into())
+/// The case file's text (at most [`limits::MAX_CASE_FILE_BYTES`]).
+pub fn read_text(path: &Path) -> Result<String> {
+    limits::read_case_file(path)
 }
 
 /// Load, validate and build a case (optionally one of its scenes).
@@ -238,6 +243,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         history_every: spec.output.history_every,
         mass_scaling: spec.solver.mass_scaling.unwrap_or(1.0),
     };
+    limits::check(&model, &spec, &tled, &dr, file)?;
     let name = spec.name.clone().unwrap_or_else(|| {
         file.canonicalize()
             .ok()
