@@ -240,7 +240,7 @@ impl Model {
         for b in &blocks {
             b.accumulate_mass(&mut mass);
         }
-        let averages: Vec<NodalAverage> = [Volumetric::NodalVolume, Volumetric::NodalPressure]
+        let averages: Vec<NodalAverage> = [Volumetric::NodalVolume, Volumetric::NodalPressure, Volumetric::NodalStrain]
             .into_iter()
             .filter_map(|kind| NodalAverage::new(kind, &blocks, n))
             .collect();

@@ -1,5 +1,5 @@
 //! Consistency tests of the element formulations beyond hex8_ui (issue 3): tet4, tet4_anp,
-//! tet4_ianp and hex8_full. Patch tests on distorted meshes, rigid rotation, finite differences
+//! tet4_ianp, hex8_full and hex8_ps. Patch tests on distorted meshes, rigid rotation, finite differences
 //! of the energy, ANP ≡ IANP on one material, locking, mixed hex/tet meshes, the critical time
 //! step against a power iteration, the homogeneous uniaxial stretch, and case files.
 
@@ -14,7 +14,8 @@ use tled::mesh::generate::{box_hex8, hex_to_tet};
 use tled::mesh::{CellKind, Mesh};
 use tled::model::{Constraints, Curve, LoadedSet, Model};
 
-const NEW: [Formulation; 4] = [Formulation::Hex8Full, Formulation::Tet4, Formulation::Tet4Anp, Formulation::Tet4Ianp];
+const NEW: [Formulation; 5] =
+    [Formulation::Hex8Full, Formulation::Hex8Ps, Formulation::Tet4, Formulation::Tet4Anp, Formulation::Tet4Ianp];
 
 /// A box of `n` hex cells (split into tets for tet formulations), interior nodes moved randomly
 /// by up to `distort` × the cell size.

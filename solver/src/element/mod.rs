@@ -2,12 +2,13 @@
 //! precomputation and a monomorphised force kernel. Blocks write per-element nodal forces into
 //! "slots" (one 3-vector per element node); the model gathers the slots per node through an
 //! incidence list, so the assembly has no atomics and is bit-for-bit independent of threads.
-//! Formulations: [`hex8`] (hex8_ui), [`hex8_full`], [`tet4`] (tet4, tet4_anp, tet4_ianp); the
+//! Formulations: [`hex8`] (hex8_ui), [`hex8_full`], [`hex8_ps`], [`tet4`] (tet4, tet4_anp, tet4_ianp); the
 //! averaged tets also read a nodal field that the model computes in a first pass
 //! ([`crate::model::NodalAverage`]).
 
 pub mod hex8;
 pub mod hex8_full;
+pub mod hex8_ps;
 pub mod tet4;
 
 use crate::material::{Elastic, Material, NeoHookean, StVenantKirchhoff};
@@ -20,44 +21,55 @@ pub enum Formulation {
     Hex8Ui,
     /// Hex8, 2×2×2 Gauss with the volumetric term at one point (mean dilatation): "Hexa".
     Hex8Full,
+    /// Hex8, one-point with physical (assumed-strain) hourglass stabilisation, no parameter.
+    Hex8Ps,
     /// Linear tet, one point (locks as ν → 0.5; the contrast).
     Tet4,
     /// Linear tet with average nodal pressure from nodal volumes (Bonet & Burton 1998).
     Tet4Anp,
     /// Linear tet with averaged element pressures (improved ANP, Joldes et al. 2009).
     Tet4Ianp,
+    /// Linear tet with a nodal average that stays variational across materials (tet4 docs).
+    Tet4Vanp,
 }
 
 impl Formulation {
-    pub const ALL: [(&'static str, Formulation); 5] = [
+    pub const ALL: [(&'static str, Formulation); 7] = [
         ("hex8_ui", Formulation::Hex8Ui),
         ("hex8_full", Formulation::Hex8Full),
+        ("hex8_ps", Formulation::Hex8Ps),
         ("tet4", Formulation::Tet4),
         ("tet4_anp", Formulation::Tet4Anp),
         ("tet4_ianp", Formulation::Tet4Ianp),
+        ("tet4_vanp", Formulation::Tet4Vanp),
     ];
     pub fn name(self) -> &'static str {
         match self {
             Formulation::Hex8Ui => "hex8_ui",
             Formulation::Hex8Full => "hex8_full",
+            Formulation::Hex8Ps => "hex8_ps",
             Formulation::Tet4 => "tet4",
             Formulation::Tet4Anp => "tet4_anp",
             Formulation::Tet4Ianp => "tet4_ianp",
+            Formulation::Tet4Vanp => "tet4_vanp",
         }
     }
     pub fn cell_kind(self) -> crate::mesh::CellKind {
         match self {
-            Formulation::Hex8Ui | Formulation::Hex8Full => crate::mesh::CellKind::Hex8,
-            Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp => crate::mesh::CellKind::Tet4,
+            Formulation::Hex8Ui | Formulation::Hex8Full | Formulation::Hex8Ps => crate::mesh::CellKind::Hex8,
+            Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp | Formulation::Tet4Vanp => {
+                crate::mesh::CellKind::Tet4
+            }
         }
     }
     /// The nodal average a tet formulation needs before its forces (ANP, IANP), if any.
     pub fn volumetric(self) -> Option<tet4::Volumetric> {
         match self {
-            Formulation::Hex8Ui | Formulation::Hex8Full => None,
+            Formulation::Hex8Ui | Formulation::Hex8Full | Formulation::Hex8Ps => None,
             Formulation::Tet4 => Some(tet4::Volumetric::Element),
             Formulation::Tet4Anp => Some(tet4::Volumetric::NodalVolume),
             Formulation::Tet4Ianp => Some(tet4::Volumetric::NodalPressure),
+            Formulation::Tet4Vanp => Some(tet4::Volumetric::NodalStrain),
         }
     }
 }
@@ -142,7 +154,8 @@ impl Energies {
 pub enum Block {
     Hex8Ui(hex8::Hex8UiBlock),
     Hex8Full(hex8_full::Hex8FullBlock),
-    /// tet4, tet4_anp and tet4_ianp (by [`tet4::Tet4Block::volumetric`]).
+    Hex8Ps(hex8_ps::Hex8PsBlock),
+    /// tet4, tet4_anp, tet4_ianp and tet4_vanp (by [`tet4::Tet4Block::volumetric`]).
     Tet4(tet4::Tet4Block),
 }
 
@@ -170,7 +183,10 @@ impl Block {
             Formulation::Hex8Full => {
                 hex8_full::Hex8FullBlock::new(name, nodes, cells(conn), material, first_element).map(Block::Hex8Full)
             }
-            Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp => {
+            Formulation::Hex8Ps => {
+                hex8_ps::Hex8PsBlock::new(name, nodes, cells(conn), material, first_element).map(Block::Hex8Ps)
+            }
+            Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp | Formulation::Tet4Vanp => {
                 let v = formulation.volumetric().expect("tet formulations have a volumetric treatment");
                 tet4::Tet4Block::new(name, nodes, cells(conn), material, v, first_element).map(Block::Tet4)
             }
@@ -180,10 +196,12 @@ impl Block {
         match self {
             Block::Hex8Ui(_) => Formulation::Hex8Ui,
             Block::Hex8Full(_) => Formulation::Hex8Full,
+            Block::Hex8Ps(_) => Formulation::Hex8Ps,
             Block::Tet4(b) => match b.volumetric {
                 tet4::Volumetric::Element => Formulation::Tet4,
                 tet4::Volumetric::NodalVolume => Formulation::Tet4Anp,
                 tet4::Volumetric::NodalPressure => Formulation::Tet4Ianp,
+                tet4::Volumetric::NodalStrain => Formulation::Tet4Vanp,
             },
         }
     }
@@ -206,6 +224,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => &b.name,
             Block::Hex8Full(b) => &b.name,
+            Block::Hex8Ps(b) => &b.name,
             Block::Tet4(b) => &b.name,
         }
     }
@@ -213,6 +232,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.len(),
             Block::Hex8Full(b) => b.len(),
+            Block::Hex8Ps(b) => b.len(),
             Block::Tet4(b) => b.len(),
         }
     }
@@ -221,7 +241,7 @@ impl Block {
     }
     pub fn nodes_per_element(&self) -> usize {
         match self {
-            Block::Hex8Ui(_) | Block::Hex8Full(_) => 8,
+            Block::Hex8Ui(_) | Block::Hex8Full(_) | Block::Hex8Ps(_) => 8,
             Block::Tet4(_) => 4,
         }
     }
@@ -230,6 +250,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.first_element,
             Block::Hex8Full(b) => b.first_element,
+            Block::Hex8Ps(b) => b.first_element,
             Block::Tet4(b) => b.first_element,
         }
     }
@@ -238,6 +259,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => &b.conn[e],
             Block::Hex8Full(b) => &b.conn[e],
+            Block::Hex8Ps(b) => &b.conn[e],
             Block::Tet4(b) => &b.conn[e],
         }
     }
@@ -254,6 +276,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.forces_into(u, slots, chunk_checks),
             Block::Hex8Full(b) => b.forces_into(u, slots, chunk_checks),
+            Block::Hex8Ps(b) => b.forces_into(u, slots, chunk_checks),
             Block::Tet4(b) => b.forces_into(u, nodal, slots, chunk_checks),
         }
     }
@@ -265,6 +288,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.energies(u),
             Block::Hex8Full(b) => b.energies(u),
+            Block::Hex8Ps(b) => b.energies(u),
             Block::Tet4(b) => b.energies(u, nodal),
         }
     }
@@ -273,6 +297,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.accumulate_mass(mass),
             Block::Hex8Full(b) => b.accumulate_mass(mass),
+            Block::Hex8Ps(b) => b.accumulate_mass(mass),
             Block::Tet4(b) => b.accumulate_mass(mass),
         }
     }
@@ -281,6 +306,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.critical_dt(),
             Block::Hex8Full(b) => b.critical_dt(),
+            Block::Hex8Ps(b) => b.critical_dt(),
             Block::Tet4(b) => b.critical_dt(),
         }
     }
@@ -295,6 +321,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.eigenvalue_bound_coefficients(out),
             Block::Hex8Full(b) => b.eigenvalue_bound_coefficients(out),
+            Block::Hex8Ps(b) => b.eigenvalue_bound_coefficients(out),
             Block::Tet4(b) => b.eigenvalue_bound_coefficients(out),
         }
     }
@@ -308,7 +335,7 @@ impl Block {
                 b.current_eigenvalue_bound_coefficients(u, out);
                 true
             }
-            Block::Hex8Full(_) | Block::Tet4(_) => {
+            Block::Hex8Full(_) | Block::Hex8Ps(_) | Block::Tet4(_) => {
                 self.eigenvalue_bound_coefficients(out);
                 false
             }
@@ -319,6 +346,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.accumulate_mass_with_density(density, mass),
             Block::Hex8Full(b) => b.accumulate_mass_with_density(density, mass),
+            Block::Hex8Ps(b) => b.accumulate_mass_with_density(density, mass),
             Block::Tet4(b) => b.accumulate_mass_with_density(density, mass),
         }
     }
@@ -327,6 +355,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.element_fields_into(u, j, von_mises),
             Block::Hex8Full(b) => b.element_fields_into(u, j, von_mises),
+            Block::Hex8Ps(b) => b.element_fields_into(u, j, von_mises),
             Block::Tet4(b) => b.element_fields_into(u, j, von_mises),
         }
     }
@@ -335,6 +364,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => b.pre.iter().map(|p| p.v0).sum(),
             Block::Hex8Full(b) => b.pre.iter().map(|p| p.v0).sum(),
+            Block::Hex8Ps(b) => b.pre.iter().map(|p| p.v0).sum(),
             Block::Tet4(b) => b.pre.iter().map(|p| p.v0).sum(),
         }
     }
@@ -342,6 +372,7 @@ impl Block {
         match self {
             Block::Hex8Ui(b) => &b.material,
             Block::Hex8Full(b) => &b.material,
+            Block::Hex8Ps(b) => &b.material,
             Block::Tet4(b) => &b.material,
         }
     }

@@ -16,6 +16,9 @@
 //! - IANP: element pressures p_e = p(J_e), volume-weighted nodal pressures
 //!   p_a = Σ_{e∋a} V0_e p_e / Σ_{e∋a} V0_e (across materials), p̃_e = ¼ Σ_{a∈e} p_a, and the
 //!   element's own bulk modulus turns it into a volume ratio, J̃_e = p̃_e/κ_e + 1.
+//! - VANP (tet4_vanp, variational across materials): nodal averages of the scaled volumetric
+//!   strain, m_a = Σ_{e∋a} V0_e √κ_e (J_e − 1) / Σ_{e∋a} V0_e, m̃_e = ¼ Σ_{a∈e} m_a, and
+//!   J̃_e = m̃_e/√κ_e + 1, i.e. the element pressure p(J̃_e) = √κ_e m̃_e.
 //!
 //! Force derivation (why P̂ and not P(F̃)). Bonet & Burton's element is variational: on a mesh
 //! with one material, the ANP forces above are exactly the gradient of
@@ -33,7 +36,26 @@
 //! p_a = κ (Σ V0_e J_e / Σ V0_e − 1) = κ (J_a − 1), so IANP and ANP coincide to round-off; across
 //! materials IANP averages pressures (its point: a soft element next to a stiff one takes the
 //! interface pressure, not the stiff element's volume change times its own κ), and neither
-//! variant is variational there. The energy reported is the ANP one (above) with each element's
+//! variant is variational there. With δ_e = J_e − 1, S_ee' = V0_e V0_e' Σ_{a∈e∩e'} 1/(16 V_a)
+//! (symmetric) and K = diag(κ_e), the volumetric forces are V0_e p̃_e ∂δ_e/∂x with
+//! V0 p̃ = K S δ (ANP) or S K δ (IANP): a potential needs a symmetric Hessian, and K S is
+//! symmetric only where neighbouring κ are equal. The linearised operator is then non-symmetric
+//! (tests/anp_rest.rs measures it); coupled with the deviatoric stiffness it can have complex
+//! eigenvalue pairs, i.e. modes that grow while they oscillate, which mass damping removes only
+//! while it outpaces their growth. VANP symmetrises the coupling as K^½ S K^½: the forces above
+//! with its J̃_e are exactly the gradient of
+//!   W = Σ_e V0_e [Ψ(F_e) − U_e(J_e)] + Σ_a ½ V_a m_a²
+//! (∂(½ V_a m_a²)/∂δ_e = ¼ V0_e √κ_e m_a for the quadratic U_e = κ_e (J − 1)²/2 of the materials
+//! here), on one material it is ANP (m_a = √κ (J_a − 1)), and between materials the soft element
+//! takes the geometric mean √(κ_s κ_h)-weighted share of its stiff neighbour's volume change:
+//! between ANP (κ_s) and IANP. By Jensen Σ_a V_a m_a² ≤ Σ_e V0_e κ_e δ_e², so its volumetric
+//! stiffness is below tet4's and the tet4 critical time step stays a bound.
+//!
+//! The whole-stress form F̃ = (J̃/J)^(1/3) F (P(F̃): deviatoric forces scaled by (J/J̃)^(1/3),
+//! volumetric by (J̃/J)^(2/3)) is Joldes, Wittek & Miller's (2009) IANP as in NiftySim; Bonet &
+//! Burton's (1998) ANP replaces only the pressure (σ = dev σ(F) + p̃ I), the form used here. Of the
+//! two only the latter is the gradient of an energy (of W above, on one material); P(F̃) is not
+//! even there, as its deviatoric part depends on the neighbours' volumes. The energy reported is the ANP one (above) with each element's
 //! share of its nodes, W_vol,e = V0_e ¼ Σ_{a∈e} U_e(Ĵ_a), Ĵ_a = J_a (ANP) or p_a/κ_e + 1 (IANP):
 //! the potential of the forces wherever one exists, and for IANP across materials the energy
 //! stored in the averaged volumetric state.
@@ -72,6 +94,9 @@ pub enum Volumetric {
     NodalVolume,
     /// IANP: the mean of the volume-weighted nodal pressures, J̃_e = p̃_e/κ_e + 1.
     NodalPressure,
+    /// VANP (variational across materials): the mean of the nodal averages
+    /// m_a = Σ V0_e √κ_e (J_e − 1) / Σ V0_e, J̃_e = m̃_e/√κ_e + 1 (module docs).
+    NodalStrain,
 }
 
 /// Per-element precomputed data (TL: constant over the run). 10 f64 = 80 bytes.
@@ -217,10 +242,12 @@ fn averaged_forces_kernel<M: Material>(
     check
 }
 
-/// Pass 1 of the averaged variants: V0 J (PRESSURE = false, ANP) or V0 p(J) (IANP) per element.
+/// Pass 1 of the averaged variants, per element: V0 (a J + b) (PRESSURE = false; ANP: a = 1,
+/// b = 0; VANP: a = √κ, b = −√κ) or V0 p(J) (IANP).
 #[inline(never)]
 fn volumetric_kernel<M: Material, const PRESSURE: bool>(
     mat: M,
+    (a, b): (f64, f64),
     conn: &[[u32; 4]],
     pre: &[Tet4Pre],
     u: &[[f64; 3]],
@@ -228,7 +255,7 @@ fn volumetric_kernel<M: Material, const PRESSURE: bool>(
 ) {
     for ((c, p), o) in conn.iter().zip(pre).zip(out.iter_mut()) {
         let j = deformation_gradient(p, c, u).determinant();
-        *o = p.v0 * if PRESSURE { mat.pressure(j) } else { j };
+        *o = p.v0 * if PRESSURE { mat.pressure(j) } else { a * j + b };
     }
 }
 
@@ -307,6 +334,7 @@ impl Tet4Block {
             Volumetric::Element => None,
             Volumetric::NodalVolume => Some((1.0, 0.0)),
             Volumetric::NodalPressure => Some((1.0 / self.kappa(), 1.0)),
+            Volumetric::NodalStrain => Some((1.0 / self.kappa().sqrt(), 1.0)),
         }
     }
 
@@ -357,19 +385,21 @@ impl Tet4Block {
     /// (len = len()); nothing for plain tet4.
     pub fn volumetric_values_into(&self, u: &[[f64; 3]], out: &mut [f64]) {
         debug_assert_eq!(out.len(), self.len());
-        let pressure = match self.volumetric {
+        let root = self.kappa().sqrt();
+        let (pressure, ab) = match self.volumetric {
             Volumetric::Element => return,
-            Volumetric::NodalVolume => false,
-            Volumetric::NodalPressure => true,
+            Volumetric::NodalVolume => (false, (1.0, 0.0)),
+            Volumetric::NodalPressure => (true, (1.0, 0.0)),
+            Volumetric::NodalStrain => (false, (root, -root)),
         };
         self.for_chunks(out, 1, |ci, o| {
             let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
             let (conn, pre) = (&self.conn[r.clone()], &self.pre[r]);
             match (self.material.law, pressure) {
-                (MaterialLaw::NeoHookean(m), false) => volumetric_kernel::<_, false>(m, conn, pre, u, o),
-                (MaterialLaw::NeoHookean(m), true) => volumetric_kernel::<_, true>(m, conn, pre, u, o),
-                (MaterialLaw::StVenantKirchhoff(m), false) => volumetric_kernel::<_, false>(m, conn, pre, u, o),
-                (MaterialLaw::StVenantKirchhoff(m), true) => volumetric_kernel::<_, true>(m, conn, pre, u, o),
+                (MaterialLaw::NeoHookean(m), false) => volumetric_kernel::<_, false>(m, ab, conn, pre, u, o),
+                (MaterialLaw::NeoHookean(m), true) => volumetric_kernel::<_, true>(m, ab, conn, pre, u, o),
+                (MaterialLaw::StVenantKirchhoff(m), false) => volumetric_kernel::<_, false>(m, ab, conn, pre, u, o),
+                (MaterialLaw::StVenantKirchhoff(m), true) => volumetric_kernel::<_, true>(m, ab, conn, pre, u, o),
             }
         });
     }

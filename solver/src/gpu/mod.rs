@@ -40,7 +40,7 @@ use std::time::Instant;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::element::{Block, ElementCheck, MaterialLaw};
+use crate::element::{Block, ElementCheck, Formulation, MaterialLaw};
 use crate::error::{Diagnostic, Error, Result};
 use crate::integrator::dr::{self, A0Mode, DrParams, DrResult, DrSample, FictitiousMass, MassReport};
 use crate::integrator::tled::{choose_dt, EnergySample, TledParams, TledResult};
@@ -115,10 +115,11 @@ pub fn unsupported(model: &Model) -> Option<String> {
         return Some("contact ([contact]) is not implemented on the GPU backend".to_string());
     }
     for b in &model.blocks {
-        if matches!(b, Block::Hex8Full(_)) {
+        if matches!(b.formulation(), Formulation::Hex8Full | Formulation::Hex8Ps | Formulation::Tet4Vanp) {
             return Some(format!(
-                "element set '{}': formulation hex8_full is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
-                b.name()
+                "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
+                b.name(),
+                b.formulation().name()
             ));
         }
         if !matches!(b.material().law, MaterialLaw::NeoHookean(_)) {
@@ -279,6 +280,7 @@ impl<'g> DeviceRun<'g> {
                         crate::element::tet4::Volumetric::Element => (0.0, 0.0, 0.0),
                         crate::element::tet4::Volumetric::NodalVolume => (1.0, 0.0, 1.0),
                         crate::element::tet4::Volumetric::NodalPressure => (1.0 / m.kappa, 1.0, 1.0),
+                        crate::element::tet4::Volumetric::NodalStrain => unreachable!("checked by unsupported()"),
                     };
                     if let Some(g) = model.block_average[bi] {
                         bu.nodal_base = (g * n) as u32;
@@ -292,7 +294,7 @@ impl<'g> DeviceRun<'g> {
                     }
                     blocks_u.push((true, bu));
                 }
-                Block::Hex8Full(_) => unreachable!("checked by unsupported()"),
+                Block::Hex8Full(_) | Block::Hex8Ps(_) => unreachable!("checked by unsupported()"),
             }
         }
         // Averages: element values (all averages concatenated), node → value CSRs, 1/ΣV0.

@@ -1,0 +1,383 @@
+//! One-point hex8 with physical (assumed-strain) hourglass stabilisation: `hex8_ps`.
+//!
+//! The one-point part is hex8_ui's: the uniform gradient b_a = ∂h_a/∂X of Flanagan & Belytschko
+//! (1981) and the exact volume V0, F = I + Σ_a u_a ⊗ b_a, forces V0 P(F) b_a. What differs is the
+//! stiffness of the four hourglass modes: instead of an artificial κ_HG (λ+2μ) scaled one (which
+//! at ν = 0.49 is ~50× too stiff in bending, hex8.rs), each mode gets the energy of the strain field
+//! it stands for, in the manner of the assumed-strain stabilisation of Belytschko & Bindeman
+//! (1993, "Assumed strain stabilization of the eight node hexahedral element", CMAME 105:225–260;
+//! their ASQBI variant: parasitic shear removed, the bending energy that of a beam in bending).
+//! Nothing is tuned: the stiffnesses come from μ, ν and the element's own half-lengths.
+//!
+//! Hourglass amplitudes (as hex8_ui): γ_α = Γ_α − b (X0ᵀΓ_α) (Γ = [ηζ, ξζ, ξη, ξηζ] at the nodes),
+//! q_α = Σ_a γ_aα x_a = Σ_a γ_aα u_a (γ_αᵀX0 = 0), a spatial vector per mode that vanishes for
+//! every affine field (so patch test and homogeneous states are those of the one-point element).
+//!
+//! Stiffness, derived on a rectangular element of half-lengths a_0, a_1, a_2 (natural axes ξ, η, ζ),
+//! where γ = Γ and a mode field u_i = c h_α has q_iα = 8c. Write q̂_α,i for component i of mode α in
+//! the element's axes, E = 2μ(1+ν), D = E/(1−ν²) = 2μ/(1−ν), V = V0.
+//! - Bending, k ∈ {0,1,2} (the axis along which the strain varies), {j, l} the other two: the
+//!   modes u_j = c_j ξ_j ξ_k and u_l = c_l ξ_l ξ_k give the normal strains ε_jj = e_j ξ_k,
+//!   ε_ll = e_l ξ_k, e_j = q̂_l,j / (8 a_j), e_l = q̂_j,l / (8 a_l). Their parasitic shears are
+//!   dropped and ε_kk (which would need u_k ∝ ξ_k², outside the trilinear space) is left free, so
+//!   σ_kk = 0: plane stress across k, W_k = (D V / 6)(e_j² + e_l² + 2ν e_j e_l). This is what the
+//!   incompatible-mode / enhanced-strain element (Wilson–Taylor, Puso 2000) gives on a rectangle,
+//!   and what the assumed-strain (ASQBI) stabilisation of Belytschko & Bindeman is built to give:
+//!   exact pure bending. A beam (e_l free) gets E V e_j²/6, the uniaxial bending energy; a plate in
+//!   cylindrical bending (e_l = 0) D V e_j²/6. D → 4μ as ν → ½: no volumetric locking.
+//! - Twist, α ∈ {0,1,2}, component α (e.g. u_z = c ξη): exactly trilinear and isochoric, pure shear,
+//!   its exact energy ½ k q̂², k = μ V (1/a_j² + 1/a_l²) / 192.
+//! - Mode 3 (u_i = c ξηζ): normal strain as in bending but uniaxial (both lateral strains would need
+//!   non-trilinear fields), shears exact: ½ k q̂², k = V (E/a_i² + μ (1/a_j² + 1/a_l²)) / 576.
+//! On a general hex a_i = |∂X/∂ξ_i| at the centre and the element's axes are the columns of the
+//! rotation R0 of the polar decomposition of J0 = ∂X/∂ξ(0) (precomputed with the coefficients).
+//!
+//! Large deformation (objective and variational): the hourglass vectors are pulled back by the
+//! one-point F, q̃_α = F⁻¹ q_α (a rotation x → Qx maps F → QF, q_α → Q q_α: q̃_α is unchanged), and
+//!   W_e = V0 Ψ(F) + W_s(q̂),  q̂_α = R0ᵀ q̃_α,
+//! W_s the quadratic form above. Its gradient, with s_α = ∂W_s/∂q̃_α = R0 ∂W_s/∂q̂_α, t_α = F⁻ᵀ s_α and dq̃_α = F⁻¹ dq_α − F⁻¹ dF q̃_α:
+//!   f_a = (V0 P − Σ_α t_α ⊗ q̃_α) b_a + Σ_α γ_aα t_α.
+//! The stabilisation energy is physical (it is the bending energy of the element), so it counts
+//! as strain energy and not as the artificial hourglass energy of [`Energies::hourglass`].
+//!
+//! Critical time step from an element bound (Weyl): λ_max(M_e⁻¹K_e) ≤ ω_1pt² + ω_hg², with the
+//! one-point bound of hex8_ui (κ = 0) ω_1pt² ≤ 8 (λ+2μ) Σ_a |b_a|² / ρ and, for the constant
+//! reference stabilisation stiffness (γ ⊗ R0) K̂ (γ ⊗ R0)ᵀ against the lumped mass ρV0/8,
+//! ω_hg² ≤ 8 λ_max(K̂) λ_max(γᵀγ) / (ρ V0): λ_max(K̂) by Gerschgorin on its 2×2 and 1×1 blocks,
+//! λ_max(γᵀγ) by the largest absolute row sum of the 4×4 Gram matrix.
+
+use super::hex8::{uniform_gradient, GAMMA};
+use super::{ElementCheck, Energies, MaterialLaw, MaterialSpec, CHUNK};
+use crate::error::Result;
+use crate::material::{cofactor, von_mises, Elastic, Material};
+use crate::math::{Mat3, Vec3};
+use crate::mesh::HEX8_NATURAL;
+
+/// Per-element precomputed data (TL: constant over the run). 70 f64 = 560 bytes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hex8PsPre {
+    /// dh[j][a] = ∂h_a/∂X_j (uniform gradient).
+    pub dh: [[f64; 8]; 3],
+    /// γ_α (row α, one value per node).
+    pub gamma: [[f64; 8]; 4],
+    /// Reference volume V0.
+    pub v0: f64,
+    /// The element's axes R0 (columns).
+    pub r0: Mat3,
+    /// Bending, per axis k: [A, B, C], W_k = ½ (A q̂_l,j² + B q̂_j,l² + 2C q̂_l,j q̂_j,l).
+    pub bend: [[f64; 3]; 3],
+    /// Twist stiffness of mode α ∈ {0,1,2} (component α).
+    pub twist: [f64; 3],
+    /// Mode-3 stiffness per component.
+    pub warp: [f64; 3],
+    /// Eigenvalue bound coefficient k_e (λ_max(M_e⁻¹K_e) ≤ k_e/ρ for the lumped mass ρV0/8).
+    pub bound: f64,
+}
+
+/// ∂W_s/∂q̂ (module docs): the stabilisation's generalised forces in the element's axes.
+#[inline(always)]
+fn stabilisation_gradient(p: &Hex8PsPre, q: &[Vec3; 4]) -> [Vec3; 4] {
+    let mut g = [Vec3::zeros(); 4];
+    for k in 0..3 {
+        let (j, l) = ((k + 1) % 3, (k + 2) % 3);
+        let [a, b, c] = p.bend[k];
+        let (x, y) = (q[l][j], q[j][l]);
+        g[l][j] = a * x + c * y;
+        g[j][l] = b * y + c * x;
+    }
+    for al in 0..3 {
+        g[al][al] = p.twist[al] * q[al][al];
+    }
+    for i in 0..3 {
+        g[3][i] = p.warp[i] * q[3][i];
+    }
+    g
+}
+
+impl Hex8PsPre {
+    /// Precompute one element from its reference node coordinates and elastic constants;
+    /// errors (value, mirrored) on a non-positive Jacobian as [`uniform_gradient`].
+    pub fn new(x: &[[f64; 3]; 8], elastic: &Elastic) -> std::result::Result<Self, (f64, bool)> {
+        let (b, v0) = uniform_gradient(x)?;
+        let dh = std::array::from_fn(|j| std::array::from_fn(|a| b[a][j]));
+        // γ_aα = Γ_aα − Σ_i b_ai (X0ᵀΓ)_iα.
+        let mut xg = [[0.0; 4]; 3];
+        for a in 0..8 {
+            for i in 0..3 {
+                for al in 0..4 {
+                    xg[i][al] += x[a][i] * GAMMA[a][al];
+                }
+            }
+        }
+        let gamma: [[f64; 8]; 4] = std::array::from_fn(|al| {
+            std::array::from_fn(|a| GAMMA[a][al] - (0..3).map(|i| b[a][i] * xg[i][al]).sum::<f64>())
+        });
+        // Centre Jacobian J0_ik = Σ_a X_ai ξ_ak / 8, its half-lengths and polar rotation.
+        let mut j0 = Mat3::zeros();
+        for a in 0..8 {
+            for i in 0..3 {
+                for k in 0..3 {
+                    j0[(i, k)] += x[a][i] * HEX8_NATURAL[a][k] / 8.0;
+                }
+            }
+        }
+        let half: [f64; 3] = std::array::from_fn(|k| j0.column(k).norm());
+        let svd = j0.svd(true, true);
+        let r0 = svd.u.expect("computed") * svd.v_t.expect("computed");
+        let (mu, e, nu) = (elastic.mu(), elastic.youngs_modulus, elastic.poisson_ratio);
+        let d = e / (1.0 - nu * nu);
+        let inv2: [f64; 3] = std::array::from_fn(|k| 1.0 / (half[k] * half[k]));
+        let bend: [[f64; 3]; 3] = std::array::from_fn(|k| {
+            let (j, l) = ((k + 1) % 3, (k + 2) % 3);
+            let s = d * v0 / 192.0;
+            [s * inv2[j], s * inv2[l], s * nu * (inv2[j] * inv2[l]).sqrt()]
+        });
+        let twist: [f64; 3] = std::array::from_fn(|al| mu * v0 * (inv2[(al + 1) % 3] + inv2[(al + 2) % 3]) / 192.0);
+        let warp: [f64; 3] =
+            std::array::from_fn(|i| v0 * (e * inv2[i] + mu * (inv2[(i + 1) % 3] + inv2[(i + 2) % 3])) / 576.0);
+        let k_max = bend
+            .iter()
+            .map(|[a, b, c]| a.max(*b) + c.abs())
+            .chain(twist.iter().chain(&warp).copied())
+            .fold(0.0, f64::max);
+        let gram_row_max = (0..4)
+            .map(|al| (0..4).map(|be| (0..8).map(|a| gamma[al][a] * gamma[be][a]).sum::<f64>().abs()).sum::<f64>())
+            .fold(0.0, f64::max);
+        let sum_sq: f64 = b.iter().flatten().map(|v| v * v).sum();
+        let bound = 8.0 * elastic.p_modulus() * sum_sq + 8.0 * k_max * gram_row_max / v0;
+        Ok(Hex8PsPre { dh, gamma, v0, r0, bend, twist, warp, bound })
+    }
+}
+
+/// Σ_a x_a y_a over the 8 nodes as a balanced tree (vectorises).
+#[inline(always)]
+fn dot8(x: &[f64; 8], y: &[f64; 8]) -> f64 {
+    let p: [f64; 8] = std::array::from_fn(|a| x[a] * y[a]);
+    ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))
+}
+
+/// Nodal displacements as rows: ue[i][a] = u_i of node a.
+#[inline(always)]
+fn rows(u: &[[f64; 3]; 8]) -> [[f64; 8]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|a| u[a][i]))
+}
+
+#[inline(always)]
+fn gather(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
+    std::array::from_fn(|a| u[conn[a] as usize])
+}
+
+#[inline(always)]
+fn deformation_gradient(p: &Hex8PsPre, ue: &[[f64; 8]; 3]) -> Mat3 {
+    let mut f = Mat3::identity();
+    for i in 0..3 {
+        for j in 0..3 {
+            f[(i, j)] += dot8(&ue[i], &p.dh[j]);
+        }
+    }
+    f
+}
+
+/// q̃_α = F⁻¹ q_α (module docs), with F⁻¹ = cof(F)ᵀ / J.
+#[inline(always)]
+fn pulled_back_amplitudes(p: &Hex8PsPre, ue: &[[f64; 8]; 3], finv: &Mat3) -> [Vec3; 4] {
+    std::array::from_fn(|al| {
+        let q = Vec3::new(dot8(&p.gamma[al], &ue[0]), dot8(&p.gamma[al], &ue[1]), dot8(&p.gamma[al], &ue[2]));
+        finv * q
+    })
+}
+
+/// q̂_α = R0ᵀ q̃_α: the amplitudes in the element's axes.
+#[inline(always)]
+fn local(p: &Hex8PsPre, qt: &[Vec3; 4]) -> [Vec3; 4] {
+    std::array::from_fn(|al| p.r0.tr_mul(&qt[al]))
+}
+
+/// Nodal forces of one element (module docs) from the displacements of its 8 nodes, and J = det F.
+#[inline(always)]
+pub fn element_forces<M: Material>(p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) -> ([[f64; 3]; 8], f64) {
+    let ue = rows(u);
+    let f = deformation_gradient(p, &ue);
+    let (pk, j) = mat.pk1_and_j(&f);
+    let finv = cofactor(&f).transpose() / j;
+    let qt = pulled_back_amplitudes(p, &ue, &finv);
+    let mut ptot = pk * p.v0;
+    let g = stabilisation_gradient(p, &local(p, &qt));
+    let mut t = [Vec3::zeros(); 4];
+    for al in 0..4 {
+        t[al] = finv.tr_mul(&(p.r0 * g[al]));
+        ptot -= t[al] * qt[al].transpose();
+    }
+    let mut out = [[0.0; 3]; 8];
+    for (a, o) in out.iter_mut().enumerate() {
+        for i in 0..3 {
+            o[i] = ptot[(i, 0)] * p.dh[0][a]
+                + ptot[(i, 1)] * p.dh[1][a]
+                + ptot[(i, 2)] * p.dh[2][a]
+                + (t[0][i] * p.gamma[0][a] + t[1][i] * p.gamma[1][a])
+                + (t[2][i] * p.gamma[2][a] + t[3][i] * p.gamma[3][a]);
+        }
+    }
+    (out, j)
+}
+
+/// Element energy W_e = V0 Ψ(F) + W_s(q̂) (module docs).
+pub fn element_energy<M: Material>(p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) -> f64 {
+    let ue = rows(u);
+    let f = deformation_gradient(p, &ue);
+    let finv = cofactor(&f).transpose() / f.determinant();
+    let qt = pulled_back_amplitudes(p, &ue, &finv);
+    let qh = local(p, &qt);
+    let g = stabilisation_gradient(p, &qh);
+    let stab: f64 = (0..4).map(|al| qh[al].dot(&g[al])).sum();
+    p.v0 * mat.energy(&f) + 0.5 * stab
+}
+
+/// A block of physically stabilised one-point hexahedra with one material.
+#[derive(Debug, Clone)]
+pub struct Hex8PsBlock {
+    pub name: String,
+    pub conn: Vec<[u32; 8]>,
+    pub pre: Vec<Hex8PsPre>,
+    pub material: MaterialSpec,
+    /// Global index of the first element (elements are numbered block after block).
+    pub first_element: usize,
+}
+
+#[inline(never)]
+fn forces_kernel<M: Material>(
+    mat: M,
+    conn: &[[u32; 8]],
+    pre: &[Hex8PsPre],
+    first: usize,
+    u: &[[f64; 3]],
+    out: &mut [[f64; 3]],
+) -> ElementCheck {
+    let mut check = ElementCheck::NONE;
+    for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
+        let (fe, j) = element_forces(p, &mat, &gather(c, u));
+        let mut sum = 0.0;
+        for (o, v) in out[8 * e..8 * e + 8].iter_mut().zip(&fe) {
+            *o = *v;
+            sum += v[0] + v[1] + v[2];
+        }
+        let finite = sum.is_finite();
+        if j < check.min_j || j.is_nan() || !finite {
+            if check.finite {
+                check.element = first + e;
+            }
+            check.min_j = if j.is_nan() { f64::NEG_INFINITY } else { j.min(check.min_j) };
+            check.finite &= finite;
+        }
+    }
+    check
+}
+
+impl Hex8PsBlock {
+    /// Precompute a block. `first_element` numbers its elements globally for diagnostics.
+    pub fn new(
+        name: &str,
+        nodes: &[[f64; 3]],
+        conn: Vec<[u32; 8]>,
+        material: MaterialSpec,
+        first_element: usize,
+    ) -> Result<Self> {
+        let pre = super::precompute_block(
+            name,
+            nodes,
+            &conn,
+            first_element,
+            "reference Jacobian (min det J)",
+            super::HEX8_MIRROR_FIX,
+            |x| Hex8PsPre::new(x, &material.elastic),
+        )?;
+        Ok(Hex8PsBlock { name: name.to_string(), conn, pre, material, first_element })
+    }
+
+    pub fn len(&self) -> usize {
+        self.conn.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.conn.is_empty()
+    }
+
+    /// Element forces into `slots` (8 per element) in parallel; deterministic (each element
+    /// writes only its own slots). `chunk_checks` is scratch of `num_chunks()` entries.
+    pub fn forces_into(
+        &self,
+        u: &[[f64; 3]],
+        slots: &mut [[f64; 3]],
+        chunk_checks: &mut [ElementCheck],
+    ) -> ElementCheck {
+        debug_assert_eq!(slots.len(), 8 * self.len());
+        let run = |ci: usize, out: &mut [[f64; 3]]| {
+            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
+            let first = self.first_element + r.start;
+            match self.material.law {
+                MaterialLaw::NeoHookean(m) => forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out),
+                MaterialLaw::StVenantKirchhoff(m) => {
+                    forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out)
+                }
+            }
+        };
+        super::chunked_forces(self.len(), 8, slots, chunk_checks, run)
+    }
+
+    /// Strain energy Σ W_e (the stabilisation energy is physical: no hourglass share).
+    pub fn energies(&self, u: &[[f64; 3]]) -> Energies {
+        let strain = match self.material.law {
+            MaterialLaw::NeoHookean(m) => {
+                self.conn.iter().zip(&self.pre).map(|(c, p)| element_energy(p, &m, &gather(c, u))).sum()
+            }
+            MaterialLaw::StVenantKirchhoff(m) => {
+                self.conn.iter().zip(&self.pre).map(|(c, p)| element_energy(p, &m, &gather(c, u))).sum()
+            }
+        };
+        Energies { strain, hourglass: 0.0 }
+    }
+
+    /// Lumped mass: ρ V0 / 8 to each node.
+    pub fn accumulate_mass(&self, mass: &mut [f64]) {
+        let rho = self.material.elastic.density;
+        for (c, p) in self.conn.iter().zip(&self.pre) {
+            for &n in c {
+                mass[n as usize] += rho * p.v0 / 8.0;
+            }
+        }
+    }
+
+    /// Lumped mass with a density per element: ρ_e V0 / 8 to each node.
+    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
+        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
+            for &n in c {
+                mass[n as usize] += rho * p.v0 / 8.0;
+            }
+        }
+    }
+
+    /// Smallest element critical time step 2/ω_e, ω_e² ≤ k_e/ρ (module docs), and its element.
+    pub fn critical_dt(&self) -> (f64, usize) {
+        let rho = self.material.elastic.density;
+        self.pre
+            .iter()
+            .enumerate()
+            .map(|(e, p)| (2.0 * (rho / p.bound).sqrt(), self.first_element + e))
+            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
+    }
+
+    /// Reference eigenvalue bound coefficients k_e (module docs).
+    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
+        for (k, p) in out.iter_mut().zip(&self.pre) {
+            *k = p.bound;
+        }
+    }
+
+    /// Per-element J and von Mises stress of the one-point F.
+    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], vm: &mut [f64]) {
+        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
+            let f = deformation_gradient(p, &rows(&gather(c, u)));
+            j[e] = f.determinant();
+            vm[e] = von_mises(&f, &self.material.law.pk1(&f));
+        }
+    }
+}
