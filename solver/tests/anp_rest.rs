@@ -71,7 +71,7 @@ fn asymmetry(k: &DMatrix<f64>) -> f64 {
 
 #[test]
 fn anp_and_ianp_are_not_variational_across_materials_and_vanp_is() {
-    let mesh = tet_mesh(2);
+    let mesh = tet_mesh(3);
     let mut rng = Lcg(3);
     let u: Vec<[f64; 3]> =
         mesh.nodes.iter().map(|x| [0.002 * rng.next(), 0.002 * rng.next(), -0.05 * x[2] + 0.002 * rng.next()]).collect();
@@ -84,19 +84,30 @@ fn anp_and_ianp_are_not_variational_across_materials_and_vanp_is() {
             .collect();
         let (k0, k1) = (scaled_tangent(&model, &vec![[0.0; 3]; mesh.num_nodes()]), scaled_tangent(&model, &u));
         let (a0, a1) = (asymmetry(&k0), asymmetry(&k1));
-        let eig = k0.complex_eigenvalues();
-        let largest = eig.iter().map(|z| z.norm()).fold(0.0, f64::max);
-        let imag = eig.iter().map(|z| z.im.abs()).fold(0.0, f64::max) / largest;
-        let min_re = eig.iter().map(|z| z.re).fold(f64::INFINITY, f64::min) / largest;
+        // Eigenvalues λ of M⁻¹K (free motion ~ exp(±i√λ t)): complex λ grow while they oscillate.
+        let spectrum = |k: &DMatrix<f64>| {
+            let eig = k.complex_eigenvalues();
+            let largest = eig.iter().map(|z| z.norm()).fold(0.0, f64::max);
+            let imag = eig.iter().map(|z| z.im.abs()).fold(0.0, f64::max) / largest;
+            let complex = eig.iter().filter(|z| z.im.abs() > 1e-9 * largest).count();
+            // The fastest growth of the oscillating (complex) modes, max Im √λ [1/s] (a negative real
+            // λ of the deformed state is a static instability, not counted).
+            let growth =
+                eig.iter().filter(|z| z.im.abs() > 1e-9 * largest).map(|z| z.sqrt().im.abs()).fold(0.0, f64::max);
+            (imag, complex, growth)
+        };
+        let ((i0, n0, g0), (i1, n1, g1)) = (spectrum(&k0), spectrum(&k1));
         eprintln!(
-            "{:>9}, two materials: |K − Kᵀ|/|K| = {a0:.2e} at rest, {a1:.2e} deformed; eigenvalues of M⁻¹K at rest: max |Im|/|λ|max = {imag:.2e}, min Re/|λ|max = {min_re:.2e}",
+            "{:>9}, two materials: |K − Kᵀ|/|K| = {a0:.2e} at rest, {a1:.2e} deformed; M⁻¹K: {n0} complex eigenvalues at rest (max |Im λ|/|λ|max {i0:.2e}, growth rate up to {g0:.2} /s), {n1} deformed ({i1:.2e}, {g1:.2} /s)",
             f.name()
         );
+        let imag = i0.max(i1);
         if f == Formulation::Tet4Vanp {
             assert!(a0 < 1e-6 && a1 < 1e-6, "tet4_vanp should have a symmetric tangent: {a0:e}, {a1:e}");
             assert!(imag < 1e-8, "tet4_vanp: complex eigenvalues ({imag:e})");
         } else {
             assert!(a0 > 1e-3 && a1 > 1e-3, "{}: expected a non-symmetric tangent, got {a0:e}, {a1:e}", f.name());
+            assert!(n0 > 0 && n1 > 0, "{}: expected complex eigenvalue pairs", f.name());
         }
     }
 }
@@ -149,17 +160,38 @@ fn pushed(mesh: &Mesh) -> Constraints {
 #[test]
 fn undamped_vanp_conserves_energy_across_materials() {
     let mesh = tet_mesh(3);
-    let model = bi_material(&mesh, Formulation::Tet4Vanp, pushed(&mesh));
-    let (dt, _, _) = tled::integrator::tled::choose_dt(&model, &TledParams::default()).unwrap();
-    let steps = 100_000.0;
-    let params = TledParams { end_time: steps * dt, history_every: 500, ..Default::default() };
-    let r = run(&model, &params, None).expect("stable");
-    let held: Vec<f64> =
-        r.history.iter().filter(|s| s.time > 0.2 + 2.0 * dt).map(|s| s.kinetic + s.strain - s.external_work).collect();
-    let e0 = held[0];
-    let drift = held.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
-    eprintln!("tet4_vanp, undamped, {} steps after the ramp: max |E − E0| / E0 = {drift:.2e}", r.steps);
-    assert!(drift < 1e-4, "energy drift {drift:e}");
+    for f in AVERAGED {
+        let model = bi_material(&mesh, f, pushed(&mesh));
+        let (dt, _, _) = tled::integrator::tled::choose_dt(&model, &TledParams::default()).unwrap();
+        let steps = 100_000.0;
+        let params = TledParams { end_time: steps * dt, history_every: 500, ..Default::default() };
+        let r = match run(&model, &params, None) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("{:>9}, undamped: stopped: {e}", f.name());
+                assert_ne!(f, Formulation::Tet4Vanp);
+                continue;
+            }
+        };
+        // Once the load is held the supports do no work: kinetic + strain energy is conserved.
+        let held: Vec<(f64, f64, f64)> = r
+            .history
+            .iter()
+            .filter(|s| s.time > 0.2 + 2.0 * dt)
+            .map(|s| (s.kinetic + s.strain, s.external_work, s.kinetic))
+            .collect();
+        let (e0, w0, _) = held[0];
+        assert!(held.iter().all(|h| h.1 == w0), "no work after the ramp");
+        let drift = held.iter().map(|h| (h.0 - e0).abs()).fold(0.0, f64::max) / e0;
+        let ke_max = held.iter().map(|h| h.2).fold(0.0, f64::max);
+        eprintln!("{:>9}, undamped, {} steps: max |E − E0| / E0 = {drift:.2e} after the ramp", f.name(), r.steps);
+        if f == Formulation::Tet4Vanp {
+            assert!(ke_max > 1e-3 * e0, "the block should still vibrate (max KE {ke_max:e} of {e0:e})");
+            assert!(drift < 1e-4, "energy drift {drift:e}");
+        } else {
+            assert!(drift > 1e-2, "{}: expected the non-variational forces to break the energy balance", f.name());
+        }
+    }
 }
 
 #[test]
@@ -199,7 +231,7 @@ fn whole_stress_forces(mesh: &Mesh, mat: &tled::material::NeoHookean, u: &[[f64;
         cells.iter().map(|c| Tet4Pre::new(&std::array::from_fn(|a| mesh.nodes[c[a]])).unwrap()).collect();
     let grad_f = |c: &[usize; 4], p: &Tet4Pre| {
         let g = p.gradients();
-        let mut f = nalgebra::Matrix3::identity();
+        let mut f = nalgebra::Matrix3::<f64>::identity();
         for a in 0..4 {
             for i in 0..3 {
                 for j in 0..3 {

@@ -23,16 +23,21 @@ fn timoshenko_force(e: f64, nu: f64, l: f64, t: f64, tip: f64) -> f64 {
     tip / (l.powi(3) / (3.0 * e * i) + l / (k * g * a))
 }
 
-/// Reaction of a cantilever l × t × t (clamped at x = 0) whose end face is moved down by `tip`
-/// (x and y free), meshed with `n` × 1 × 1 elements of `f`, at rest after a damped TLED run.
+/// Reaction of a cantilever l × t × t whose end face is moved down by `tip` (x and y free),
+/// meshed with `n` × 1 × 1 elements of `f`, at rest after a damped TLED run. The clamp is the
+/// beam theory's: the section at x = 0 stays plane and in place (u_x = u_z = 0) but free to
+/// contract sideways (u_y fixed at one node only), so the closed form applies without the 3D
+/// boundary layer of a fully fixed face.
 fn cantilever_reaction(f: Formulation, nu: f64, n: usize, l: f64, t: f64, tip: f64) -> f64 {
     let mesh = box_hex8([0.0; 3], [l, t, t], [n, 1, 1]);
     let mut cons = Constraints::default();
     let mut end = Vec::new();
     for (i, x) in mesh.nodes.iter().enumerate() {
         if x[0].abs() < 1e-12 {
-            for d in 0..3 {
-                cons.push(i, d, 0.0, Curve::Constant);
+            cons.push(i, 0, 0.0, Curve::Constant);
+            cons.push(i, 2, 0.0, Curve::Constant);
+            if x[1].abs() < 1e-12 && x[2].abs() < 1e-12 {
+                cons.push(i, 1, 0.0, Curve::Constant);
             }
         } else if (x[0] - l).abs() < 1e-12 {
             cons.push(i, 2, -tip, Curve::Smooth345 { duration: 2.0 });
