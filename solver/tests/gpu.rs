@@ -8,6 +8,8 @@ use std::path::PathBuf;
 
 use tled::gpu::Gpu;
 
+mod common;
+
 fn case_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("cases").join(name).join("case.toml")
 }
@@ -111,6 +113,22 @@ fn unsupported_features_are_refused_by_name() {
     assert!(why.contains("hex8_full"), "{why}");
     let column = tled::case::load(&case_path("column"), None).expect("column case");
     assert_eq!(tled::gpu::unsupported(&column.model), None);
+    // The CPU-only formulations of issue 15, by name.
+    let mesh = tled::mesh::generate::box_hex8([0.0; 3], [0.1, 0.1, 0.1], [2, 2, 2]);
+    for (f, m) in [
+        (tled::element::Formulation::Hex8Ps, mesh.clone()),
+        (tled::element::Formulation::Tet4Vanp, tled::mesh::generate::hex_to_tet(&mesh)),
+    ] {
+        let model = common::single_model(
+            &m,
+            f,
+            common::neo(common::brain(0.49)),
+            tled::model::Constraints::default(),
+            vec![],
+        );
+        let why = tled::gpu::unsupported(&model).expect("CPU only");
+        assert!(why.contains(&format!("formulation {} is not implemented", f.name())), "{why}");
+    }
 }
 
 /// A 0.1 m cube: the lower half hex8_ui, the upper half tets of two materials (split at
