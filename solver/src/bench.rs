@@ -45,16 +45,24 @@ pub fn run(n: usize, steps: usize, threads: &[usize], repeats: usize) -> serde_j
     let mut rows = Vec::new();
     for &t in threads {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().expect("thread pool");
-        let (kernel_ns, step_ns) = pool.install(|| {
+        let (kernel_ns, kernel_ps_ns, step_ns) = pool.install(|| {
             let mut ws = model.workspace();
             let Block::Hex8Ui(b) = &model.blocks[0] else { unreachable!("block_model builds one hex8_ui block") };
-            let mut kernel = Vec::new();
+            // The same elements with physical stabilisation (hex8_ps), timed interleaved with hex8_ui.
+            let ps = crate::element::hex8_ps::Hex8PsBlock::new("block", &model.nodes, b.conn.clone(), b.material, 0)
+                .expect("valid block");
+            let (mut kernel, mut kernel_ps) = (Vec::new(), Vec::new());
             for _ in 0..repeats {
                 let t0 = Instant::now();
                 for _ in 0..steps {
                     std::hint::black_box(b.forces_into(&u, &mut ws.slots, &mut ws.chunk_checks[0]));
                 }
                 kernel.push(t0.elapsed().as_secs_f64() * 1e9 / (steps * ne) as f64);
+                let t0 = Instant::now();
+                for _ in 0..steps {
+                    std::hint::black_box(ps.forces_into(&u, &mut ws.slots, &mut ws.chunk_checks[0]));
+                }
+                kernel_ps.push(t0.elapsed().as_secs_f64() * 1e9 / (steps * ne) as f64);
             }
             let mut step = Vec::new();
             let (dt_cr, _) = model.critical_dt();
@@ -67,9 +75,10 @@ pub fn run(n: usize, steps: usize, threads: &[usize], repeats: usize) -> serde_j
                 let r = tled::run(&model, &params, None).expect("bench run is stable");
                 step.push(r.ns_per_element_step);
             }
-            (median(kernel), median(step))
+            (median(kernel), median(kernel_ps), median(step))
         });
-        rows.push(json!({"threads": t, "kernel_ns_per_element_step": kernel_ns, "step_ns_per_element_step": step_ns}));
+        rows.push(json!({"threads": t, "kernel_ns_per_element_step": kernel_ns,
+            "hex8_ps_kernel_ns_per_element_step": kernel_ps_ns, "step_ns_per_element_step": step_ns}));
     }
     json!({
         "benchmark": "hex8_ui + hourglass + neo-Hookean, f64",
