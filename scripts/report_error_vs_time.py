@@ -73,6 +73,43 @@ def fastest_for(pts: list[dict], target: float, key: str = "error_rms_m") -> dic
     return min(ok, key=lambda p: p["seconds"]) if ok else None
 
 
+def speedup_at_equal_error(pts: list[dict], key: str = "error_rms_m") -> dict:
+    """For each oracle run, the fastest solver run whose error is at most the oracle run's, and the
+    speed-up (oracle CPU time / solver CPU time). `worst`: the smallest speed-up over the oracle runs
+    some solver run reaches (None if none is reached); `unreached`: the oracle runs whose error no solver
+    run reaches (no speed-up for them). Rows in order of decreasing oracle error."""
+    solver = [p for p in pts if not p["oracle"]]
+    rows, unreached = [], []
+    for o in sorted((p for p in pts if p["oracle"]), key=lambda p: (-p[key], p["seconds"])):
+        s = fastest_for(solver, o[key], key)
+        row = {"oracle": {"config": o["config"], "level": o["level"], "error_rms_m": o[key], "seconds": o["seconds"]},
+               "solver": None if s is None else {"config": s["config"], "level": s["level"], "error_rms_m": s[key],
+                                                 "seconds": s["seconds"]},
+               "speedup": None if s is None else (o["seconds"] / s["seconds"] if s["seconds"] > 0 else float("inf"))}
+        rows.append(row)
+        if s is None:
+            unreached.append(row["oracle"])
+    reached = [r["speedup"] for r in rows if r["speedup"] is not None]
+    return {"worst": min(reached) if reached else None, "unreached": unreached, "oracle_runs": len(rows), "rows": rows}
+
+
+def speedup_markdown(sp: dict) -> list[str]:
+    """The per-case speed-up table of `speedup_at_equal_error`."""
+    worst = "none reached" if sp["worst"] is None else f"{sp['worst']:.3g}×"
+    L = [f"**Speed-up at equal error** (for each oracle run the fastest solver run with RMS error ≤ the oracle run's; "
+         f"oracle CPU / solver CPU): worst **{worst}**, oracle accuracies no solver run reaches: "
+         f"**{len(sp['unreached'])} of {sp['oracle_runs']}**.\n",
+         "| oracle run | level | RMS error [m] | CPU [s] | fastest solver run at ≤ that error | level | RMS error [m] | CPU [s] | speed-up |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for r in sp["rows"]:
+        o, s = r["oracle"], r["solver"]
+        sol = (f"{s['config']} | {s['level']} | {s['error_rms_m']:.3e} | {s['seconds']:.3g} | {r['speedup']:.3g}×"
+               if s else "none | — | — | — | unreached")
+        L.append(f"| {o['config']} | {o['level']} | {o['error_rms_m']:.3e} | {o['seconds']:.3g} | {sol} |")
+    L.append("")
+    return L
+
+
 def targets(pts: list[dict], key: str = "error_rms_m") -> list[float]:
     e = [p[key] for p in pts if p[key] > 0]
     lo, hi = np.floor(np.log10(min(e))), np.ceil(np.log10(max(e)))
@@ -148,7 +185,9 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
         L.append("|---|---|---|---|")
         for p in fr:
             L.append(f"| {p['seconds']:.3g} | {p['error_rms_m']:.3e} | {p['config']} | {p['level']} |")
-        L.append("\n**Which configuration buys a given accuracy fastest** (the fastest run with RMS error ≤ target):\n")
+        L.append("")
+        L.extend(speedup_markdown(speedup_at_equal_error(pts)))
+        L.append("**Which configuration buys a given accuracy fastest** (the fastest run with RMS error ≤ target):\n")
         L.append("| target RMS error [m] | fastest configuration | level | CPU [s] | fastest oracle solve reaching it, CPU [s] |")
         L.append("|---|---|---|---|---|")
         for t in targets(pts):
@@ -176,6 +215,10 @@ def notes(P: dict) -> str:
         out.append(f"- **{c}**: the front has {len(fr)} points, {len(solver)} of them solver runs "
                    f"({', '.join(sorted({p['config'] for p in solver})) or 'none'}); the most accurate run overall: "
                    f"{fr[-1]['config']} at level {fr[-1]['level']} ({fr[-1]['error_rms_m']:.2e} m RMS, {fr[-1]['seconds']:.3g} s).")
+        sp = speedup_at_equal_error(pts)
+        worst = "no oracle accuracy reached" if sp["worst"] is None else f"{sp['worst']:.3g}×"
+        out.append(f"  Speed-up at equal error, worst over the oracle runs: {worst}; oracle accuracies no solver run "
+                   f"reaches: {len(sp['unreached'])} of {sp['oracle_runs']}.")
     return "\n".join(out) + "\n"
 
 
@@ -190,6 +233,7 @@ def main() -> dict:
             "report_seconds": time.time() - t0}
     meta["notes"] = notes(P)
     out = {"meta": meta, "points": P, "pareto": {c: pareto(pts) for c, pts in P.items()},
+           "speedup_at_equal_error": {c: speedup_at_equal_error(pts) for c, pts in P.items()},
            "reference": {c: st["reference"] for c, st in data.items()}}
     reports = H.ROOT / "reports"
     reports.mkdir(exist_ok=True)

@@ -8,6 +8,7 @@
 
 pub mod hex8;
 pub mod hex8_full;
+pub mod inversion;
 pub mod tet4;
 
 use crate::material::{Elastic, Material, NeoHookean, StVenantKirchhoff};

@@ -42,7 +42,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::element::{Block, ElementCheck, MaterialLaw};
 use crate::error::{Diagnostic, Error, Result};
-use crate::integrator::dr::{self, A0Mode, DrParams, DrResult, DrSample, FictitiousMass, MassReport};
+use crate::integrator::dr::{self, DrParams, DrResult, FictitiousMass, MassReport};
 use crate::integrator::tled::{choose_dt, EnergySample, TledParams, TledResult};
 use crate::integrator::{Progress, Status};
 use crate::model::{Curve, Model};
@@ -818,24 +818,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     }
     let am = fm.am;
     let mut mass = MassReport { physical: model.mass.iter().sum(), ..Default::default() };
-    let mut a0 = match params.a0 {
-        A0Mode::Fixed(a) => {
-            if !(a > 0.0 && a < am) {
-                return Err(Error::one(
-                    Diagnostic::new(format!(
-                        "a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"
-                    ))
-                    .at("solver.a0")
-                    .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
-                ));
-            }
-            a
-        }
-        A0Mode::Adaptive => dr::initial_a0(am),
-    };
-    let mut lambda0 = a0;
-    let mut rayleigh = f64::NAN;
-    let (mut alpha, mut beta, mut rho) = dr::coefficients(a0, am);
+    let mut ctl = dr::controller(params, am, load)?;
     let coef = |m: &[f64]| -> Vec<[f64; 4]> { m.iter().map(|&m| [1.0 / m, 0.0, 0.0, m]).collect() };
     let mut run = DeviceRun::new(gpu, model, 1, &coef(&fm.mass))?;
     run.params.t_scale = dtau as f32;
@@ -856,95 +839,35 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     };
 
     let mut ws = model.workspace();
-    let refresh = params.refresh_every.max(1);
-    let mut history = Vec::with_capacity(params.max_iterations / refresh + 2);
-    let mut next_refresh = 0usize;
-    let mut window_valid = false;
-    let mut window_start = 0usize;
-    let mut settled = false;
-    let mut estimate = f64::INFINITY;
-    let mut max_du = 0.0f64;
-    let (mut rho_c, mut rho_inf) = (rho, rho);
+    let mut history = Vec::with_capacity(params.max_iterations / params.refresh_every.max(1) + 2);
     let mut status = Status::NotConverged;
     let mut it = 0usize;
     let mut progress = progress;
     let mut estimate_after_load = f64::NAN;
     let t0 = Instant::now();
     while it < params.max_iterations {
-        if it == next_refresh {
+        if ctl.refresh_due(it) {
             run.read_u(&mut u);
             let check = model.internal_forces_into(&u, &mut ws, &mut f);
             if !check.ok() {
                 return Err(Error::one(dr::diagnose(model, &check, it, load, &mass)));
             }
-            let mut raised_now = 0;
-            if window_valid {
-                let mut f_num = &f;
-                if window_start < load {
-                    w.copy_from_slice(&u);
-                    for k in 0..cons.len() {
-                        let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
-                        w[i][d] = u_k[i][d];
-                    }
-                    if model.internal_forces_into(&w, &mut ws, &mut f_w).ok() {
-                        f_num = &f_w;
-                    }
-                }
-                let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
-                for i in 0..n {
-                    for d in 0..3 {
-                        let z = free[i][d] * (u[i][d] - u_k[i][d]);
-                        num += z * (f_num[i][d] - f_k[i][d]);
-                        den += fm.mass[i] * z * z;
-                        zmax = zmax.max(z.abs());
-                        umax = umax.max(u[i][d].abs());
-                    }
-                }
-                let q = num / den;
-                rayleigh = q;
-                if q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax {
-                    lambda0 = q.clamp(dr::A0_FLOOR * am, am);
-                    if params.a0 == A0Mode::Adaptive {
-                        a0 = lambda0;
-                        (alpha, beta, rho) = dr::coefficients(a0, am);
-                    }
-                } else {
-                    rayleigh = f64::NAN;
-                }
-                if window_start >= load {
-                    settled = true;
-                }
-                raised_now = fm.recheck(model, &u);
-                mass.element_raises += raised_now;
-                if raised_now > 0 {
-                    upload_mass(&run, &fm, &mut mass_host);
-                }
-            }
+            let raised_now =
+                dr::refresh(model, &mut ctl, &mut fm, &mut mass, &u, &f, &u_k, &f_k, &free, &mut w, &mut f_w, &mut ws)?;
+            upload_mass(&run, &fm, &mut mass_host);
             u_k.copy_from_slice(&u);
             f_k.copy_from_slice(&f);
-            window_valid = true;
-            window_start = it;
-            next_refresh = it + refresh;
-            history.push(DrSample {
-                iteration: it,
-                a0,
-                rho,
-                rayleigh_quotient: rayleigh,
-                error_estimate: estimate,
-                max_du,
-                raised_elements: raised_now,
-            });
+            history.push(ctl.open_window(it, raised_now));
         }
-        rho_c = dr::mode_radius(alpha, beta, lambda0);
-        rho_inf = rho_c + params.zeta * (1.0 - rho_c);
-        run.params.alpha = alpha as f32;
-        run.params.beta = beta as f32;
-        run.params.est_factor = (rho_inf / (1.0 - rho_inf)) as f32;
-        run.params.settled = u32::from(settled);
+        ctl.update_radius();
+        run.params.alpha = ctl.alpha as f32;
+        run.params.beta = ctl.beta as f32;
+        run.params.est_factor = ctl.estimate_factor() as f32;
+        run.params.settled = u32::from(ctl.settled());
         run.write_params();
         // The batch ends at the next refresh, at the end of the loading phase (for the progress
         // figure), or at the iteration limit.
-        let mut end = next_refresh.min(params.max_iterations);
+        let mut end = ctl.next_refresh.min(params.max_iterations);
         if it < load && load < end {
             end = load;
         }
@@ -954,8 +877,8 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
         run.run_batch(end - it);
         let ctrl = run.read_ctrl();
         it = ctrl.iter as usize;
-        max_du = ctrl.max_du as f64;
-        estimate = ctrl.estimate as f64;
+        ctl.device_batch(ctrl.max_du as f64, ctrl.estimate as f64);
+        let estimate = ctl.estimate;
         if it == load.max(1) || (estimate_after_load.is_nan() && it >= load.max(1)) {
             estimate_after_load = estimate;
         }
@@ -966,21 +889,13 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
                 break;
             }
             STOP_WATCHDOG => {
-                let ratio = ctrl.ratio as f64;
-                let lambda_unstable = (1.0 + beta + ratio + beta / ratio) / alpha;
-                let factor = (2.0 * lambda_unstable / am).max(4.0);
+                let factor = ctl.watchdog(ctrl.ratio as f64, it);
                 fm.scale(model, factor);
                 upload_mass(&run, &fm, &mut mass_host);
                 mass.global_raises += 1;
-                a0 = (a0 / factor).max(dr::A0_FLOOR * am);
-                lambda0 = (lambda0 / factor).max(dr::A0_FLOOR * am);
-                (alpha, beta, rho) = dr::coefficients(a0, am);
                 // Restart from rest: u^{n−1} := u^n.
                 run.stop_motion();
                 run.write_ctrl(&Ctrl { stop: 0, hold: 0, growth_run: 0, growth_total: 1.0, bad: NO_ELEMENT, ..ctrl });
-                window_valid = false;
-                settled = false;
-                next_refresh = it;
             }
             STOP_BAD_ELEMENT | STOP_ESTIMATE => {
                 let at = it.saturating_sub(1);
@@ -1008,19 +923,14 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     }
     let loop_seconds = t0.elapsed().as_secs_f64();
     let iterations = it;
-    history.push(DrSample {
-        iteration: iterations,
-        a0,
-        rho,
-        rayleigh_quotient: rayleigh,
-        error_estimate: estimate,
-        max_du,
-        raised_elements: 0,
-    });
+    history.push(ctl.sample(iterations, 0));
     run.read_u(&mut u);
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
         return Err(Error::one(dr::diagnose(model, &check, iterations, load, &mass)));
+    }
+    if let Some(bad) = dr::corner_inversion(model, &u) {
+        return Err(Error::one(dr::diagnose(model, &bad, iterations, load, &mass)));
     }
     mass.fictitious = fm.mass.iter().sum();
     let reactions = model.reactions(&f);
@@ -1031,13 +941,13 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
         f_int: f,
         reactions,
         iterations,
-        error_estimate: estimate,
-        max_du,
+        error_estimate: ctl.estimate,
+        max_du: ctl.max_du,
         am,
-        a0,
-        rho,
-        rho_c,
-        rho_inf,
+        a0: ctl.a0,
+        rho: ctl.rho,
+        rho_c: ctl.rho_c,
+        rho_inf: ctl.rho_inf,
         load_iterations: load,
         history,
         mass,

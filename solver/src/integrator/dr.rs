@@ -60,6 +60,7 @@
 
 use std::time::Instant;
 
+use super::control::{Decision, DrControl, Quotient};
 use super::{Progress, Status};
 use crate::element::{Block, ElementCheck};
 use crate::error::{Diagnostic, Error, Result};
@@ -139,6 +140,8 @@ pub struct MassReport {
     pub element_raises: usize,
     /// Doublings of every density by the growth watchdog.
     pub global_raises: usize,
+    /// Raises of every density after a Rayleigh quotient above Am.
+    pub quotient_raises: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -203,11 +206,7 @@ pub fn initial_a0(am: f64) -> f64 {
 /// Lowest A0 the guard accepts, as a share of Am.
 pub(crate) const A0_FLOOR: f64 = 1e-12;
 /// Density headroom of the re-check.
-const RECHECK_HEADROOM: f64 = 1.1;
-/// Watchdog: growth ratio per iteration, the shortest run, and the total growth that trigger it.
-const GROWTH_RATIO: f64 = 1.2;
-const GROWTH_RUN: usize = 3;
-const GROWTH_TOTAL: f64 = 100.0;
+const RECHECK_HEADROOM: f64 = super::control::HEADROOM;
 
 /// Per-element fictitious densities (ρ_e = k_e / Am) and the lumped nodal masses they give.
 #[derive(Debug, Clone)]
@@ -221,8 +220,36 @@ pub struct FictitiousMass {
     /// Scratch: bound coefficients per block (allocated once).
     bounds: Vec<Vec<f64>>,
     bound_factor: f64,
-    /// False for a block without a current-configuration bound.
+    /// False for a block without a current-configuration bound of its own: its re-check
+    /// multiplies the initial bound by the growth of [`super::bound::bound_growth`].
     pub current_bound: Vec<bool>,
+    /// Initial bound coefficients (times `bound_factor`) of the blocks without one of their own.
+    initial: Vec<Vec<f64>>,
+}
+
+/// The cells of a block, for the checks that need only the connectivity.
+pub(crate) fn block_cells(b: &Block) -> super::bound::Cells<'_> {
+    use super::bound::Cells;
+    match b {
+        Block::Hex8Ui(h) => Cells::Hex8(&h.conn),
+        Block::Hex8Full(h) => Cells::Hex8(&h.conn),
+        Block::Tet4(t) => Cells::Tet4(&t.conn),
+    }
+}
+
+/// The first hex (lowest global index) with a corner Jacobian ≤ 0 or not finite, over all hex
+/// blocks, as a failed element check; None if every corner is positive. Integration points do
+/// not see a hex folded at a corner ([`crate::element::inversion`]).
+pub fn corner_inversion(model: &Model, u: &[[f64; 3]]) -> Option<ElementCheck> {
+    for b in &model.blocks {
+        if let super::bound::Cells::Hex8(conn) = block_cells(b) {
+            let (j, e) = crate::element::inversion::hex8_min_corner_jacobian_of(&model.nodes, u, conn);
+            if !(j > 0.0) && e != usize::MAX {
+                return Some(ElementCheck { min_j: j, element: b.first_element() + e, finite: j.is_finite() });
+            }
+        }
+    }
+    None
 }
 
 impl FictitiousMass {
@@ -250,8 +277,16 @@ impl FictitiousMass {
             }
         }
         let density = bounds.iter().map(|k| k.iter().map(|ke| ke / am).collect()).collect();
-        let mut fm =
-            FictitiousMass { am, density, mass: vec![0.0; model.num_nodes()], bounds, bound_factor, current_bound };
+        let initial = bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
+        let mut fm = FictitiousMass {
+            am,
+            density,
+            mass: vec![0.0; model.num_nodes()],
+            bounds,
+            bound_factor,
+            current_bound,
+            initial,
+        };
         fm.assemble(model);
         Ok(fm)
     }
@@ -268,12 +303,18 @@ impl FictitiousMass {
     pub fn recheck(&mut self, model: &Model, u: &[[f64; 3]]) -> usize {
         let mut raised = 0;
         for (bi, b) in model.blocks.iter().enumerate() {
-            if !self.current_bound[bi] {
-                continue;
-            }
-            b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
+            let factor = if self.current_bound[bi] {
+                b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
+                self.bound_factor
+            } else {
+                super::bound::bound_growth(&b.material().law, &model.nodes, u, block_cells(b), &mut self.bounds[bi]);
+                for (g, k0) in self.bounds[bi].iter_mut().zip(&self.initial[bi]) {
+                    *g *= k0;
+                }
+                1.0
+            };
             for (k, rho) in self.bounds[bi].iter().zip(self.density[bi].iter_mut()) {
-                let k = k * self.bound_factor;
+                let k = k * factor;
                 // A non-finite bound (an element near inversion) is left to the force check.
                 if k.is_finite() && k > *rho * self.am {
                     *rho = RECHECK_HEADROOM * k / self.am;
@@ -335,19 +376,20 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
             "hourglassing (under-integrated hex8 with hourglass control off)".to_string(),
             "set solver.hourglass_kappa to 0.05–0.1".to_string(),
         )
-    } else if mass.global_raises > 0 {
-        (
+    } else if loading || mass.global_raises + mass.quotient_raises > 0 {
+        // A slower ramp keeps each iteration's increment, and so the deformed-state stiffening
+        // between two bound re-checks, smaller. (Not "refine the mesh": a state one element
+        // represents exactly fails the same way on any mesh.)
+        let raises = mass.global_raises + mass.quotient_raises;
+        let cause = if raises > 0 {
             format!(
-                "the eigenvalue bound Am was exceeded (the growth watchdog doubled the masses {} times)",
-                mass.global_raises
-            ),
-            "report this case: an element's eigenvalue bound is too low".to_string(),
-        )
-    } else if loading {
-        (
-            format!("loading too fast for the mesh (the displacements ramp over {load} iterations)"),
-            "raise solver.load_iterations, or refine the mesh where the element inverts".to_string(),
-        )
+                "the deformed state outgrew the eigenvalue bound Am between re-checks (masses raised {raises} times) while the displacements ramped over {load} iterations"
+            )
+        } else {
+            format!("loading too fast for the mesh (the displacements ramp over {load} iterations)")
+        };
+        let slower = (4 * load.max(250)).next_multiple_of(100);
+        (cause, format!("set solver.load_iterations = {slower} (4× the ramp), or a shorter solver.refresh_every"))
     } else {
         (
             "excessive local deformation (mesh too coarse or distorted for this load, or a load beyond the material's range)".to_string(),
@@ -356,6 +398,79 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
     };
     msg.push_str(&format!("; likely cause: {cause}"));
     Diagnostic::new(msg).hint(fix)
+}
+
+/// The controller for this run; a fixed A0 outside (0, Am) is refused naming `solver.a0`.
+pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrControl> {
+    DrControl::new(params, am, load).map_err(|a| {
+        Error::one(
+            Diagnostic::new(format!("a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"))
+                .at("solver.a0")
+                .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
+        )
+    })
+}
+
+/// One A0 refresh at the state (u, F(u)) against the window's fixed point (u_k, f_k), shared by
+/// the CPU and wgpu loops: the corner-inversion check, the Rayleigh quotient over the free DOFs
+/// (handed to the controller, which may ask for heavier masses), and the element bound
+/// re-check. Returns the number of elements the re-check raised. `w`, `f_w`: scratch.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn refresh(
+    model: &Model,
+    ctl: &mut DrControl,
+    fm: &mut FictitiousMass,
+    mass: &mut MassReport,
+    u: &[[f64; 3]],
+    f: &[[f64; 3]],
+    u_k: &[[f64; 3]],
+    f_k: &[[f64; 3]],
+    free: &[[f64; 3]],
+    w: &mut [[f64; 3]],
+    f_w: &mut [[f64; 3]],
+    ws: &mut crate::model::Workspace,
+) -> Result<usize> {
+    let it = ctl.next_refresh;
+    if let Some(bad) = corner_inversion(model, u) {
+        return Err(Error::one(diagnose(model, &bad, it, ctl.load, mass)));
+    }
+    if !ctl.window_valid() {
+        return Ok(0);
+    }
+    // While the prescribed DOFs moved in the window, F(u^n) − F(u^k) also holds K_fc Δu_c,
+    // which is no part of the free-DOF spectrum: take the force difference at w = u^n with the
+    // prescribed DOFs held at their u^k values instead (one extra force evaluation per refresh
+    // during loading).
+    let cons = &model.constraints;
+    let mut f_num: &[[f64; 3]] = f;
+    if ctl.window_in_loading() {
+        w.copy_from_slice(u);
+        for k in 0..cons.len() {
+            let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
+            w[i][d] = u_k[i][d];
+        }
+        if model.internal_forces_into(w, ws, f_w).ok() {
+            f_num = f_w;
+        }
+    }
+    // Rayleigh quotient over the free DOFs, serial in node order (deterministic).
+    let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
+    for i in 0..u.len() {
+        for d in 0..3 {
+            let z = free[i][d] * (u[i][d] - u_k[i][d]);
+            num += z * (f_num[i][d] - f_k[i][d]);
+            den += fm.mass[i] * z * z;
+            zmax = zmax.max(z.abs());
+            umax = umax.max(u[i][d].abs());
+        }
+    }
+    if let Quotient::BoundExceeded { factor } = ctl.quotient(num, den, zmax, umax) {
+        fm.scale(model, factor);
+        mass.quotient_raises += 1;
+    }
+    let raised = fm.recheck(model, u);
+    mass.element_raises += raised;
+    Ok(raised)
 }
 
 /// Run DR to convergence or `max_iterations`. A blow-up (NaN, J ≤ 0) returns an error with the
@@ -389,42 +504,12 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     }
     let am = fm.am;
     let mut mass = MassReport { physical: model.mass.iter().sum(), ..Default::default() };
-    let mut a0 = match params.a0 {
-        A0Mode::Fixed(a) => {
-            if !(a > 0.0 && a < am) {
-                return Err(Error::one(
-                    Diagnostic::new(format!(
-                        "a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"
-                    ))
-                    .at("solver.a0")
-                    .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
-                ));
-            }
-            a
-        }
-        A0Mode::Adaptive => initial_a0(am),
-    };
-    // λ0: the slowest mode's eigenvalue as last estimated (for ρc).
-    let mut lambda0 = a0;
-    let mut rayleigh = f64::NAN;
-    let (mut alpha, mut beta, mut rho) = coefficients(a0, am);
+    let mut ctl = controller(params, am, load)?;
 
     let nchunks = n.div_ceil(NODE_CHUNK);
     let mut chunk_red = vec![(0.0f64, 0.0f64); nchunks];
     let mut ws = model.workspace();
-    let refresh = params.refresh_every.max(1);
-    let mut history = Vec::with_capacity(params.max_iterations / refresh + 2);
-    let mut next_refresh = 0usize;
-    // The Rayleigh window [k, n] is usable (false right after a watchdog restart).
-    let mut window_valid = false;
-    // Termination is allowed once a refresh window lies entirely after loading.
-    let mut window_start = 0usize;
-    let mut settled = false;
-    let mut hold = 0usize;
-    let mut max_du = 0.0f64;
-    let (mut growth_run, mut growth_total) = (0usize, 1.0f64);
-    let mut estimate = f64::INFINITY;
-    let (mut rho_c, mut rho_inf) = (rho, rho);
+    let mut history = Vec::with_capacity(params.max_iterations / params.refresh_every.max(1) + 2);
     let mut status = Status::NotConverged;
     let mut iterations = 0usize;
     // Progress: during loading the fraction loaded, then log-progress of the estimate to ε.
@@ -442,72 +527,18 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         if crate::interrupt::requested() {
             return Err(Error::one(crate::interrupt::diagnostic(&format!("DR iteration {it}"))));
         }
-        if it == next_refresh {
-            let mut raised_now = 0;
-            if window_valid {
-                // While the prescribed DOFs moved in the window, F(u^n) − F(u^k) also holds
-                // K_fc Δu_c, which is no part of the free-DOF spectrum: take the force difference
-                // at w = u^n with the prescribed DOFs held at their u^k values instead (one
-                // extra force evaluation per refresh during loading; u_next is free scratch here).
-                let mut f_num = &f;
-                if window_start < load {
-                    u_next.copy_from_slice(&u);
-                    for k in 0..cons.len() {
-                        let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
-                        u_next[i][d] = u_k[i][d];
-                    }
-                    if model.internal_forces_into(&u_next, &mut ws, &mut f_w).ok() {
-                        f_num = &f_w;
-                    }
-                }
-                // Rayleigh quotient over the free DOFs, serial in node order (deterministic).
-                let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
-                for i in 0..n {
-                    for d in 0..3 {
-                        let z = free[i][d] * (u[i][d] - u_k[i][d]);
-                        num += z * (f_num[i][d] - f_k[i][d]);
-                        den += fm.mass[i] * z * z;
-                        zmax = zmax.max(z.abs());
-                        umax = umax.max(u[i][d].abs());
-                    }
-                }
-                let q = num / den;
-                rayleigh = q;
-                if q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax {
-                    lambda0 = q.clamp(A0_FLOOR * am, am);
-                    if params.a0 == A0Mode::Adaptive {
-                        a0 = lambda0;
-                        (alpha, beta, rho) = coefficients(a0, am);
-                    }
-                } else {
-                    rayleigh = f64::NAN;
-                }
-                if window_start >= load {
-                    settled = true;
-                }
-                raised_now = fm.recheck(model, &u);
-                mass.element_raises += raised_now;
-            }
+        if ctl.refresh_due(it) {
+            let raised_now = refresh(model, &mut ctl, &mut fm, &mut mass, &u, &f, &u_k, &f_k, &free, &mut u_next, &mut f_w, &mut ws)?;
             u_k.copy_from_slice(&u);
             f_k.copy_from_slice(&f);
-            window_valid = true;
-            window_start = it;
-            next_refresh = it + refresh;
-            history.push(DrSample {
-                iteration: it,
-                a0,
-                rho,
-                rayleigh_quotient: rayleigh,
-                error_estimate: estimate,
-                max_du,
-                raised_elements: raised_now,
-            });
+            history.push(ctl.open_window(it, raised_now));
         }
 
         // u^{n+1} = u^n + β (u^n − u^{n−1}) − α F(u^n)/m on the free DOFs, fused with
         // ‖u^{n+1} − u^n‖∞ and Δu^{n+1}·Δu^n (per node chunk; max and the chunk-ordered sum are
         // independent of the thread count).
         let m_ref = &fm.mass;
+        let (alpha, beta) = (ctl.alpha, ctl.beta);
         let update = |c: usize, un: &mut [[f64; 3]]| -> (f64, f64) {
             let first = c * NODE_CHUNK;
             let (mut dmax, mut dot) = (0.0f64, 0.0f64);
@@ -545,61 +576,37 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 }
             }
         }
-        let prev_max_du = if it == 0 { 0.0 } else { max_du };
-        max_du = chunk_red.iter().map(|r| r.0).fold(0.0, f64::max);
+        let max_du = chunk_red.iter().map(|r| r.0).fold(0.0, f64::max);
         let dot: f64 = chunk_red.iter().map(|r| r.1).sum();
         iterations = it + 1;
-
-        rho_c = mode_radius(alpha, beta, lambda0);
-        rho_inf = rho_c + params.zeta * (1.0 - rho_c);
-        estimate = rho_inf / (1.0 - rho_inf) * max_du;
-        if !estimate.is_finite() {
-            return Err(Error::one(diagnose(
-                model,
-                &ElementCheck { min_j: check.min_j, element: check.element, finite: false },
-                it,
-                load,
-                &mass,
-            )));
-        }
-        if iterations == load.max(1) {
-            estimate_after_load = estimate;
-        }
-        if settled && iterations >= load {
-            hold = if estimate < params.tolerance { hold + 1 } else { 0 };
-        }
-
-        // Watchdog (module docs): geometric, sign-alternating growth of Δu.
-        let ratio = if prev_max_du > 0.0 { max_du / prev_max_du } else { 0.0 };
-        if ratio > GROWTH_RATIO && dot < 0.0 {
-            growth_run += 1;
-            growth_total *= ratio;
-        } else {
-            (growth_run, growth_total) = (0, 1.0);
-        }
         std::mem::swap(&mut u_prev, &mut u);
         std::mem::swap(&mut u, &mut u_next);
-        if growth_run >= GROWTH_RUN && growth_total > GROWTH_TOTAL {
-            let lambda_unstable = (1.0 + beta + ratio + beta / ratio) / alpha;
-            let factor = (2.0 * lambda_unstable / am).max(4.0);
-            fm.scale(model, factor);
-            mass.global_raises += 1;
-            // Heavier masses lower every eigenvalue by `factor`; a fixed A0 keeps its place in
-            // the spectrum.
-            a0 = (a0 / factor).max(A0_FLOOR * am);
-            lambda0 = (lambda0 / factor).max(A0_FLOOR * am);
-            (alpha, beta, rho) = coefficients(a0, am);
-            // Restart from rest at the current displacement; a new Rayleigh window.
-            u_prev.copy_from_slice(&u);
-            (growth_run, growth_total) = (0, 1.0);
-            hold = 0;
-            window_valid = false;
-            settled = false;
-            next_refresh = it + 1;
+        let decision = ctl.iteration(iterations, max_du, dot);
+        if iterations == load.max(1) {
+            estimate_after_load = ctl.estimate;
+        }
+        match decision {
+            Decision::Continue | Decision::Converged => {}
+            Decision::NonFinite => {
+                return Err(Error::one(diagnose(
+                    model,
+                    &ElementCheck { min_j: check.min_j, element: check.element, finite: false },
+                    it,
+                    load,
+                    &mass,
+                )));
+            }
+            Decision::Watchdog { factor } => {
+                fm.scale(model, factor);
+                mass.global_raises += 1;
+                // Restart from rest at the current displacement.
+                u_prev.copy_from_slice(&u);
+            }
         }
 
         if let Some(p) = progress.as_mut() {
             if it % progress_every == 0 {
+                let estimate = ctl.estimate;
                 let frac = if iterations < load {
                     0.2 * iterations as f64 / load as f64
                 } else if estimate_after_load > params.tolerance && estimate > 0.0 {
@@ -614,25 +621,20 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 );
             }
         }
-        if hold >= params.hold_iterations.max(1) {
+        if decision == Decision::Converged {
             status = Status::Converged;
             break;
         }
     }
     let loop_seconds = t0.elapsed().as_secs_f64();
-    history.push(DrSample {
-        iteration: iterations,
-        a0,
-        rho,
-        rayleigh_quotient: rayleigh,
-        error_estimate: estimate,
-        max_du,
-        raised_elements: 0,
-    });
+    history.push(ctl.sample(iterations, 0));
     // Forces at the final state, for reactions.
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
         return Err(Error::one(diagnose(model, &check, iterations, load, &mass)));
+    }
+    if let Some(bad) = corner_inversion(model, &u) {
+        return Err(Error::one(diagnose(model, &bad, iterations, load, &mass)));
     }
     mass.fictitious = fm.mass.iter().sum();
     let contact = match (model.contact.as_deref(), &contact_state) {
@@ -646,13 +648,13 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         f_int: f,
         reactions,
         iterations,
-        error_estimate: estimate,
-        max_du,
+        error_estimate: ctl.estimate,
+        max_du: ctl.max_du,
         am,
-        a0,
-        rho,
-        rho_c,
-        rho_inf,
+        a0: ctl.a0,
+        rho: ctl.rho,
+        rho_c: ctl.rho_c,
+        rho_inf: ctl.rho_inf,
         load_iterations: load,
         history,
         mass,

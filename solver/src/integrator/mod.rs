@@ -1,5 +1,7 @@
 //! Time-stepping loops: explicit dynamics (TLED) and dynamic relaxation (DR).
 
+pub mod bound;
+pub mod control;
 pub mod dr;
 pub mod tled;
 
