@@ -356,6 +356,7 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
         "fictitious_mass": r.mass.fictitious,
         "element_mass_raises": r.mass.element_raises,
         "global_mass_raises": r.mass.global_raises,
+        "quotient_mass_raises": r.mass.quotient_raises,
         "wall_seconds": r.wall_seconds,
         "total_seconds": total_seconds,
         "ns_per_element_iteration": r.ns_per_element_iteration,

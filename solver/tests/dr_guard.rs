@@ -139,3 +139,28 @@ fn sweep() {
         }
     }
 }
+
+/// A hex8_full mesh folded at a corner (an interior node of the compressed cube pushed across
+/// the face below it) passes the Gauss-point check of the force evaluation; the corner check
+/// DR runs at every refresh and before it reports a result must name the element.
+#[test]
+fn a_hex8_full_mesh_folded_at_a_corner_is_caught_where_the_gauss_points_miss_it() {
+    let model = cube();
+    let e = brain(NU);
+    let (lt, _) = uniaxial_neo_hookean(e.mu(), e.kappa(), STRETCH);
+    let mut u: Vec<[f64; 3]> =
+        model.nodes.iter().map(|x| [(lt - 1.0) * x[0], (lt - 1.0) * x[1], (STRETCH - 1.0) * x[2]]).collect();
+    assert!(dr::corner_inversion(&model, &u).is_none());
+    // node (0.05, 0.05, 0.05) sits at z = 0.025 and the layer below it at 0.0125: push it 1.4
+    // layers down
+    let i = model.nodes.iter().position(|x| x.iter().all(|&c| (c - 0.05).abs() < 1e-12)).unwrap();
+    u[i][2] -= 1.4 * 0.0125;
+    let mut ws = model.workspace();
+    let mut f = vec![[0.0; 3]; u.len()];
+    let check = model.internal_forces_into(&u, &mut ws, &mut f);
+    assert!(check.ok() && check.min_j > 0.0, "the Gauss points see it: {check:?}");
+    let bad = dr::corner_inversion(&model, &u).expect("the fold is not seen");
+    assert!(bad.min_j < 0.0 && bad.finite);
+    let msg = dr::diagnose_at(&model, &bad, 100, 0, &Default::default(), Some(&u)).to_string();
+    assert!(msg.contains(&format!("element {}", bad.element)) && !msg.contains("refine the mesh"), "{msg}");
+}

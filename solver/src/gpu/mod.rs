@@ -930,7 +930,7 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
         return Err(Error::one(dr::diagnose(model, &check, iterations, load, &mass)));
     }
     if let Some(bad) = dr::corner_inversion(model, &u) {
-        return Err(Error::one(dr::diagnose(model, &bad, iterations, load, &mass)));
+        return Err(Error::one(dr::diagnose_at(model, &bad, iterations, load, &mass, Some(&u))));
     }
     mass.fictitious = fm.mass.iter().sum();
     let reactions = model.reactions(&f);

@@ -16,9 +16,14 @@
 //! density, so no element is lighter than its physical mass and A0, Am are in 1/s².
 //!
 //! **Re-check as elements deform.** Compression and stiffening raise element eigenvalues. At
-//! every A0 refresh (every `refresh_every` iterations) the tangent bound is recomputed in the
-//! current configuration and every element whose bound exceeds Am gets its density raised to
-//! 1.1 k_e(u)/Am (10 % headroom, so slowly growing elements are not raised at every check).
+//! every A0 refresh (every `refresh_every` iterations) the bound is recomputed in the current
+//! configuration, for every formulation: hex8_ui from its own tangent bound, hex8_full and the
+//! tets as the initial bound times the growth of the pointwise tangent ([`super::bound`]); every
+//! element whose bound exceeds Am gets its density raised to 1.1 k_e(u)/Am (10 % headroom, so
+//! slowly growing elements are not raised at every check). Before, hex8_full had no re-check:
+//! a near-incompressible cube compressed to half its length stopped with NaN for most
+//! `load_iterations` (tests/dr_guard.rs). The same refresh checks the hex8_full corners for
+//! inversion ([`corner_inversion`]), as does the end of the run.
 //! Behind it, a watchdog for any bound that is still too low (a block without a tangent bound, a
 //! sudden change between checks): a mode above the stability limit Am + A0 has a real negative
 //! root z < −1, so it grows geometrically while alternating sign. At least 3 consecutive
@@ -37,9 +42,15 @@
 //! approaches λ_min from above. Guard: a quotient that is not finite, ≤ 0 (negative curvature:
 //! buckling, a softening material), or computed from a z at
 //! round-off level (max |z| ≤ 1e-10 max |u|) is discarded and the previous estimate kept; an
-//! accepted one is clamped to [1e-12 Am, Am]: A0 ≤ 0 would give ρ ≥ 1 (no damping, divergence)
-//! and A0 > Am a negative ρ; at A0 = Am the step is a safe steepest descent (ρ = 0). The
-//! initial A0, before the first quotient, is [`initial_a0`].
+//! accepted one is floored at 1e-12 Am (A0 ≤ 0 would give ρ ≥ 1: no damping, divergence). A
+//! quotient above Am is no estimate of the slowest mode at all: no Rayleigh quotient of M⁻¹K
+//! exceeds its largest eigenvalue, so Am is exceeded (a bound too low for the deformed state,
+//! or a window too short for the high modes to decay). Clamping A0 to Am there, as before,
+//! set ρ = 0 and made the termination estimate vanish: a false "converged". Instead every
+//! density is multiplied by 1.1 q/Am (reported as `quotient_mass_raises`), and the window does
+//! not count for termination. The initial A0, before the first quotient, is [`initial_a0`].
+//! The rules live in one state machine, [`super::control::DrControl`], which the CPU loop here
+//! and the wgpu loop both drive.
 //! **Fixed A0** (`A0Mode::Fixed`): α, β, ρ stay those of the given A0; the quotients are still
 //! computed, but only for the error estimate.
 //!
@@ -237,12 +248,16 @@ pub(crate) fn block_cells(b: &Block) -> super::bound::Cells<'_> {
     }
 }
 
-/// The first hex (lowest global index) with a corner Jacobian ≤ 0 or not finite, over all hex
-/// blocks, as a failed element check; None if every corner is positive. Integration points do
-/// not see a hex folded at a corner ([`crate::element::inversion`]).
+/// The first hex8_full element (lowest global index) with a corner Jacobian ≤ 0 or not finite,
+/// as a failed element check; None if every corner is positive. Its Gauss points do not see a
+/// hex folded at a corner ([`crate::element::inversion`]). hex8_ui is left out: its one-point
+/// kinematics has no corners, and the folds of its hourglass modes are the business of the
+/// hourglass-energy warnings ([`super::result_warnings`]; a coarse bending or bi-material mesh
+/// folds corners transiently and still converges to the right answer).
 pub fn corner_inversion(model: &Model, u: &[[f64; 3]]) -> Option<ElementCheck> {
     for b in &model.blocks {
-        if let super::bound::Cells::Hex8(conn) = block_cells(b) {
+        if let Block::Hex8Full(h) = b {
+            let conn = &h.conn;
             let (j, e) = crate::element::inversion::hex8_min_corner_jacobian_of(&model.nodes, u, conn);
             if !(j > 0.0) && e != usize::MAX {
                 return Some(ElementCheck { min_j: j, element: b.first_element() + e, finite: j.is_finite() });
@@ -350,6 +365,19 @@ pub(crate) fn load_schedule(model: &Model, params: &DrParams) -> (f64, usize) {
 /// A failed element check during DR, as a diagnosis naming the iteration, the element and the
 /// likely cause (the DR counterpart of [`super::diagnose`]).
 pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usize, mass: &MassReport) -> Diagnostic {
+    diagnose_at(model, check, iteration, load, mass, None)
+}
+
+/// [`diagnose`] with the displacement field of the failing state, when the loop has it: a fold
+/// in a nearly homogeneous field is then not blamed on the mesh.
+pub fn diagnose_at(
+    model: &Model,
+    check: &ElementCheck,
+    iteration: usize,
+    load: usize,
+    mass: &MassReport,
+    u: Option<&[[f64; 3]]>,
+) -> Diagnostic {
     let what = if !check.finite {
         "a non-finite (NaN or infinite) nodal force appeared".to_string()
     } else {
@@ -390,6 +418,18 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
         };
         let slower = (4 * load.max(250)).next_multiple_of(100);
         (cause, format!("set solver.load_iterations = {slower} (4× the ramp), or a shorter solver.refresh_every"))
+    } else if let Some(dev) = u.map(|u| affine_deviation(&model.nodes, u)).filter(|&d| d < NEARLY_AFFINE) {
+        // A nearly homogeneous state folds no element on a finer mesh either.
+        (
+            format!(
+                "the iteration folded an element of a nearly homogeneous state (RMS deviation from the best affine field {:.1} %): not a mesh-resolution problem",
+                100.0 * dev
+            ),
+            format!(
+                "set solver.load_iterations = {} (a slower ramp) or a shorter solver.refresh_every, or check the boundary conditions",
+                (4 * load.max(250)).next_multiple_of(100)
+            ),
+        )
     } else {
         (
             "excessive local deformation (mesh too coarse or distorted for this load, or a load beyond the material's range)".to_string(),
@@ -398,6 +438,41 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
     };
     msg.push_str(&format!("; likely cause: {cause}"));
     Diagnostic::new(msg).hint(fix)
+}
+
+/// RMS deviation below which [`diagnose`] calls a displacement field nearly homogeneous, as a
+/// share of the RMS displacement.
+const NEARLY_AFFINE: f64 = 0.1;
+
+/// RMS |u − (A X + b)| / RMS |u| for the least-squares affine field A X + b (0 for a
+/// homogeneous deformation; NaN for u = 0 or a degenerate node cloud).
+pub fn affine_deviation(nodes: &[[f64; 3]], u: &[[f64; 3]]) -> f64 {
+    // normal equations of the fit in the basis (X − X̄, 1), one 4 × 4 solve for all three components
+    let n = nodes.len().max(1) as f64;
+    let mean: [f64; 3] = std::array::from_fn(|d| nodes.iter().map(|x| x[d]).sum::<f64>() / n);
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atu = nalgebra::Matrix4x3::<f64>::zeros();
+    for (x, ui) in nodes.iter().zip(u) {
+        let p = nalgebra::Vector4::new(x[0] - mean[0], x[1] - mean[1], x[2] - mean[2], 1.0);
+        ata += p * p.transpose();
+        for d in 0..3 {
+            for r in 0..4 {
+                atu[(r, d)] += p[r] * ui[d];
+            }
+        }
+    }
+    let Some(inv) = ata.try_inverse() else { return f64::NAN };
+    let coef = inv * atu;
+    let (mut res, mut norm) = (0.0, 0.0);
+    for (x, ui) in nodes.iter().zip(u) {
+        let p = nalgebra::Vector4::new(x[0] - mean[0], x[1] - mean[1], x[2] - mean[2], 1.0);
+        for d in 0..3 {
+            let fit: f64 = (0..4).map(|r| p[r] * coef[(r, d)]).sum();
+            res += (ui[d] - fit).powi(2);
+            norm += ui[d] * ui[d];
+        }
+    }
+    (res / norm).sqrt()
 }
 
 /// The controller for this run; a fixed A0 outside (0, Am) is refused naming `solver.a0`.
@@ -432,7 +507,7 @@ pub(crate) fn refresh(
 ) -> Result<usize> {
     let it = ctl.next_refresh;
     if let Some(bad) = corner_inversion(model, u) {
-        return Err(Error::one(diagnose(model, &bad, it, ctl.load, mass)));
+        return Err(Error::one(diagnose_at(model, &bad, it, ctl.load, mass, Some(u))));
     }
     if !ctl.window_valid() {
         return Ok(0);
@@ -522,7 +597,7 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     for it in 0..params.max_iterations {
         let check = model.internal_forces_into(&u, &mut ws, &mut f);
         if !check.ok() {
-            return Err(Error::one(diagnose(model, &check, it, load, &mass)));
+            return Err(Error::one(diagnose_at(model, &check, it, load, &mass, Some(&u))));
         }
         if crate::interrupt::requested() {
             return Err(Error::one(crate::interrupt::diagnostic(&format!("DR iteration {it}"))));
@@ -631,10 +706,10 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     // Forces at the final state, for reactions.
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
-        return Err(Error::one(diagnose(model, &check, iterations, load, &mass)));
+        return Err(Error::one(diagnose_at(model, &check, iterations, load, &mass, Some(&u))));
     }
     if let Some(bad) = corner_inversion(model, &u) {
-        return Err(Error::one(diagnose(model, &bad, iterations, load, &mass)));
+        return Err(Error::one(diagnose_at(model, &bad, iterations, load, &mass, Some(&u))));
     }
     mass.fictitious = fm.mass.iter().sum();
     let contact = match (model.contact.as_deref(), &contact_state) {
