@@ -13,7 +13,7 @@ on the same mesh (same nodes: no interpolation; for tet levels P2/P1 vertex valu
 
 Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_CASES restricts the
 cases, default column,cylinder,ellipsoid):
-- column (TLED, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
+- column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
   1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here); oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
@@ -25,7 +25,7 @@ cases, default column,cylinder,ellipsoid):
   Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4, finer than every solver level; about 10 min of
   serial oracle on this machine when it is quiet. A reference equal to a solver level gives that
   level only its same-mesh error and leaves it out of the order fits).
-- cylinder (TLED): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium,fine; also
+- cylinder (DR, the case's default): levels in $CONV_CYLINDER_LEVELS (default xcoarse,coarse,medium,fine; also
   reference) with Hexa (hex8_full) on the hex mesh and Tet4, ANP, IANP on the tet mesh of the
   level; oracles Q1/P0 on each hex mesh, P2/P1 on the tet meshes in $CONV_CYLINDER_P2P1_LEVELS
   (default xcoarse,coarse); reference Q1/P0 on the reference hex mesh (13161 nodes). xcoarse and

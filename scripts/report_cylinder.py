@@ -34,6 +34,8 @@ LEVELS = {
     "medium": {"hexa": "hexa_medium", "tet4": "tet4_medium", "anp": "anp_medium", "ianp": "ianp_medium"},
     "reference": {"hexa": "hexa", "tet4": "tet4", "anp": "anp", "ianp": "ianp"},
 }
+# damped TLED to rest (Hexa on the level's hex mesh) beside the DR default: the dynamic comparison
+TLED_SCENES = {"coarse": "tled", "medium": "tled_medium"}
 TETS = ["tet4", "anp", "ianp"]
 LABEL = {"hexa": "Hexa", "tet4": "Tet4", "anp": "ANP", "ianp": "IANP"}
 REFERENCE_MAX_MM = {"tet4": 3.8, "anp": 2.3, "ianp": 1.5}  # ALGORITHMS.md §7 case 2, vs Hexa
@@ -97,7 +99,26 @@ def solve_level(level: str, p2p1: bool, partial: bool = False) -> dict:
             if cached or not partial:
                 r["oracle"] = H.run_oracle(d, oracle, ORACLE_EXTRA)
         out[el] = r
+    if level in TLED_SCENES and not partial:
+        scene = TLED_SCENES[level]
+        d = H.RUNS / "cylinder" / scene
+        H.export_mesh(CASE, scene, d)
+        H.log(f"tled run cylinder/{scene}")
+        run = H.run_solver(CASE, scene, d / "tled")
+        if not run["ok"]:
+            raise RuntimeError(f"cylinder/{scene} stopped: {run['failure']}")
+        out["tled"] = {"scene": scene, "dir": d, "run": run}
     return out
+
+
+def run_figures(s: dict) -> dict:
+    """Cost and end-state figures of a run, DR (the default) or TLED (scene `tled`)."""
+    dr = s["solver"] == "dr"
+    return {"solver": s["solver"], "wall_seconds": s["wall_seconds"], "steps": s["iterations"] if dr else s["steps"],
+            "dt": s.get("dt"), "dt_cr": s.get("dt_cr"),
+            "ns_per_element_step": s["ns_per_element_iteration"] if dr else s["ns_per_element_step"],
+            "final_ke_over_se": None if dr else s["final_kinetic_energy"] / s["final_strain_energy"],
+            "final_error_estimate_m": s.get("final_error_estimate"), "date": s.get("date")}
 
 
 def mm_errors(u: np.ndarray, ref: np.ndarray, X: np.ndarray | None = None) -> dict:
@@ -145,9 +166,7 @@ def figures(res: dict) -> dict:
         r = res[el]
         s = r["run"]["summary"]
         e = {"scene": r["scene"], "reaction_N": s["reaction_forces"][LOADED], "reaction_bottom_N": s["reaction_forces"]["bottom"],
-             "wall_seconds": s["wall_seconds"], "steps": s["steps"], "dt": s["dt"], "dt_cr": s["dt_cr"],
-             "ns_per_element_step": s["ns_per_element_step"],
-             "final_ke_over_se": s["final_kinetic_energy"] / s["final_strain_energy"], "date": s.get("date")}
+             **run_figures(s)}
         if el in TETS:
             u = r["run"]["u"][surf]
             e["vs_hexa"] = mm_errors(u, u_hexa, Xs)
@@ -164,6 +183,10 @@ def figures(res: dict) -> dict:
         far = res["anp"]["X"][:, 2] < 0.03
         row["anp_vs_ianp_far_from_interfaces_max_mm"] = float(
             np.linalg.norm(res["anp"]["run"]["u"][far] - res["ianp"]["run"]["u"][far], axis=1).max() * 1e3)
+    if "tled" in res:
+        t = res["tled"]
+        row["tled_hexa"] = {"scene": t["scene"], **run_figures(t["run"]["summary"]),
+                            "vs_dr_max_mm": float(np.linalg.norm(t["run"]["u"] - hexa["run"]["u"], axis=1).max() * 1e3)}
     return row
 
 
@@ -193,7 +216,7 @@ def plot(rows: dict, path: Path) -> None:
     for i, lv in enumerate(levels):
         r = rows[lv]
         fz = [r["elements"][el]["reaction_N"][2] if el in r["elements"] else np.nan for el in names]
-        axes[2].plot(range(len(names)), fz, "o-", color=f"C{i}", label=f"{lv}: TLED")
+        axes[2].plot(range(len(names)), fz, "o-", color=f"C{i}", label=f"{lv}: solver")
         if "q1p0" in r["oracles"]:
             axes[2].axhline(r["oracles"]["q1p0"]["reaction_N"][2], ls="--", color=f"C{i}", lw=1, label=f"{lv}: Q1/P0")
         if "p2p1" in r["oracles"]:
@@ -287,19 +310,28 @@ def markdown(rows: dict, meta: dict) -> str:
                                          for el in TETS if el in E))
     L.append("\nRelative to Hexa, |F − F_Hexa| / |F_Hexa|: " + "; ".join(rel) + ". The reference found IANP's reactions closest to Hexa.\n")
     L.append("## Run time\n")
-    L.append("| level | element | steps | Δt [s] | wall [s] | ns/element-step | final KE/SE |")
-    L.append("|---|---|---|---|---|---|---|")
+    L.append("| level | element | solver | steps / iterations | Δt [s] | wall [s] | ns/element-step | final KE/SE (TLED) or error estimate [m] (DR) |")
+    L.append("|---|---|---|---|---|---|---|---|")
     for lv, r in rows.items():
-        for el in ["hexa", *TETS]:
-            e = r["elements"].get(el)
+        runs = [(LABEL[el], r["elements"].get(el)) for el in ["hexa", *TETS]]
+        if "tled_hexa" in r:
+            runs.append(("Hexa", r["tled_hexa"]))
+        for name, e in runs:
             if e is None:
-                L.append(f"| {lv} | {LABEL[el]} | not run | | | | |")
+                L.append(f"| {lv} | {name} | not run | | | | | |")
                 continue
-            L.append(f"| {lv} | {LABEL[el]} | {e['steps']} | {e['dt']:.3e} | {e['wall_seconds']:.1f} | {e['ns_per_element_step']:.0f} | {e['final_ke_over_se']:.1e} |")
+            dt = "—" if e["dt"] is None else f"{e['dt']:.3e}"
+            end = e["final_error_estimate_m"] if e["final_ke_over_se"] is None else e["final_ke_over_se"]
+            L.append(f"| {lv} | {name} | {e['solver'].upper()} | {e['steps']} | {dt} | {e['wall_seconds']:.1f} | {e['ns_per_element_step']:.0f} | {end:.1e} |")
         for name, o in r["oracles"].items():
-            L.append(f"| {lv} | oracle {name} ({o['num_dofs']} dofs, {o['increments']} increments) | | | {o['solve_seconds']:.1f} (solve), "
+            L.append(f"| {lv} | oracle {name} ({o['num_dofs']} dofs, {o['increments']} increments) | | | | {o['solve_seconds']:.1f} (solve), "
                      f"{o['wall_seconds']:.1f} (total) | | |")
-    L.append("\nTLED wall time is the dynamic run to rest (0.5 s loading + 1 s hold); the oracle's is static Newton "
+    for lv, r in rows.items():
+        if "tled_hexa" in r:
+            L.append(f"\n{lv}: Hexa by damped TLED (scene `{r['tled_hexa']['scene']}`) against the DR default on the same mesh: "
+                     f"max nodal difference {r['tled_hexa']['vs_dr_max_mm']:.2e} mm.")
+    L.append("\nDR (the case's default) iterates to the static state (error estimate below 1e-7 m); TLED's wall time is the "
+             "dynamic run to rest (0.5 s loading + 1 s hold); the oracle's is static Newton "
              "(MUMPS LU, serial). Same main-job run, same machine (2 cores shared with other jobs: times are indicative).\n")
     L.append("## Notes\n")
     L.append("- Damping: with α = 20 /s, ANP and IANP were not stable across the material interfaces: once the transient "
@@ -309,7 +341,7 @@ def markdown(rows: dict, meta: dict) -> str:
              "across materials (their stiffness is not symmetric there; solver/src/element/tet4.rs), which allows a growing "
              "oscillation. α = 50 /s damps it on the coarse and medium meshes; the static end state does not depend on α.")
     unrest = [f"{lv} {LABEL[el]} ({e['final_ke_over_se']:.1e})" for lv, r in rows.items() for el, e in r["elements"].items()
-              if e["final_ke_over_se"] > 1e-7]
+              if e["final_ke_over_se"] is not None and e["final_ke_over_se"] > 1e-7]
     if unrest:
         L.append("- Not fully at rest at the end (final KE/SE > 1e-7): " + ", ".join(unrest) + ". Where that is ANP/IANP, the "
                  "growth described above has resumed late in the hold (the kinetic energy passes a minimum and rises again) "

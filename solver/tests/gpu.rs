@@ -35,7 +35,7 @@ fn max_diff(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 #[test]
 fn column_tled_matches_the_cpu() {
     let Some(gpu) = gpu("column_tled_matches_the_cpu") else { return };
-    let case = tled::case::load(&case_path("column"), None).expect("column case");
+    let case = tled::case::load(&case_path("column"), Some("tled")).expect("column case");
     let cpu = tled::integrator::tled::run(&case.model, &case.tled, None).expect("CPU run");
     let dev = tled::gpu::tled_run(&gpu, &case.model, &case.tled, None).expect("GPU run");
     assert_eq!(cpu.steps, dev.steps);

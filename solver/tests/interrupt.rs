@@ -14,6 +14,7 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// The column case with its damped-TLED scene (`tled`) run to `end_time`.
 fn column_case(end_time: &str) -> String {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
     let text = std::fs::read_to_string(root.join("cases/column/case.toml")).unwrap();
@@ -32,7 +33,7 @@ fn interrupt_cli(signal: &str) {
     // A stale result from an earlier run must not survive either.
     std::fs::write(out.join("summary.json"), "{\"stale\": true}").unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_tled"))
-        .args(["run", file.to_str().unwrap(), "--scene", "tension", "--out", out.to_str().unwrap(), "--threads", "1"])
+        .args(["run", file.to_str().unwrap(), "--scene", "tled", "--out", out.to_str().unwrap(), "--threads", "1"])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -84,7 +85,7 @@ fn sigterm_stops_the_run_and_leaves_only_failure_json() {
 #[test]
 fn a_pending_request_stops_the_library_run() {
     let file = PathBuf::from("/virtual/case.toml");
-    let case = tled::case::load_str(&column_case("40.0"), &file, Some("tension")).unwrap();
+    let case = tled::case::load_str(&column_case("40.0"), &file, Some("tled")).unwrap();
     tled::interrupt::request();
     let e = tled::integrator::tled::run(&case.model, &case.tled, None).unwrap_err();
     assert!(e.mentions("run interrupted by a signal") && e.mentions("at step 0"), "{e}");

@@ -128,7 +128,7 @@ fn uncontrolled_hourglass_modes_give_a_warning_in_the_summary() {
     assert_eq!(w.len(), 1, "{w:?}");
     assert!(w[0].contains("hourglass control off") && w[0].contains("'column'"), "{w:?}");
     assert_eq!(tled::integrator::result_warnings(&nohg.model, &r.u).len(), 1);
-    let hg = tled::case::load(&path, Some("tension")).unwrap();
+    let hg = tled::case::load(&path, Some("tled")).unwrap();
     let r = run(&hg.model, &hg.tled, None).unwrap();
     assert!(tled::integrator::result_warnings(&hg.model, &r.u).is_empty());
     let _ = std::fs::remove_dir_all(&dir);

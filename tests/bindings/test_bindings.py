@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 COLUMN = ROOT / "cases" / "column" / "case.toml"
 ELLIPSOID = ROOT / "cases" / "ellipsoid" / "case.toml"
 
-# The column case (cases/column/case.toml) restated as plain data for from_arrays.
+# The column case (cases/column/case.toml, scene `tled`: damped TLED) restated as plain data for from_arrays.
 COLUMN_MATERIAL = {"model": "neo_hookean", "youngs_modulus": 3000.0, "poisson_ratio": 0.49, "density": 1000.0}
 COLUMN_BOUNDARY = {
     "fix_bottom": {"type": "fixed", "set": "bottom"},
@@ -48,7 +48,7 @@ def column_from_arrays(model: "tled.Model", **over) -> "tled.Model":
 
 @pytest.fixture(scope="module")
 def column():
-    return tled.load(COLUMN, "tension")
+    return tled.load(COLUMN, "tled")
 
 
 @pytest.fixture(scope="module")

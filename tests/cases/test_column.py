@@ -55,3 +55,17 @@ def test_without_hourglass_control_the_column_visibly_hourglasses(tension):
     assert np.abs(nohg["u"][:, 1]).max() > 0.02
     assert nohg["summary"]["hourglass_energy_share"] == 0.0
     assert 0 < run["summary"]["hourglass_energy_share"] < 0.1
+
+
+def test_damped_tled_scene_reaches_the_dr_state_at_rest(tension, tmp_path):
+    """The base case runs adaptive DR; scene `tled` (damped dynamics to rest) must end in the same
+    static state: max nodal difference below 1e-5 of the imposed 0.58 m (measured: about 1e-6 of
+    it), and at rest (KE/SE below 1e-8)."""
+    d, _, run = tension
+    assert run["summary"]["solver"] == "dr" and run["summary"]["converged"]
+    tled = H.run_solver(CASE, "tled", tmp_path / "tled")
+    assert tled["ok"], tled["stderr"]
+    s = tled["summary"]
+    assert s["solver"] == "tled" and s["final_kinetic_energy"] < 1e-8 * s["final_strain_energy"], s
+    diff = np.linalg.norm(tled["u"] - run["u"], axis=1).max()
+    assert diff < 1e-5 * H.imposed_magnitude(d), diff

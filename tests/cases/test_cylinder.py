@@ -13,8 +13,10 @@ What is asserted, and why:
   2.22 vs 2.22 mm, reports/cylinder.md), so only IANP ≤ 1.02 · ANP < Tet4 is asserted for it;
 - Hexa agrees with Q1/P0 on its own mesh far better than any tet does (same discretisation up to
   the mean-dilatation detail and the dynamic run to rest);
-- each run ends at rest (KE/SE < 1e-6) and in equilibrium (bottom reaction balances the displaced
-  face's to 1e-3: what is left is the damping force of the slow creep).
+- each run (adaptive DR, the case's default) converges, and ends in equilibrium (bottom reaction
+  balances the displaced face's to 1e-3); the damped-TLED scene `tled` reaches the same static
+  state as DR on the same mesh (max nodal difference below 1e-3 of max |u|: what TLED has left is
+  the slow creep of the overdamped lowest mode) and ends at rest (KE/SE < 1e-6).
 Figures at this level are in reports/cylinder.md (level "coarse").
 """
 import numpy as np
@@ -82,15 +84,29 @@ def test_error_ordering_against_q1p0_oracle(coarse):
     assert e_hexa < 0.1 * e["ianp"][0], (e_hexa, e)  # Hexa ≈ Q1/P0 on its own mesh (coarse: 0.01 mm)
 
 
-def test_runs_end_at_rest_and_in_equilibrium(coarse):
+def test_runs_converge_and_end_in_equilibrium(coarse):
     for el in SCENES:
         s = coarse[el]["run"]["summary"]
-        assert s["final_kinetic_energy"] < 1e-6 * s["final_strain_energy"], (el, s["final_kinetic_energy"])
+        assert s["solver"] == "dr" and s["converged"] and s["status"] == "converged", (el, s["status"])
+        assert s["final_error_estimate"] < s["tolerance"], (el, s["final_error_estimate"])
         top, bottom = np.array(s["reaction_forces"]["top_half"]), np.array(s["reaction_forces"]["bottom"])
-        # at rest up to the slow creep of the overdamped lowest mode (α = 50 /s): the damping force
-        # α m v of what is left (KE/SE ≈ 1e-9, m = 1.57 kg) is about 1e-3 N, 2e-4 of the reaction
         assert np.linalg.norm(top + bottom) < 1e-3 * np.linalg.norm(top), (el, top, bottom)
         assert top[2] < 0 and top[1] > 0, (el, top)  # pushed down and sideways (+y): the support pulls back
+
+
+def test_damped_tled_scene_reaches_the_dr_state_at_rest(coarse, tmp_path):
+    hexa = coarse["hexa"]
+    run = H.run_solver(CASE, "tled", tmp_path / "tled")
+    assert run["ok"], run["stderr"]
+    s = run["summary"]
+    assert s["solver"] == "tled" and s["final_kinetic_energy"] < 1e-6 * s["final_strain_energy"], s["final_kinetic_energy"]
+    # the same mesh as the DR base case (hexa_coarse): same nodes, same static state
+    d = np.linalg.norm(run["u"] - hexa["run"]["u"], axis=1).max()
+    assert d < 1e-3 * np.abs(hexa["run"]["u"]).max(), d
+    top, bottom = np.array(s["reaction_forces"]["top_half"]), np.array(s["reaction_forces"]["bottom"])
+    # at rest up to the slow creep of the overdamped lowest mode (α = 50 /s): the damping force
+    # α m v of what is left (KE/SE ≈ 1e-9, m = 1.57 kg) is about 1e-3 N, 2e-4 of the reaction
+    assert np.linalg.norm(top + bottom) < 1e-3 * np.linalg.norm(top), (top, bottom)
 
 
 def test_hex_interpolant_reproduces_linear_fields_at_the_tet_surface_nodes():
