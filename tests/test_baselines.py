@@ -39,7 +39,7 @@ def test_baseline(name, work):
 
 def test_injected_regressions_fail(work):
     """The comparison catches a perturbed displacement, a 2× error, a drifted reaction force, a
-    changed step count and a changed oracle input hash, each with a message saying what and how
+    changed step (TLED) or iteration (DR) count and a changed oracle input hash, each with a message saying what and how
     to update the baseline."""
     base = B.load("column_tension")
     cur = measured("column_tension", work)
@@ -65,11 +65,19 @@ def test_injected_regressions_fail(work):
 
     bad = copy.deepcopy(bad)
     bad["error"] = cur["error"]
-    bad["figures"]["reaction_forces"]["top"] = list(np.asarray(base["figures"]["reaction_forces"]["top"]) * (1 + 1e-4))
-    bad["figures"]["steps"] += 1
+    # a drift of 10× the solver type's figure tolerance, and a changed count (TLED: steps, exact;
+    # DR: iterations, ±5 %)
+    drift = 10 * (B.DR_FIGURE_REL if base["solver"] == "dr" else B.TLED_FIGURE_REL)
+    bad["figures"]["reaction_forces"]["top"] = list(np.asarray(base["figures"]["reaction_forces"]["top"]) * (1 + drift))
+    if base["solver"] == "dr":
+        bad["figures"]["iterations"] = round(1.1 * bad["figures"]["iterations"]) + 3
+        count = "DR iterations = "
+    else:
+        bad["figures"]["steps"] += 1
+        count = "steps = "
     fail, _ = B.compare(base, bad)
-    assert any("reaction force on 'top'" in f and "drifted by 1.00e-04" in f for f in fail), fail
-    assert any("steps = " in f for f in fail), fail
+    assert any("reaction force on 'top'" in f and f"drifted by {drift:.2e}" in f for f in fail), fail
+    assert any(count in f for f in fail), fail
 
     bad = copy.deepcopy(bad)
     bad["oracle"]["input_hash"] = "0" * 16
