@@ -64,7 +64,7 @@ fn column_case_and_its_scenes_load() {
     assert_eq!(c.node_sets["top"].len(), 16);
     assert_eq!(c.node_sets["side_line"].len(), 31);
     let scenes = tled::case::scene_names(&path).unwrap();
-    assert_eq!(scenes, ["compression", "compression_nohg", "tension", "tension_nohg", "tled"]);
+    assert_eq!(scenes, ["compression", "compression_nohg", "tension", "tension_nohg", "tled", "tled_nohg"]);
     let comp = load(&path, Some("compression_nohg")).unwrap();
     assert_eq!(comp.spec.solver.hourglass_kappa, 0.0);
     let k = comp.model.constraints.value.iter().cloned().fold(0.0, f64::min);

@@ -121,7 +121,7 @@ fn repo_case(rel: &str) -> PathBuf {
 #[test]
 fn uncontrolled_hourglass_modes_give_a_warning_in_the_summary() {
     let path = repo_case("cases/column/case.toml");
-    let nohg = tled::case::load(&path, Some("tension_nohg")).unwrap();
+    let nohg = tled::case::load(&path, Some("tled_nohg")).unwrap();
     let dir = std::env::temp_dir().join(format!("tled-stability-{}", std::process::id()));
     let (r, summary) = tled::run::run_case(&nohg, &dir, None).unwrap();
     let w: Vec<&str> = summary["warnings"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
