@@ -132,9 +132,9 @@ def test_case_file_error_is_the_cli_message(tmp_path):
     bad = COLUMN.parent / f".bindings-test-{tmp_path.name}.toml"
     bad.write_text(text)
     try:
-        p = H.tled_cmd("run", str(bad), "--out", str(tmp_path / "out"))
+        p = H.tled_cmd("run", str(bad), "--scene", "tled", "--out", str(tmp_path / "out"))
         with pytest.raises(tled.TledError) as e:
-            tled.load(bad)
+            tled.load(bad, "tled")  # the damped-TLED scene: solver.damping is its field
     finally:
         bad.unlink()
     assert p.returncode == 2 == e.value.exit_status
@@ -214,9 +214,9 @@ def test_dr_through_bindings():
 
 def test_harness_in_process_equals_cli(tmp_path):
     """harness.run_solver through the bindings and through the CLI: identical displacements,
-    reactions, step counts and energies on the column."""
-    a = H.run_solver(COLUMN, "tension", tmp_path / "bindings", threads=2)
-    b = H.run_solver(COLUMN, "tension", tmp_path / "cli", threads=2, cli=True)
+    reactions, step counts and energies on the column (scene `tled`, damped TLED)."""
+    a = H.run_solver(COLUMN, "tled", tmp_path / "bindings", threads=2)
+    b = H.run_solver(COLUMN, "tled", tmp_path / "cli", threads=2, cli=True)
     assert a["ok"] and b["ok"], (a["stderr"], b["stderr"])
     assert a.get("bindings") and not b.get("bindings")
     assert np.array_equal(a["u"], b["u"])  # result.vtu stores shortest round-trip decimals: exact
