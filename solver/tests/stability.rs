@@ -121,14 +121,14 @@ fn repo_case(rel: &str) -> PathBuf {
 #[test]
 fn uncontrolled_hourglass_modes_give_a_warning_in_the_summary() {
     let path = repo_case("cases/column/case.toml");
-    let nohg = tled::case::load(&path, Some("tension_nohg")).unwrap();
+    let nohg = tled::case::load(&path, Some("tled_nohg")).unwrap();
     let dir = std::env::temp_dir().join(format!("tled-stability-{}", std::process::id()));
     let (r, summary) = tled::run::run_case(&nohg, &dir, None).unwrap();
     let w: Vec<&str> = summary["warnings"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert_eq!(w.len(), 1, "{w:?}");
     assert!(w[0].contains("hourglass control off") && w[0].contains("'column'"), "{w:?}");
     assert_eq!(tled::integrator::result_warnings(&nohg.model, &r.u).len(), 1);
-    let hg = tled::case::load(&path, Some("tension")).unwrap();
+    let hg = tled::case::load(&path, Some("tled")).unwrap();
     let r = run(&hg.model, &hg.tled, None).unwrap();
     assert!(tled::integrator::result_warnings(&hg.model, &r.u).is_empty());
     let _ = std::fs::remove_dir_all(&dir);

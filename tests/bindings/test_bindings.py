@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 COLUMN = ROOT / "cases" / "column" / "case.toml"
 ELLIPSOID = ROOT / "cases" / "ellipsoid" / "case.toml"
 
-# The column case (cases/column/case.toml) restated as plain data for from_arrays.
+# The column case (cases/column/case.toml, scene `tled`: damped TLED) restated as plain data for from_arrays.
 COLUMN_MATERIAL = {"model": "neo_hookean", "youngs_modulus": 3000.0, "poisson_ratio": 0.49, "density": 1000.0}
 COLUMN_BOUNDARY = {
     "fix_bottom": {"type": "fixed", "set": "bottom"},
@@ -48,7 +48,7 @@ def column_from_arrays(model: "tled.Model", **over) -> "tled.Model":
 
 @pytest.fixture(scope="module")
 def column():
-    return tled.load(COLUMN, "tension")
+    return tled.load(COLUMN, "tled")
 
 
 @pytest.fixture(scope="module")
@@ -132,9 +132,9 @@ def test_case_file_error_is_the_cli_message(tmp_path):
     assert text != COLUMN.read_text()
     bad = tmp_path / "case.toml"  # the column's mesh is a generated box: no relative path to resolve
     bad.write_text(text)
-    p = H.tled_cmd("run", str(bad), "--out", str(tmp_path / "out"))
+    p = H.tled_cmd("run", str(bad), "--scene", "tled", "--out", str(tmp_path / "out"))
     with pytest.raises(tled.TledError) as e:
-        tled.load(bad)
+        tled.load(bad, "tled")  # the damped-TLED scene: solver.damping is its field
     assert p.returncode == 2 == e.value.exit_status
     assert str(e.value) == p.stderr.strip()
     locs = [d["location"] for d in e.value.diagnostics]
@@ -241,9 +241,9 @@ def test_dr_through_bindings():
 
 def test_harness_in_process_equals_cli(tmp_path):
     """harness.run_solver through the bindings and through the CLI: identical displacements,
-    reactions, step counts and energies on the column."""
-    a = H.run_solver(COLUMN, "tension", tmp_path / "bindings", threads=2)
-    b = H.run_solver(COLUMN, "tension", tmp_path / "cli", threads=2, cli=True)
+    reactions, step counts and energies on the column (scene `tled`, damped TLED)."""
+    a = H.run_solver(COLUMN, "tled", tmp_path / "bindings", threads=2)
+    b = H.run_solver(COLUMN, "tled", tmp_path / "cli", threads=2, cli=True)
     assert a["ok"] and b["ok"], (a["stderr"], b["stderr"])
     assert a.get("bindings") and not b.get("bindings")
     assert np.array_equal(a["u"], b["u"])  # result.vtu stores shortest round-trip decimals: exact

@@ -9,6 +9,7 @@
 pub mod hex8;
 pub mod hex8_full;
 pub mod hex8_ps;
+pub mod inversion;
 pub mod tet4;
 
 use crate::material::{Elastic, Material, NeoHookean, StVenantKirchhoff};

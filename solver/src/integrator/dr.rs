@@ -16,9 +16,14 @@
 //! density, so no element is lighter than its physical mass and A0, Am are in 1/s².
 //!
 //! **Re-check as elements deform.** Compression and stiffening raise element eigenvalues. At
-//! every A0 refresh (every `refresh_every` iterations) the tangent bound is recomputed in the
-//! current configuration and every element whose bound exceeds Am gets its density raised to
-//! 1.1 k_e(u)/Am (10 % headroom, so slowly growing elements are not raised at every check).
+//! every A0 refresh (every `refresh_every` iterations) the bound is recomputed in the current
+//! configuration, for every formulation: hex8_ui from its own tangent bound, hex8_full and the
+//! tets as the initial bound times the growth of the pointwise tangent ([`super::bound`]); every
+//! element whose bound exceeds Am gets its density raised to 1.1 k_e(u)/Am (10 % headroom, so
+//! slowly growing elements are not raised at every check). Before, hex8_full had no re-check:
+//! a near-incompressible cube compressed to half its length stopped with NaN for most
+//! `load_iterations` (tests/dr_guard.rs). The same refresh checks the hex8_full corners for
+//! inversion ([`corner_inversion`]), as does the end of the run.
 //! Behind it, a watchdog for any bound that is still too low (a block without a tangent bound, a
 //! sudden change between checks): a mode above the stability limit Am + A0 has a real negative
 //! root z < −1, so it grows geometrically while alternating sign. At least 3 consecutive
@@ -37,9 +42,15 @@
 //! approaches λ_min from above. Guard: a quotient that is not finite, ≤ 0 (negative curvature:
 //! buckling, a softening material), or computed from a z at
 //! round-off level (max |z| ≤ 1e-10 max |u|) is discarded and the previous estimate kept; an
-//! accepted one is clamped to [1e-12 Am, Am]: A0 ≤ 0 would give ρ ≥ 1 (no damping, divergence)
-//! and A0 > Am a negative ρ; at A0 = Am the step is a safe steepest descent (ρ = 0). The
-//! initial A0, before the first quotient, is [`initial_a0`].
+//! accepted one is floored at 1e-12 Am (A0 ≤ 0 would give ρ ≥ 1: no damping, divergence). A
+//! quotient above Am is no estimate of the slowest mode at all: no Rayleigh quotient of M⁻¹K
+//! exceeds its largest eigenvalue, so Am is exceeded (a bound too low for the deformed state,
+//! or a window too short for the high modes to decay). Clamping A0 to Am there, as before,
+//! set ρ = 0 and made the termination estimate vanish: a false "converged". Instead every
+//! density is multiplied by 1.1 q/Am (reported as `quotient_mass_raises`), and the window does
+//! not count for termination. The initial A0, before the first quotient, is [`initial_a0`].
+//! The rules live in one state machine, [`super::control::DrControl`], which the CPU loop here
+//! and the wgpu loop both drive.
 //! **Fixed A0** (`A0Mode::Fixed`): α, β, ρ stay those of the given A0; the quotients are still
 //! computed, but only for the error estimate.
 //!
@@ -60,6 +71,7 @@
 
 use std::time::Instant;
 
+use super::control::{Decision, DrControl, Quotient};
 use super::{Progress, Status};
 use crate::element::{Block, ElementCheck};
 use crate::error::{Diagnostic, Error, Result};
@@ -139,6 +151,8 @@ pub struct MassReport {
     pub element_raises: usize,
     /// Doublings of every density by the growth watchdog.
     pub global_raises: usize,
+    /// Raises of every density after a Rayleigh quotient above Am.
+    pub quotient_raises: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -203,11 +217,7 @@ pub fn initial_a0(am: f64) -> f64 {
 /// Lowest A0 the guard accepts, as a share of Am.
 pub(crate) const A0_FLOOR: f64 = 1e-12;
 /// Density headroom of the re-check.
-const RECHECK_HEADROOM: f64 = 1.1;
-/// Watchdog: growth ratio per iteration, the shortest run, and the total growth that trigger it.
-const GROWTH_RATIO: f64 = 1.2;
-const GROWTH_RUN: usize = 3;
-const GROWTH_TOTAL: f64 = 100.0;
+const RECHECK_HEADROOM: f64 = super::control::HEADROOM;
 
 /// Per-element fictitious densities (ρ_e = k_e / Am) and the lumped nodal masses they give.
 #[derive(Debug, Clone)]
@@ -221,8 +231,41 @@ pub struct FictitiousMass {
     /// Scratch: bound coefficients per block (allocated once).
     bounds: Vec<Vec<f64>>,
     bound_factor: f64,
-    /// False for a block without a current-configuration bound.
+    /// False for a block without a current-configuration bound of its own: its re-check
+    /// multiplies the initial bound by the growth of [`super::bound::bound_growth`].
     pub current_bound: Vec<bool>,
+    /// Initial bound coefficients (times `bound_factor`) of the blocks without one of their own.
+    initial: Vec<Vec<f64>>,
+}
+
+/// The cells of a block, for the checks that need only the connectivity.
+pub(crate) fn block_cells(b: &Block) -> super::bound::Cells<'_> {
+    use super::bound::Cells;
+    match b {
+        Block::Hex8Ui(h) => Cells::Hex8(&h.conn),
+        Block::Hex8Full(h) => Cells::Hex8(&h.conn),
+        Block::Hex8Ps(h) => Cells::Hex8(&h.conn),
+        Block::Tet4(t) => Cells::Tet4(&t.conn),
+    }
+}
+
+/// The first hex8_full element (lowest global index) with a corner Jacobian ≤ 0 or not finite,
+/// as a failed element check; None if every corner is positive. Its Gauss points do not see a
+/// hex folded at a corner ([`crate::element::inversion`]). hex8_ui is left out: its one-point
+/// kinematics has no corners, and the folds of its hourglass modes are the business of the
+/// hourglass-energy warnings ([`super::result_warnings`]; a coarse bending or bi-material mesh
+/// folds corners transiently and still converges to the right answer).
+pub fn corner_inversion(model: &Model, u: &[[f64; 3]]) -> Option<ElementCheck> {
+    for b in &model.blocks {
+        if let Block::Hex8Full(h) = b {
+            let conn = &h.conn;
+            let (j, e) = crate::element::inversion::hex8_min_corner_jacobian_of(&model.nodes, u, conn);
+            if !(j > 0.0) && e != usize::MAX {
+                return Some(ElementCheck { min_j: j, element: b.first_element() + e, finite: j.is_finite() });
+            }
+        }
+    }
+    None
 }
 
 impl FictitiousMass {
@@ -250,8 +293,16 @@ impl FictitiousMass {
             }
         }
         let density = bounds.iter().map(|k| k.iter().map(|ke| ke / am).collect()).collect();
-        let mut fm =
-            FictitiousMass { am, density, mass: vec![0.0; model.num_nodes()], bounds, bound_factor, current_bound };
+        let initial = bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
+        let mut fm = FictitiousMass {
+            am,
+            density,
+            mass: vec![0.0; model.num_nodes()],
+            bounds,
+            bound_factor,
+            current_bound,
+            initial,
+        };
         fm.assemble(model);
         Ok(fm)
     }
@@ -268,12 +319,18 @@ impl FictitiousMass {
     pub fn recheck(&mut self, model: &Model, u: &[[f64; 3]]) -> usize {
         let mut raised = 0;
         for (bi, b) in model.blocks.iter().enumerate() {
-            if !self.current_bound[bi] {
-                continue;
-            }
-            b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
+            let factor = if self.current_bound[bi] {
+                b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
+                self.bound_factor
+            } else {
+                super::bound::bound_growth(&b.material().law, &model.nodes, u, block_cells(b), &mut self.bounds[bi]);
+                for (g, k0) in self.bounds[bi].iter_mut().zip(&self.initial[bi]) {
+                    *g *= k0;
+                }
+                1.0
+            };
             for (k, rho) in self.bounds[bi].iter().zip(self.density[bi].iter_mut()) {
-                let k = k * self.bound_factor;
+                let k = k * factor;
                 // A non-finite bound (an element near inversion) is left to the force check.
                 if k.is_finite() && k > *rho * self.am {
                     *rho = RECHECK_HEADROOM * k / self.am;
@@ -309,6 +366,19 @@ pub(crate) fn load_schedule(model: &Model, params: &DrParams) -> (f64, usize) {
 /// A failed element check during DR, as a diagnosis naming the iteration, the element and the
 /// likely cause (the DR counterpart of [`super::diagnose`]).
 pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usize, mass: &MassReport) -> Diagnostic {
+    diagnose_at(model, check, iteration, load, mass, None)
+}
+
+/// [`diagnose`] with the displacement field of the failing state, when the loop has it: a fold
+/// in a nearly homogeneous field is then not blamed on the mesh.
+pub fn diagnose_at(
+    model: &Model,
+    check: &ElementCheck,
+    iteration: usize,
+    load: usize,
+    mass: &MassReport,
+    u: Option<&[[f64; 3]]>,
+) -> Diagnostic {
     let what = if !check.finite {
         "a non-finite (NaN or infinite) nodal force appeared".to_string()
     } else {
@@ -335,18 +405,31 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
             "hourglassing (under-integrated hex8 with hourglass control off)".to_string(),
             "set solver.hourglass_kappa to 0.05–0.1".to_string(),
         )
-    } else if mass.global_raises > 0 {
+    } else if loading || mass.global_raises + mass.quotient_raises > 0 {
+        // A slower ramp keeps each iteration's increment, and so the deformed-state stiffening
+        // between two bound re-checks, smaller. (Not "refine the mesh": a state one element
+        // represents exactly fails the same way on any mesh.)
+        let raises = mass.global_raises + mass.quotient_raises;
+        let cause = if raises > 0 {
+            format!(
+                "the deformed state outgrew the eigenvalue bound Am between re-checks (masses raised {raises} times) while the displacements ramped over {load} iterations"
+            )
+        } else {
+            format!("loading too fast for the mesh (the displacements ramp over {load} iterations)")
+        };
+        let slower = (4 * load.max(250)).next_multiple_of(100);
+        (cause, format!("set solver.load_iterations = {slower} (4× the ramp), or a shorter solver.refresh_every"))
+    } else if let Some(dev) = u.map(|u| affine_deviation(&model.nodes, u)).filter(|&d| d < NEARLY_AFFINE) {
+        // A nearly homogeneous state folds no element on a finer mesh either.
         (
             format!(
-                "the eigenvalue bound Am was exceeded (the growth watchdog doubled the masses {} times)",
-                mass.global_raises
+                "the iteration folded an element of a nearly homogeneous state (RMS deviation from the best affine field {:.1} %): not a mesh-resolution problem",
+                100.0 * dev
             ),
-            "report this case: an element's eigenvalue bound is too low".to_string(),
-        )
-    } else if loading {
-        (
-            format!("loading too fast for the mesh (the displacements ramp over {load} iterations)"),
-            "raise solver.load_iterations, or refine the mesh where the element inverts".to_string(),
+            format!(
+                "set solver.load_iterations = {} (a slower ramp) or a shorter solver.refresh_every, or check the boundary conditions",
+                (4 * load.max(250)).next_multiple_of(100)
+            ),
         )
     } else {
         (
@@ -356,6 +439,114 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
     };
     msg.push_str(&format!("; likely cause: {cause}"));
     Diagnostic::new(msg).hint(fix)
+}
+
+/// RMS deviation below which [`diagnose`] calls a displacement field nearly homogeneous, as a
+/// share of the RMS displacement.
+const NEARLY_AFFINE: f64 = 0.1;
+
+/// RMS |u − (A X + b)| / RMS |u| for the least-squares affine field A X + b (0 for a
+/// homogeneous deformation; NaN for u = 0 or a degenerate node cloud).
+pub fn affine_deviation(nodes: &[[f64; 3]], u: &[[f64; 3]]) -> f64 {
+    // normal equations of the fit in the basis (X − X̄, 1), one 4 × 4 solve for all three components
+    let n = nodes.len().max(1) as f64;
+    let mean: [f64; 3] = std::array::from_fn(|d| nodes.iter().map(|x| x[d]).sum::<f64>() / n);
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atu = nalgebra::Matrix4x3::<f64>::zeros();
+    for (x, ui) in nodes.iter().zip(u) {
+        let p = nalgebra::Vector4::new(x[0] - mean[0], x[1] - mean[1], x[2] - mean[2], 1.0);
+        ata += p * p.transpose();
+        for d in 0..3 {
+            for r in 0..4 {
+                atu[(r, d)] += p[r] * ui[d];
+            }
+        }
+    }
+    let Some(inv) = ata.try_inverse() else { return f64::NAN };
+    let coef = inv * atu;
+    let (mut res, mut norm) = (0.0, 0.0);
+    for (x, ui) in nodes.iter().zip(u) {
+        let p = nalgebra::Vector4::new(x[0] - mean[0], x[1] - mean[1], x[2] - mean[2], 1.0);
+        for d in 0..3 {
+            let fit: f64 = (0..4).map(|r| p[r] * coef[(r, d)]).sum();
+            res += (ui[d] - fit).powi(2);
+            norm += ui[d] * ui[d];
+        }
+    }
+    (res / norm).sqrt()
+}
+
+/// The controller for this run; a fixed A0 outside (0, Am) is refused naming `solver.a0`.
+pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrControl> {
+    DrControl::new(params, am, load).map_err(|a| {
+        Error::one(
+            Diagnostic::new(format!("a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"))
+                .at("solver.a0")
+                .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
+        )
+    })
+}
+
+/// One A0 refresh at the state (u, F(u)) against the window's fixed point (u_k, f_k), shared by
+/// the CPU and wgpu loops: the corner-inversion check, the Rayleigh quotient over the free DOFs
+/// (handed to the controller, which may ask for heavier masses), and the element bound
+/// re-check. Returns the number of elements the re-check raised. `w`, `f_w`: scratch.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn refresh(
+    model: &Model,
+    ctl: &mut DrControl,
+    fm: &mut FictitiousMass,
+    mass: &mut MassReport,
+    u: &[[f64; 3]],
+    f: &[[f64; 3]],
+    u_k: &[[f64; 3]],
+    f_k: &[[f64; 3]],
+    free: &[[f64; 3]],
+    w: &mut [[f64; 3]],
+    f_w: &mut [[f64; 3]],
+    ws: &mut crate::model::Workspace,
+) -> Result<usize> {
+    let it = ctl.next_refresh;
+    if let Some(bad) = corner_inversion(model, u) {
+        return Err(Error::one(diagnose_at(model, &bad, it, ctl.load, mass, Some(u))));
+    }
+    if !ctl.window_valid() {
+        return Ok(0);
+    }
+    // While the prescribed DOFs moved in the window, F(u^n) − F(u^k) also holds K_fc Δu_c,
+    // which is no part of the free-DOF spectrum: take the force difference at w = u^n with the
+    // prescribed DOFs held at their u^k values instead (one extra force evaluation per refresh
+    // during loading).
+    let cons = &model.constraints;
+    let mut f_num: &[[f64; 3]] = f;
+    if ctl.window_in_loading() {
+        w.copy_from_slice(u);
+        for k in 0..cons.len() {
+            let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
+            w[i][d] = u_k[i][d];
+        }
+        if model.internal_forces_into(w, ws, f_w).ok() {
+            f_num = f_w;
+        }
+    }
+    // Rayleigh quotient over the free DOFs, serial in node order (deterministic).
+    let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
+    for i in 0..u.len() {
+        for d in 0..3 {
+            let z = free[i][d] * (u[i][d] - u_k[i][d]);
+            num += z * (f_num[i][d] - f_k[i][d]);
+            den += fm.mass[i] * z * z;
+            zmax = zmax.max(z.abs());
+            umax = umax.max(u[i][d].abs());
+        }
+    }
+    if let Quotient::BoundExceeded { factor } = ctl.quotient(num, den, zmax, umax) {
+        fm.scale(model, factor);
+        mass.quotient_raises += 1;
+    }
+    let raised = fm.recheck(model, u);
+    mass.element_raises += raised;
+    Ok(raised)
 }
 
 /// Run DR to convergence or `max_iterations`. A blow-up (NaN, J ≤ 0) returns an error with the
@@ -389,43 +580,13 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     }
     let am = fm.am;
     let mut mass = MassReport { physical: model.mass.iter().sum(), ..Default::default() };
-    let mut a0 = match params.a0 {
-        A0Mode::Fixed(a) => {
-            if !(a > 0.0 && a < am) {
-                return Err(Error::one(
-                    Diagnostic::new(format!(
-                        "a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"
-                    ))
-                    .at("solver.a0")
-                    .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
-                ));
-            }
-            a
-        }
-        A0Mode::Adaptive => initial_a0(am),
-    };
-    // λ0: the slowest mode's eigenvalue as last estimated (for ρc).
-    let mut lambda0 = a0;
-    let mut rayleigh = f64::NAN;
-    let (mut alpha, mut beta, mut rho) = coefficients(a0, am);
+    let mut ctl = controller(params, am, load)?;
 
     let nchunks = n.div_ceil(NODE_CHUNK);
     let mut chunk_red = vec![(0.0f64, 0.0f64); nchunks];
     let mut ws = model.workspace();
-    let refresh = params.refresh_every.max(1);
     // Grown as it fills: max_iterations is a limit, not a plan (1e9 would preallocate gigabytes).
-    let mut history = Vec::with_capacity((params.max_iterations / refresh + 2).min(1024));
-    let mut next_refresh = 0usize;
-    // The Rayleigh window [k, n] is usable (false right after a watchdog restart).
-    let mut window_valid = false;
-    // Termination is allowed once a refresh window lies entirely after loading.
-    let mut window_start = 0usize;
-    let mut settled = false;
-    let mut hold = 0usize;
-    let mut max_du = 0.0f64;
-    let (mut growth_run, mut growth_total) = (0usize, 1.0f64);
-    let mut estimate = f64::INFINITY;
-    let (mut rho_c, mut rho_inf) = (rho, rho);
+    let mut history = Vec::with_capacity((params.max_iterations / params.refresh_every.max(1) + 2).min(1024));
     let mut status = Status::NotConverged;
     let mut iterations = 0usize;
     // Progress: during loading the fraction loaded, then log-progress of the estimate to ε.
@@ -438,77 +599,23 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
     for it in 0..params.max_iterations {
         let check = model.internal_forces_into(&u, &mut ws, &mut f);
         if !check.ok() {
-            return Err(Error::one(diagnose(model, &check, it, load, &mass)));
+            return Err(Error::one(diagnose_at(model, &check, it, load, &mass, Some(&u))));
         }
         if crate::interrupt::requested() {
             return Err(Error::one(crate::interrupt::diagnostic(&format!("DR iteration {it}"))));
         }
-        if it == next_refresh {
-            let mut raised_now = 0;
-            if window_valid {
-                // While the prescribed DOFs moved in the window, F(u^n) − F(u^k) also holds
-                // K_fc Δu_c, which is no part of the free-DOF spectrum: take the force difference
-                // at w = u^n with the prescribed DOFs held at their u^k values instead (one
-                // extra force evaluation per refresh during loading; u_next is free scratch here).
-                let mut f_num = &f;
-                if window_start < load {
-                    u_next.copy_from_slice(&u);
-                    for k in 0..cons.len() {
-                        let (i, d) = (cons.node[k] as usize, cons.dof[k] as usize);
-                        u_next[i][d] = u_k[i][d];
-                    }
-                    if model.internal_forces_into(&u_next, &mut ws, &mut f_w).ok() {
-                        f_num = &f_w;
-                    }
-                }
-                // Rayleigh quotient over the free DOFs, serial in node order (deterministic).
-                let (mut num, mut den, mut zmax, mut umax) = (0.0, 0.0, 0.0f64, 0.0f64);
-                for i in 0..n {
-                    for d in 0..3 {
-                        let z = free[i][d] * (u[i][d] - u_k[i][d]);
-                        num += z * (f_num[i][d] - f_k[i][d]);
-                        den += fm.mass[i] * z * z;
-                        zmax = zmax.max(z.abs());
-                        umax = umax.max(u[i][d].abs());
-                    }
-                }
-                let q = num / den;
-                rayleigh = q;
-                if q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax {
-                    lambda0 = q.clamp(A0_FLOOR * am, am);
-                    if params.a0 == A0Mode::Adaptive {
-                        a0 = lambda0;
-                        (alpha, beta, rho) = coefficients(a0, am);
-                    }
-                } else {
-                    rayleigh = f64::NAN;
-                }
-                if window_start >= load {
-                    settled = true;
-                }
-                raised_now = fm.recheck(model, &u);
-                mass.element_raises += raised_now;
-            }
+        if ctl.refresh_due(it) {
+            let raised_now = refresh(model, &mut ctl, &mut fm, &mut mass, &u, &f, &u_k, &f_k, &free, &mut u_next, &mut f_w, &mut ws)?;
             u_k.copy_from_slice(&u);
             f_k.copy_from_slice(&f);
-            window_valid = true;
-            window_start = it;
-            next_refresh = it + refresh;
-            history.push(DrSample {
-                iteration: it,
-                a0,
-                rho,
-                rayleigh_quotient: rayleigh,
-                error_estimate: estimate,
-                max_du,
-                raised_elements: raised_now,
-            });
+            history.push(ctl.open_window(it, raised_now));
         }
 
         // u^{n+1} = u^n + β (u^n − u^{n−1}) − α F(u^n)/m on the free DOFs, fused with
         // ‖u^{n+1} − u^n‖∞ and Δu^{n+1}·Δu^n (per node chunk; max and the chunk-ordered sum are
         // independent of the thread count).
         let m_ref = &fm.mass;
+        let (alpha, beta) = (ctl.alpha, ctl.beta);
         let update = |c: usize, un: &mut [[f64; 3]]| -> (f64, f64) {
             let first = c * NODE_CHUNK;
             let (mut dmax, mut dot) = (0.0f64, 0.0f64);
@@ -546,61 +653,37 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 }
             }
         }
-        let prev_max_du = if it == 0 { 0.0 } else { max_du };
-        max_du = chunk_red.iter().map(|r| r.0).fold(0.0, f64::max);
+        let max_du = chunk_red.iter().map(|r| r.0).fold(0.0, f64::max);
         let dot: f64 = chunk_red.iter().map(|r| r.1).sum();
         iterations = it + 1;
-
-        rho_c = mode_radius(alpha, beta, lambda0);
-        rho_inf = rho_c + params.zeta * (1.0 - rho_c);
-        estimate = rho_inf / (1.0 - rho_inf) * max_du;
-        if !estimate.is_finite() {
-            return Err(Error::one(diagnose(
-                model,
-                &ElementCheck { min_j: check.min_j, element: check.element, finite: false },
-                it,
-                load,
-                &mass,
-            )));
-        }
-        if iterations == load.max(1) {
-            estimate_after_load = estimate;
-        }
-        if settled && iterations >= load {
-            hold = if estimate < params.tolerance { hold + 1 } else { 0 };
-        }
-
-        // Watchdog (module docs): geometric, sign-alternating growth of Δu.
-        let ratio = if prev_max_du > 0.0 { max_du / prev_max_du } else { 0.0 };
-        if ratio > GROWTH_RATIO && dot < 0.0 {
-            growth_run += 1;
-            growth_total *= ratio;
-        } else {
-            (growth_run, growth_total) = (0, 1.0);
-        }
         std::mem::swap(&mut u_prev, &mut u);
         std::mem::swap(&mut u, &mut u_next);
-        if growth_run >= GROWTH_RUN && growth_total > GROWTH_TOTAL {
-            let lambda_unstable = (1.0 + beta + ratio + beta / ratio) / alpha;
-            let factor = (2.0 * lambda_unstable / am).max(4.0);
-            fm.scale(model, factor);
-            mass.global_raises += 1;
-            // Heavier masses lower every eigenvalue by `factor`; a fixed A0 keeps its place in
-            // the spectrum.
-            a0 = (a0 / factor).max(A0_FLOOR * am);
-            lambda0 = (lambda0 / factor).max(A0_FLOOR * am);
-            (alpha, beta, rho) = coefficients(a0, am);
-            // Restart from rest at the current displacement; a new Rayleigh window.
-            u_prev.copy_from_slice(&u);
-            (growth_run, growth_total) = (0, 1.0);
-            hold = 0;
-            window_valid = false;
-            settled = false;
-            next_refresh = it + 1;
+        let decision = ctl.iteration(iterations, max_du, dot);
+        if iterations == load.max(1) {
+            estimate_after_load = ctl.estimate;
+        }
+        match decision {
+            Decision::Continue | Decision::Converged => {}
+            Decision::NonFinite => {
+                return Err(Error::one(diagnose(
+                    model,
+                    &ElementCheck { min_j: check.min_j, element: check.element, finite: false },
+                    it,
+                    load,
+                    &mass,
+                )));
+            }
+            Decision::Watchdog { factor } => {
+                fm.scale(model, factor);
+                mass.global_raises += 1;
+                // Restart from rest at the current displacement.
+                u_prev.copy_from_slice(&u);
+            }
         }
 
         if let Some(p) = progress.as_mut() {
             if it % progress_every == 0 {
+                let estimate = ctl.estimate;
                 let frac = if iterations < load {
                     0.2 * iterations as f64 / load as f64
                 } else if estimate_after_load > params.tolerance && estimate > 0.0 {
@@ -615,25 +698,20 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 );
             }
         }
-        if hold >= params.hold_iterations.max(1) {
+        if decision == Decision::Converged {
             status = Status::Converged;
             break;
         }
     }
     let loop_seconds = t0.elapsed().as_secs_f64();
-    history.push(DrSample {
-        iteration: iterations,
-        a0,
-        rho,
-        rayleigh_quotient: rayleigh,
-        error_estimate: estimate,
-        max_du,
-        raised_elements: 0,
-    });
+    history.push(ctl.sample(iterations, 0));
     // Forces at the final state, for reactions.
     let check = model.internal_forces_into(&u, &mut ws, &mut f);
     if !check.ok() {
-        return Err(Error::one(diagnose(model, &check, iterations, load, &mass)));
+        return Err(Error::one(diagnose_at(model, &check, iterations, load, &mass, Some(&u))));
+    }
+    if let Some(bad) = corner_inversion(model, &u) {
+        return Err(Error::one(diagnose_at(model, &bad, iterations, load, &mass, Some(&u))));
     }
     mass.fictitious = fm.mass.iter().sum();
     let contact = match (model.contact.as_deref(), &contact_state) {
@@ -647,13 +725,13 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
         f_int: f,
         reactions,
         iterations,
-        error_estimate: estimate,
-        max_du,
+        error_estimate: ctl.estimate,
+        max_du: ctl.max_du,
         am,
-        a0,
-        rho,
-        rho_c,
-        rho_inf,
+        a0: ctl.a0,
+        rho: ctl.rho,
+        rho_c: ctl.rho_c,
+        rho_inf: ctl.rho_inf,
         load_iterations: load,
         history,
         mass,
