@@ -2,7 +2,7 @@
 //!
 //! Each material gives the strain energy density Ψ (per unit reference volume), the first
 //! Piola–Kirchhoff stress P = ∂Ψ/∂F (what the element kernels use: f_a = V0 P ∂h_a/∂X, which is
-//! the same as V0 F S ∂h_a/∂X of ALGORITHMS.md §1 without forming S), and the second
+//! the same as V0 F S ∂h_a/∂X of docs/algorithms.md §1 without forming S), and the second
 //! Piola–Kirchhoff stress S = F⁻¹P = ∂Ψ/∂E. All are tested against finite differences of Ψ.
 
 use crate::math::Mat3;
@@ -33,7 +33,7 @@ impl Elastic {
     pub fn p_modulus(&self) -> f64 {
         self.lambda() + 2.0 * self.mu()
     }
-    /// Dilatational wave speed c = sqrt(E(1−ν) / (ρ(1+ν)(1−2ν))) (ALGORITHMS.md §2).
+    /// Dilatational wave speed c = sqrt(E(1−ν) / (ρ(1+ν)(1−2ν))) (docs/algorithms.md §2).
     pub fn wave_speed(&self) -> f64 {
         (self.p_modulus() / self.density).sqrt()
     }
@@ -81,7 +81,7 @@ pub fn cofactor(f: &Mat3) -> Mat3 {
     )
 }
 
-/// Decoupled nearly incompressible neo-Hookean (ALGORITHMS.md §1):
+/// Decoupled nearly incompressible neo-Hookean (docs/algorithms.md §1):
 /// Ψ = μ/2 (J^(−2/3) tr C − 3) + κ/2 (J − 1)²,
 /// S = μ J^(−2/3) (I − ⅓ tr(C) C⁻¹) + κ J (J − 1) C⁻¹.
 /// In first Piola–Kirchhoff form, with F⁻ᵀ = cof(F)/J:
@@ -149,7 +149,7 @@ impl Material for NeoHookean {
     }
 }
 
-/// St Venant–Kirchhoff (the TL form of linear elasticity, ALGORITHMS.md §1):
+/// St Venant–Kirchhoff (the TL form of linear elasticity, docs/algorithms.md §1):
 /// Ψ = λ/2 (tr E)² + μ E:E, S = λ tr(E) I + 2μ E, E = ½(C − I), P = F S.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StVenantKirchhoff {

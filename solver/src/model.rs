@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use crate::element::tet4::Volumetric;
 use crate::element::{Block, ElementCheck, Energies};
 
-/// Load curves s(τ), τ = t/T clamped to [0, 1] (ALGORITHMS.md §2).
+/// Load curves s(τ), τ = t/T clamped to [0, 1] (docs/algorithms.md §2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Curve {
     /// s(τ) = 10τ³ − 15τ⁴ + 6τ⁵: zero velocity and acceleration at both ends.

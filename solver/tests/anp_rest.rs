@@ -1,4 +1,4 @@
-//! Averaged-pressure tets across material interfaces (issue 15, point 2): tet4_anp and tet4_ianp
+//! Averaged-pressure tets across material interfaces: tet4_anp and tet4_ianp
 //! are not the gradient of any energy when neighbouring tets have different bulk moduli (their
 //! linearised operator is non-symmetric), which is what lets their motion grow again once the
 //! transient has decayed; tet4_vanp averages √κ (J − 1) instead and is variational everywhere.

@@ -1,4 +1,4 @@
-//! Contact with a rigid master surface (ALGORITHMS.md §5): the closest-node search, the
+//! Contact with a rigid master surface (docs/algorithms.md §5): the closest-node search, the
 //! projection onto faces, edges and vertices, the pre-analysed extras in a concave region, a
 //! block pressed onto a rigid plane against the closed-form answer, the skull case, and the
 //! validation of `[contact]`.

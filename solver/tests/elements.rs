@@ -1,4 +1,4 @@
-//! Consistency tests of the element formulations beyond hex8_ui (issue 3): tet4, tet4_anp,
+//! Consistency tests of the element formulations beyond hex8_ui: tet4, tet4_anp,
 //! tet4_ianp, hex8_full and hex8_ps. Patch tests on distorted meshes, rigid rotation, finite differences
 //! of the energy, ANP ≡ IANP on one material, locking, mixed hex/tet meshes, the critical time
 //! step against a power iteration, the homogeneous uniaxial stretch, and case files.
@@ -194,7 +194,7 @@ fn force_is_the_energy_gradient() {
     }
 }
 
-/// A two-layer model (z below/above the middle: brain-like and 10× stiffer, ALGORITHMS.md case 2
+/// A two-layer model (z below/above the middle: brain-like and 10× stiffer, docs/algorithms.md case 2
 /// materials) of tets of one averaged formulation.
 fn bi_material(mesh: &Mesh, f: Formulation, cons: Constraints) -> Model {
     let soft = neo(tled::material::Elastic { youngs_modulus: 3000.0, poisson_ratio: 0.49, density: 1000.0 });

@@ -113,7 +113,7 @@ fn unsupported_features_are_refused_by_name() {
     assert!(why.contains("hex8_full"), "{why}");
     let column = tled::case::load(&case_path("column"), None).expect("column case");
     assert_eq!(tled::gpu::unsupported(&column.model), None);
-    // The CPU-only formulations of issue 15, by name.
+    // The CPU-only formulations (hex8_ps, tet4_vanp), by name.
     let mesh = tled::mesh::generate::box_hex8([0.0; 3], [0.1, 0.1, 0.1], [2, 2, 2]);
     for (f, m) in [
         (tled::element::Formulation::Hex8Ps, mesh.clone()),

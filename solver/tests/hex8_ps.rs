@@ -1,4 +1,4 @@
-//! hex8_ps, the one-point hex8 with physical (assumed-strain) hourglass stabilisation (issue 15).
+//! hex8_ps, the one-point hex8 with physical (assumed-strain) hourglass stabilisation.
 //! The generic element checks (patch test on distorted meshes, rigid rotation, finite differences
 //! of the energy, homogeneous stretch, conservative Δt_cr) run it in tests/elements.rs; here: the
 //! coarse-mesh bending that is its point, against Timoshenko's closed form, and objectivity of the

@@ -1,4 +1,4 @@
-//! Stability features (issue 7, item 4): mass scaling, and the diagnoses that keep stiff and
+//! Stability features: mass scaling, and the diagnoses that keep stiff and
 //! extreme runs from finishing "ok" with a wrong answer.
 
 mod common;

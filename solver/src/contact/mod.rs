@@ -1,5 +1,5 @@
 //! Frictionless contact of a deformable body's surface nodes (slaves) with a rigid triangulated
-//! surface (master), ALGORITHMS.md §5.
+//! surface (master), docs/algorithms.md §5.
 //!
 //! **Pre-analysis (once).** [`MasterSurface`] checks topology and orientation and computes the
 //! face normals and the edge and vertex pseudo-normals. Per master vertex v the candidate faces

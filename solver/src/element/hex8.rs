@@ -1,4 +1,4 @@
-//! Under-integrated hex8 with Total Lagrangian hourglass control (ALGORITHMS.md §4).
+//! Under-integrated hex8 with Total Lagrangian hourglass control (docs/algorithms.md §4).
 //!
 //! Gradient: the uniform (volume-averaged) gradient of Flanagan & Belytschko (1981),
 //! ∂h_a/∂X := (1/V0) ∫ ∂h_a/∂X dV, with V0 the exact element volume. Both are integrated exactly

@@ -1,5 +1,5 @@
 //! Fully integrated hex8 with selectively reduced integration of the volumetric term: the
-//! "Hexa" benchmark element of ALGORITHMS.md §4 (slower; for reference). No hourglass control is
+//! "Hexa" benchmark element of docs/algorithms.md §4 (slower; for reference). No hourglass control is
 //! needed: 2×2×2 Gauss integration of the deviatoric part has no zero-energy modes.
 //!
 //! Gauss points ξ_g = HEX8_NATURAL[g]/√3 (point g nearest node g), weights w_g = det J0(ξ_g).

@@ -1,4 +1,4 @@
-//! Linear tetrahedra (ALGORITHMS.md §4): the plain one-point tet4 and the two averaged-volume
+//! Linear tetrahedra (docs/algorithms.md §4): the plain one-point tet4 and the two averaged-volume
 //! variants tet4_anp (Bonet & Burton 1998) and tet4_ianp (Joldes, Wittek & Miller 2009).
 //!
 //! Gradient: with D = [X1−X0, X2−X0, X3−X0] (columns), h_a = (D⁻¹(X − X0))_a for a = 1, 2, 3,

@@ -83,7 +83,7 @@ struct BlockU {
     _p2: u32,
 };
 
-// Neo-Hookean (ALGORITHMS.md §1), shared by the hex8 and tet4 force shaders:
+// Neo-Hookean (docs/algorithms.md §1), shared by the hex8 and tet4 force shaders:
 // P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3). Returns cof(F), J, tr C and a.
 struct NeoHookeanParts {
     cof: array<array<f32, 3>, 3>,

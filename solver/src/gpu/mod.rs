@@ -1,5 +1,5 @@
 //! GPU backend (wgpu compute shaders, WGSL): the whole TLED step or DR iteration on the device
-//! (ALGORITHMS.md §6), for models of hex8_ui (with or without hourglass control), tet4, tet4_anp
+//! (docs/algorithms.md §6), for models of hex8_ui (with or without hourglass control), tet4, tet4_anp
 //! and tet4_ianp blocks (mixed) with neo-Hookean materials.
 //!
 //! Per iteration, all on the device and recorded into one command buffer per batch:

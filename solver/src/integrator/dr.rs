@@ -1,4 +1,4 @@
-//! Adaptive Dynamic Relaxation (ALGORITHMS.md §3): the steady state of `M ü + c M u̇ + F(u) = R`
+//! Adaptive Dynamic Relaxation (docs/algorithms.md §3): the steady state of `M ü + c M u̇ + F(u) = R`
 //! by the damped central-difference iteration
 //! u^{n+1} = u^n + β (u^n − u^{n−1}) + α M⁻¹ (R − F(u^n)),
 //! β = ρ², α = 4 / (√Am + √A0)², ρ = (√Am − √A0) / (√Am + √A0),

@@ -1,4 +1,4 @@
-//! Explicit dynamics, central difference with mass-proportional damping (ALGORITHMS.md §2):
+//! Explicit dynamics, central difference with mass-proportional damping (docs/algorithms.md §2):
 //! u^{n+1} = A (R^n − F(u^n)) + B u^n + C u^{n−1} per DOF, with
 //! A = 1 / (M/Δt² + αM/(2Δt)), B = 2 M A / Δt², C = α M A / (2Δt) − B/2.
 //! Prescribed displacements are imposed on u^{n+1}; the reaction at a constrained DOF is its
@@ -39,7 +39,7 @@ pub struct TledParams {
     pub check_every: usize,
     /// Record an energy sample every this many steps (0: only at checks).
     pub history_every: usize,
-    /// Selective mass scaling (ALGORITHMS.md §2) to the target Δt_cr × `mass_scaling` (1: off):
+    /// Selective mass scaling (docs/algorithms.md §2) to the target Δt_cr × `mass_scaling` (1: off):
     /// every element whose own stable step is below the target gets its density raised to reach
     /// it (see [`scaled_mass`]). Inertia is then fictitious: use only for quasi-static runs and
     /// check the kinetic/strain energy ratio.
