@@ -142,14 +142,15 @@ def test_case_file_error_is_the_cli_message(tmp_path):
 
 
 def test_overrides_apply_on_top_of_the_scene(tmp_path):
-    """``set=`` as ``tled run --set``: on top of the scene, the same values as the CLI's."""
-    base = tled.load(COLUMN, "tension")
-    m = tled.load(COLUMN, "tension", set={"materials.tissue.youngs_modulus": 6000.0, "mesh.cells": [2, 2, 10],
+    """``set=`` as ``tled run --set``: on top of the scene, the same values as the CLI's (the damped
+    TLED scene: solver.end_time is its field)."""
+    base = tled.load(COLUMN, "tled")
+    m = tled.load(COLUMN, "tled", set={"materials.tissue.youngs_modulus": 6000.0, "mesh.cells": [2, 2, 10],
                                            "solver.end_time": 0.5})
     assert (base.num_elements, m.num_elements) == (270, 40)
     assert base.element_sets[0]["youngs_modulus"] == 3000.0 and m.element_sets[0]["youngs_modulus"] == 6000.0
     r = m.run(out=tmp_path / "py")
-    p = H.tled_cmd("run", str(COLUMN), "--scene", "tension", "--out", str(tmp_path / "cli"),
+    p = H.tled_cmd("run", str(COLUMN), "--scene", "tled", "--out", str(tmp_path / "cli"),
                    *H.set_args({"materials.tissue.youngs_modulus": 6000.0, "mesh.cells": [2, 2, 10], "solver.end_time": 0.5}))
     assert p.returncode == 0, p.stderr
     cli = json.loads((tmp_path / "cli" / "summary.json").read_text())

@@ -114,7 +114,7 @@ def test_ctrl_c_during_a_run_raises_keyboard_interrupt(tmp_path):
         import sys, time, tled
         text = open({str(COLUMN)!r}).read().replace("end_time = 40.0", "end_time = 4000.0")
         open({str(tmp_path / "long.toml")!r}, "w").write(text)
-        m = tled.load({str(tmp_path / "long.toml")!r}, "tension")
+        m = tled.load({str(tmp_path / "long.toml")!r}, "tled")  # damped TLED (the base case is DR)
         print("start", flush=True)
         t0 = time.monotonic()
         try:
@@ -123,7 +123,7 @@ def test_ctrl_c_during_a_run_raises_keyboard_interrupt(tmp_path):
             sys.exit(1)
         except KeyboardInterrupt:
             print(f"interrupted after {{time.monotonic() - t0:.2f}} s", flush=True)
-        short = tled.load({str(COLUMN)!r}, "tension")
+        short = tled.load({str(COLUMN)!r}, "tled")
         r = short.run(threads=1)
         print("second run", r.status, flush=True)
     """)
