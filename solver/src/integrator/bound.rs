@@ -15,10 +15,10 @@
 //! assumes the reference bound's split (mean dilatation, nodal averaging) keeps its share of the
 //! pointwise one, and the 10 % headroom of the re-check and the growth watchdog stand behind it.
 
+use crate::element::hex8_full::DXI;
 use crate::element::MaterialLaw;
 use crate::material::Material;
 use crate::math::Mat3;
-use crate::mesh::HEX8_NATURAL;
 use rayon::prelude::*;
 
 /// The cells of one block, by kind.
@@ -40,29 +40,12 @@ impl Cells<'_> {
     }
 }
 
-const G: f64 = 0.577_350_269_189_625_8;
 /// Elements per parallel task.
 const CHUNK: usize = 256;
 /// Finite-difference step of the tangent.
 const H: f64 = 1e-6;
 
-/// ∂h_a/∂ξ_k at the 2×2×2 Gauss point g.
-const HEX_DXI: [[[f64; 3]; 8]; 8] = {
-    let mut d = [[[0.0; 3]; 8]; 8];
-    let mut g = 0;
-    while g < 8 {
-        let p = [G * HEX8_NATURAL[g][0], G * HEX8_NATURAL[g][1], G * HEX8_NATURAL[g][2]];
-        let mut a = 0;
-        while a < 8 {
-            let n = HEX8_NATURAL[a];
-            let (sx, sy, sz) = (1.0 + n[0] * p[0], 1.0 + n[1] * p[1], 1.0 + n[2] * p[2]);
-            d[g][a] = [n[0] * sy * sz / 8.0, sx * n[1] * sz / 8.0, sx * sy * n[2] / 8.0];
-            a += 1;
-        }
-        g += 1;
-    }
-    d
-};
+/// ∂h_a/∂ξ_k of the linear tet (constant).
 const TET_DXI: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
 /// A = ∂P/∂F at F (a[r][s], r = 3i + J, s = 3j + L), central differences, symmetrised.
@@ -169,7 +152,7 @@ fn growth_kernel<M: Material>(mat: M, nodes: &[[f64; 3]], u: &[[f64; 3]], cells:
             *g = match cells {
                 Cells::Hex8(c) => {
                     let c = &c[first + k];
-                    element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &HEX_DXI)
+                    element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &DXI)
                 }
                 Cells::Tet4(c) => {
                     let c = &c[first + k];
@@ -198,6 +181,7 @@ pub fn bound_growth(law: &MaterialLaw, nodes: &[[f64; 3]], u: &[[f64; 3]], cells
 
 #[cfg(test)]
 mod tests {
+    use crate::mesh::HEX8_NATURAL;
     use super::*;
     use crate::material::{Elastic, NeoHookean};
 
