@@ -50,10 +50,15 @@ enum Command {
     Check { case: PathBuf },
     /// List a case's scenes.
     Scenes { case: PathBuf },
-    /// Benchmark the hex8 kernel and the whole step on an n³ block.
+    /// Benchmark the element kernels, the per-step passes, the whole TLED step and a DR
+    /// iteration on n³ blocks (tets: 6 per hex), for each formulation, size and thread count.
     Bench {
-        #[arg(long, default_value_t = 30)]
-        cells: usize,
+        /// Formulations (comma-separated): hex8_ui, hex8_full, tet4, tet4_anp, tet4_ianp.
+        #[arg(long, value_delimiter = ',', default_value = "hex8_ui")]
+        formulation: Vec<String>,
+        /// Cells per edge of each block (comma-separated sizes; --backend gpu uses the first).
+        #[arg(long, value_delimiter = ',', default_value = "30")]
+        cells: Vec<usize>,
         #[arg(long, default_value_t = 100)]
         steps: usize,
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
@@ -63,6 +68,9 @@ enum Command {
         /// Also write the table as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Also write the table as Markdown here.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
         /// gpu: time the solver loop of each --case and of the block on the CPU and the GPU
         /// backend side by side (ms per iteration, ns per element-step).
         #[arg(long, value_enum, default_value_t = tled::run::Backend::Cpu)]
@@ -273,20 +281,48 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&e, 2),
         },
-        Command::Bench { cells, steps, threads, repeats, json, backend, cases } => {
-            if backend == tled::run::Backend::Gpu {
-                return bench_gpu(&cases, cells, steps, repeats, json);
+        Command::Bench { formulation, cells, steps, threads, repeats, json, markdown, backend, cases } => {
+            let formulations = match tled::bench::parse_formulations(&formulation) {
+                Ok(f) => f,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let cfg = tled::bench::BenchConfig { formulations, cells, steps, threads, repeats };
+            if let Err(e) = cfg.validate() {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
             }
-            let table = tled::bench::run(cells, steps, &threads, repeats);
+            // Refuse a target that is not a regular file before any work (a device or a FIFO
+            // would be replaced by the atomic rename).
+            for p in json.iter().chain(&markdown) {
+                if let Err(e) = check_output_file(p) {
+                    eprintln!("error: {}: {e}", p.display());
+                    return ExitCode::from(4);
+                }
+            }
+            if backend == tled::run::Backend::Gpu {
+                return bench_gpu(&cases, cfg.cells[0], steps, repeats, json);
+            }
+            let table = tled::bench::run(&cfg);
             println!("{}", table["benchmark"].as_str().unwrap_or(""));
-            println!("block {cells}³ = {} elements, median of {repeats} × {steps} steps", table["elements"]);
-            println!("threads | kernel ns/element-step | whole step ns/element-step");
+            println!("median of {repeats} × {steps} steps; ns per element-step");
+            println!("formulation | cells | elements | threads | kernel | averaging | gather | forces | TLED step | DR iteration");
+            let f = |v: &serde_json::Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.1}"));
             for r in table["rows"].as_array().into_iter().flatten() {
                 println!(
-                    "{:>7} | {:>22.1} | {:>26.1}",
+                    "{} | {}³ | {} | {} | {} | {} | {} | {} | {} | {}",
+                    r["formulation"].as_str().unwrap_or(""),
+                    r["cells"],
+                    r["elements"],
                     r["threads"],
-                    r["kernel_ns_per_element_step"].as_f64().unwrap_or(f64::NAN),
-                    r["step_ns_per_element_step"].as_f64().unwrap_or(f64::NAN)
+                    f(&r["kernel_ns_per_element_step"]),
+                    f(&r["average_ns_per_element_step"]),
+                    f(&r["gather_ns_per_element_step"]),
+                    f(&r["internal_forces_ns_per_element_step"]),
+                    f(&r["tled_step_ns_per_element_step"]),
+                    f(&r["dr_iteration_ns_per_element_step"]),
                 );
             }
             if let Some(p) = json {
@@ -295,8 +331,24 @@ fn main() -> ExitCode {
                     return ExitCode::from(4);
                 }
             }
+            if let Some(p) = markdown {
+                let text = tled::bench::markdown(&table);
+                if let Err(e) = tled::io::atomic_write(&p, |w| w.write_all(text.as_bytes())) {
+                    eprintln!("error: {}: {e}", p.display());
+                    return ExitCode::from(4);
+                }
+            }
             ExitCode::SUCCESS
         }
+    }
+}
+
+/// An output file may be created or replaced only if it is absent or a regular file (following
+/// symbolic links: a link to /dev/null is refused too).
+fn check_output_file(p: &std::path::Path) -> Result<(), String> {
+    match std::fs::metadata(p) {
+        Ok(m) if !m.is_file() => Err("not a regular file: refusing to replace it".to_string()),
+        _ => Ok(()),
     }
 }
 

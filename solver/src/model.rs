@@ -144,12 +144,13 @@ impl NodalAverage {
         let mut values = vec![0u32; count[n] as usize];
         let mut volume = vec![0.0; n];
         for (k, &bi) in members.iter().enumerate() {
-            let Block::Tet4(b) = &blocks[bi] else { unreachable!("only tet blocks average") };
-            for (e, (c, p)) in b.conn.iter().zip(&b.pre).enumerate() {
-                for &node in c {
+            let b = &blocks[bi];
+            for e in 0..b.len() {
+                let v0 = b.element_volume(e);
+                for &node in b.element_nodes(e) {
                     values[fill[node as usize] as usize] = (value_offsets[k] + e) as u32;
                     fill[node as usize] += 1;
-                    volume[node as usize] += p.v0;
+                    volume[node as usize] += v0;
                 }
             }
         }

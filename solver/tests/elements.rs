@@ -420,7 +420,7 @@ fn critical_time_step_is_conservative() {
             let (dt_cr, _) = model.critical_dt();
             let mut line =
                 format!("{:>9} ν={nu} distort={distort}: Δt_cr/(2/ω_max) = {:.3}", f.name(), dt_cr / dt_exact);
-            if let Block::Tet4(b) = &model.blocks[0] {
+            if let Some(b) = model.blocks[0].downcast::<tled::element::tet4::Tet4, tled::material::NeoHookean>() {
                 // The spec's smallest altitude 3V/A_max, for comparison.
                 let c = brain(nu).wave_speed();
                 let alt = (0..b.len()).map(|e| b.smallest_altitude(e)).fold(f64::INFINITY, f64::min) / c;

@@ -84,7 +84,8 @@ fn jacobians_are_positive_and_volume_converges() {
         law: tled::element::MaterialLaw::NeoHookean(tled::material::NeoHookean::from_elastic(&e)),
         elastic: e,
     };
-    tled::element::hex8::Hex8UiBlock::from_mesh("brain", &mesh, mat, 0.075).expect("valid hex mesh");
+    tled::element::Block::from_mesh(tled::element::Formulation::Hex8Ui, "brain", &mesh, mat, 0.075)
+        .expect("valid hex mesh");
 }
 
 #[test]

@@ -157,11 +157,10 @@ fn hourglass_collapse_without_control_warns_and_a_homogeneous_state_does_not() {
     assert!(r.converged());
     assert!(tled::integrator::result_warnings(&c.model, &r.u).is_empty());
     let strain = c.model.energies(&r.u).strain;
-    if let tled::element::Block::Hex8Ui(b) = &c.model.blocks[0] {
-        assert_eq!(b.kappa_hg, 0.0);
-        let e = b.hourglass_energy_at(&r.u, 0.075);
-        assert!(e < 1e-6 * strain, "{e} vs {strain}");
-    }
+    let b = &c.model.blocks[0];
+    assert_eq!(b.hourglass_kappa(), Some(0.0));
+    let e = b.hourglass_energy_at(&r.u, 0.075);
+    assert!(e < 1e-6 * strain, "{e} vs {strain}");
 }
 
 /// 80 % compression is past the surface instability of the homogeneous state: DR converges

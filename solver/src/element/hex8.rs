@@ -19,9 +19,8 @@
 //! nearly incompressible materials, where the volumetric "breathing" mode of the mesh has
 //! ω² ≈ 12 c²/h² (see the test `courant_length_is_conservative`).
 
-use super::{ElementCheck, Energies, MaterialLaw, MaterialSpec, CHUNK};
-use crate::error::Result;
-use crate::material::{von_mises, Material};
+use super::{ElementCheck, Energies, Formulation, Kernel};
+use crate::material::{von_mises, Elastic, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
@@ -52,16 +51,10 @@ pub struct Hex8Pre {
     pub k_hg: f64,
 }
 
-/// A block of under-integrated hexahedra with one material.
-#[derive(Debug, Clone)]
-pub struct Hex8UiBlock {
-    pub name: String,
-    pub conn: Vec<[u32; 8]>,
-    pub pre: Vec<Hex8Pre>,
-    pub material: MaterialSpec,
+/// The hex8_ui kernel: uniform-gradient hex8 with hourglass control κ_HG (0: off).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hex8Ui {
     pub kappa_hg: f64,
-    /// Global index of the first element (elements are numbered block after block).
-    pub first_element: usize,
 }
 
 /// Shape-function derivatives ∂h_a/∂ξ at natural point (ξ, η, ζ).
@@ -238,10 +231,9 @@ fn hourglass_amplitudes(g: &[[f64; 8]; 4], ue: &[[f64; 8]; 3]) -> [[f64; 3]; 4] 
     std::array::from_fn(|al| std::array::from_fn(|i| dot8(&g[al], &ue[i])))
 }
 
-/// The force kernel for a range of elements: one non-inlined function per material, called by
-/// both the serial and the parallel path (inlining it into the rayon closure made 2 threads
-/// slower than 1 in the prototype, PERFORMANCE.md).
-#[inline(never)]
+/// The force kernel for a range of elements, inlined into the block layer's non-inlined
+/// per-chunk functions (one portable, one with wide vectors: [`super::chunk_forces`]).
+#[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
     conn: &[[u32; 8]],
@@ -290,75 +282,53 @@ fn forces_kernel<M: Material>(
     check
 }
 
-impl Hex8UiBlock {
-    /// Precompute a block. `first_element` numbers its elements globally for diagnostics.
-    pub fn new(
-        name: &str,
-        nodes: &[[f64; 3]],
-        conn: Vec<[u32; 8]>,
-        material: MaterialSpec,
-        kappa_hg: f64,
-        first_element: usize,
-    ) -> Result<Self> {
-        let pre = super::precompute_block(
-            name,
-            nodes,
-            &conn,
-            first_element,
-            "reference Jacobian (min det J)",
-            super::HEX8_MIRROR_FIX,
-            |x| Hex8Pre::new(x, material.elastic.p_modulus(), kappa_hg),
-        )?;
-        Ok(Hex8UiBlock { name: name.to_string(), conn, pre, material, kappa_hg, first_element })
-    }
+impl Kernel for Hex8Ui {
+    type Conn = [u32; 8];
+    type Pre = Hex8Pre;
+    const NODES: usize = 8;
+    const QUANTITY: &'static str = "reference Jacobian (min det J)";
+    const MIRROR_FIX: &'static str = super::HEX8_MIRROR_FIX;
+    const CURRENT_BOUND: bool = true;
 
-    /// All hex8 cells of a mesh as one block (element numbering from 0).
-    pub fn from_mesh(name: &str, mesh: &crate::mesh::Mesh, material: MaterialSpec, kappa_hg: f64) -> Result<Self> {
-        let conn: Vec<[u32; 8]> = mesh
-            .blocks
-            .iter()
-            .filter(|b| b.kind == crate::mesh::CellKind::Hex8)
-            .flat_map(|b| b.conn.chunks(8).map(|c| std::array::from_fn(|a| c[a] as u32)))
-            .collect();
-        Self::new(name, &mesh.nodes, conn, material, kappa_hg, 0)
+    fn formulation(&self) -> Formulation {
+        Formulation::Hex8Ui
     }
-
-    pub fn len(&self) -> usize {
-        self.conn.len()
+    fn precompute(&self, x: &[[f64; 3]], elastic: &Elastic) -> std::result::Result<Hex8Pre, (f64, bool)> {
+        let x: &[[f64; 3]; 8] = x.try_into().expect("8 nodes");
+        Hex8Pre::new(x, elastic.p_modulus(), self.kappa_hg)
     }
-    pub fn is_empty(&self) -> bool {
-        self.conn.is_empty()
+    fn volume(pre: &Hex8Pre) -> f64 {
+        pre.v0
     }
-
-    /// Element forces into `slots` (8 per element) in parallel; deterministic (each element
-    /// writes only its own slots). `chunk_checks` is scratch of `num_chunks()` entries.
-    pub fn forces_into(
+    #[inline(always)]
+    fn forces<M: Material>(
         &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        first: usize,
         u: &[[f64; 3]],
-        slots: &mut [[f64; 3]],
-        chunk_checks: &mut [ElementCheck],
+        _nodal: &[f64],
+        out: &mut [[f64; 3]],
     ) -> ElementCheck {
-        debug_assert_eq!(slots.len(), 8 * self.len());
-        let run = |ci: usize, out: &mut [[f64; 3]]| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            let first = self.first_element + r.start;
-            match self.material.law {
-                MaterialLaw::NeoHookean(m) => forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out),
-                MaterialLaw::StVenantKirchhoff(m) => {
-                    forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out)
-                }
-            }
-        };
-        super::chunked_forces(self.len(), 8, slots, chunk_checks, run)
+        forces_kernel(mat, conn, pre, first, u, out)
     }
 
     /// Strain energy Σ V0 Ψ(F) + hourglass energy Σ ½ k Σ_α |q_α|².
-    pub fn energies(&self, u: &[[f64; 3]]) -> Energies {
+    fn energies<M: Material>(
+        &self,
+        mat: M,
+        _elastic: &Elastic,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+    ) -> Energies {
         let mut en = Energies::default();
-        for (c, p) in self.conn.iter().zip(&self.pre) {
+        for (c, p) in conn.iter().zip(pre) {
             let ue = gather(c, u);
             let f = deformation_gradient(p, &ue);
-            en.strain += p.v0 * self.material.law.energy(&f);
+            en.strain += p.v0 * mat.energy(&f);
             if p.k_hg != 0.0 {
                 let q = hourglass_amplitudes(&p.gamma_rows(), &ue);
                 en.hourglass += 0.5 * p.k_hg * q.iter().flatten().map(|v| v * v).sum::<f64>();
@@ -368,14 +338,49 @@ impl Hex8UiBlock {
         en
     }
 
+    /// Characteristic length (module docs): L_e = 1/sqrt(2(1+κ) Σ|∂h/∂X|²).
+    fn critical_length(&self, pre: &Hex8Pre, _elastic: &Elastic) -> f64 {
+        1.0 / (2.0 * (1.0 + self.kappa_hg) * pre.sum_sq_gradient()).sqrt()
+    }
+
+    /// Reference-configuration eigenvalue bound of each element, as the coefficient k_e with
+    /// λ_max(M_e⁻¹K_e) ≤ k_e / ρ_e for a lumped mass ρ_e V0/8 per node: the Flanagan–Belytschko
+    /// bound of the module docs, ω_e² ≤ 4 c_e²/L_e² with c_e² = (λ+2μ)/ρ_e, so
+    /// k_e = 4 (λ+2μ) / L_e².
+    fn eigenvalue_bound(&self, pre: &Hex8Pre, elastic: &Elastic) -> f64 {
+        let l = self.critical_length(pre, elastic);
+        4.0 * elastic.p_modulus() / (l * l)
+    }
+
+    /// The same coefficient in the configuration `u`, from the element's tangent stiffness
+    /// there (see `current_bound_kernel`): grows where elements are compressed or stiffen.
+    fn current_bounds<M: Material>(&self, mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre], u: &[[f64; 3]], out: &mut [f64]) {
+        current_bound_kernel(mat, conn, pre, u, out)
+    }
+
+    fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8Pre, u: &[[f64; 3]]) -> (f64, f64) {
+        let f = deformation_gradient(p, &gather(c, u));
+        (f.determinant(), von_mises(&f, &mat.pk1(&f)))
+    }
+
+    fn hourglass_kappa(&self) -> Option<f64> {
+        Some(self.kappa_hg)
+    }
+
     /// The energy Σ ½ k(κ) Σ_α |q_α|² the hourglass modes of `u` would store under hourglass
     /// control κ (k(κ) = κ (λ+2μ) V0 Σ|∂h/∂X|² / 8, as in [`Hex8Pre::new`]), whatever the block's
-    /// own κ_HG: with control off it measures the hourglass content of a result (diagnostics).
-    pub fn hourglass_energy_at(&self, u: &[[f64; 3]], kappa: f64) -> f64 {
-        let m = self.material.elastic.p_modulus();
-        self.conn
-            .iter()
-            .zip(&self.pre)
+    /// own κ_HG.
+    fn hourglass_energy_at(
+        &self,
+        elastic: &Elastic,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        u: &[[f64; 3]],
+        kappa: f64,
+    ) -> f64 {
+        let m = elastic.p_modulus();
+        conn.iter()
+            .zip(pre)
             .map(|(c, p)| {
                 let q = hourglass_amplitudes(&p.gamma_rows(), &gather(c, u));
                 let k = kappa * m * p.v0 * p.sum_sq_gradient() / 8.0;
@@ -383,41 +388,10 @@ impl Hex8UiBlock {
             })
             .sum()
     }
-
-    /// Lumped mass: ρ V0 / 8 to each node.
-    pub fn accumulate_mass(&self, mass: &mut [f64]) {
-        let rho = self.material.elastic.density;
-        for (c, p) in self.conn.iter().zip(&self.pre) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
-    }
-
-    /// Characteristic length of each element (module docs): L_e = 1/sqrt(2(1+κ) Σ|∂h/∂X|²).
-    pub fn critical_length(&self, e: usize) -> f64 {
-        1.0 / (2.0 * (1.0 + self.kappa_hg) * self.pre[e].sum_sq_gradient()).sqrt()
-    }
-
-    /// Smallest element critical time step L_e / c and its global element index.
-    pub fn critical_dt(&self) -> (f64, usize) {
-        let c = self.material.elastic.wave_speed();
-        (0..self.len())
-            .map(|e| (self.critical_length(e) / c, self.first_element + e))
-            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
-    }
-
-    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], vm: &mut [f64]) {
-        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
-            let f = deformation_gradient(p, &gather(c, u));
-            j[e] = f.determinant();
-            vm[e] = von_mises(&f, &self.material.law.pk1(&f));
-        }
-    }
 }
 
-// Dynamic-relaxation support: element eigenvalue bounds and the lumped mass of a per-element
-// (fictitious) density. Kept in its own impl block: nothing here is used by TLED.
+// Dynamic-relaxation support: the current-configuration element eigenvalue bound (nothing here
+// is used by TLED).
 
 /// Bound on λ_max of one element's tangent stiffness at displacement `ue`, divided by V0/8 (so
 /// that with the lumped mass ρ_e V0/8 per node, λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e).
@@ -500,42 +474,5 @@ fn current_bound_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre],
         }
         // 1e-6 over the finite-difference error of A.
         *k = 8.0 * (lam_1pt + p.k_hg * lam_hg / p.v0) * (1.0 + 1e-6);
-    }
-}
-
-impl Hex8UiBlock {
-    /// Reference-configuration eigenvalue bound of each element, as the coefficient k_e with
-    /// λ_max(M_e⁻¹K_e) ≤ k_e / ρ_e for a lumped mass ρ_e V0/8 per node: the Flanagan–Belytschko
-    /// bound of the module docs, ω_e² ≤ 4 c_e²/L_e² with c_e² = (λ+2μ)/ρ_e, so
-    /// k_e = 4 (λ+2μ) / L_e². (`out.len() == self.len()`.)
-    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
-        let m = self.material.elastic.p_modulus();
-        for (e, k) in out.iter_mut().enumerate() {
-            let l = self.critical_length(e);
-            *k = 4.0 * m / (l * l);
-        }
-    }
-
-    /// The same coefficient in the configuration `u`, from the element's tangent stiffness
-    /// there (see `current_bound_kernel`): grows where elements are compressed or stiffen.
-    /// Parallel over fixed chunks; each element writes only its own entry (deterministic).
-    pub fn current_eigenvalue_bound_coefficients(&self, u: &[[f64; 3]], out: &mut [f64]) {
-        let run = |ci: usize, o: &mut [f64]| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            match self.material.law {
-                MaterialLaw::NeoHookean(m) => current_bound_kernel(m, &self.conn[r.clone()], &self.pre[r], u, o),
-                MaterialLaw::StVenantKirchhoff(m) => current_bound_kernel(m, &self.conn[r.clone()], &self.pre[r], u, o),
-            }
-        };
-        super::for_chunks(self.len(), out, 1, run);
-    }
-
-    /// Lumped mass with a density per element: ρ_e V0 / 8 to each node.
-    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
-        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
     }
 }

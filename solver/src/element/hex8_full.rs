@@ -35,9 +35,8 @@
 //! ν = 0.3. (Bounding the volumetric part by the full-integration one instead, by Jensen, gives
 //! (√3/4) h = 0.433 h for every ν: about 0.5 of the mesh's own limit for ν → ½.)
 
-use super::{ElementCheck, Energies, MaterialLaw, MaterialSpec, CHUNK};
-use crate::error::Result;
-use crate::material::{cofactor, von_mises, Material};
+use super::{ElementCheck, Energies, Formulation, Kernel};
+use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
@@ -120,16 +119,9 @@ impl Hex8FullPre {
     }
 }
 
-/// A block of fully integrated hexahedra with one material.
-#[derive(Debug, Clone)]
-pub struct Hex8FullBlock {
-    pub name: String,
-    pub conn: Vec<[u32; 8]>,
-    pub pre: Vec<Hex8FullPre>,
-    pub material: MaterialSpec,
-    /// Global index of the first element (elements are numbered block after block).
-    pub first_element: usize,
-}
+/// The hex8_full kernel (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hex8Full;
 
 #[inline(always)]
 fn gather(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
@@ -159,9 +151,8 @@ fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
     fs
 }
 
-/// Force kernel (module docs), one non-inlined function per material for the serial and the
-/// parallel path alike.
-#[inline(never)]
+/// Force kernel (module docs), inlined into the block layer's per-chunk functions.
+#[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
     conn: &[[u32; 8]],
@@ -221,136 +212,73 @@ fn energy_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8FullPre], u:
     w
 }
 
-impl Hex8FullBlock {
-    /// Precompute a block. `first_element` numbers its elements globally for diagnostics.
-    pub fn new(
-        name: &str,
-        nodes: &[[f64; 3]],
-        conn: Vec<[u32; 8]>,
-        material: MaterialSpec,
-        first_element: usize,
-    ) -> Result<Self> {
-        let pre = super::precompute_block(
-            name,
-            nodes,
-            &conn,
-            first_element,
-            "reference Jacobian at a Gauss point (min det J)",
-            super::HEX8_MIRROR_FIX,
-            |x| Hex8FullPre::new(x),
-        )?;
-        Ok(Hex8FullBlock { name: name.to_string(), conn, pre, material, first_element })
-    }
-
-    /// All hex8 cells of a mesh as one block (element numbering from 0).
-    pub fn from_mesh(name: &str, mesh: &crate::mesh::Mesh, material: MaterialSpec) -> Result<Self> {
-        let conn: Vec<[u32; 8]> = mesh
-            .blocks
-            .iter()
-            .filter(|b| b.kind == crate::mesh::CellKind::Hex8)
-            .flat_map(|b| b.conn.chunks(8).map(|c| std::array::from_fn(|a| c[a] as u32)))
-            .collect();
-        Self::new(name, &mesh.nodes, conn, material, 0)
-    }
-
-    pub fn len(&self) -> usize {
-        self.conn.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.conn.is_empty()
-    }
-
-    /// Element forces into `slots` (8 per element) in parallel; deterministic (each element
-    /// writes only its own slots). `chunk_checks` is scratch of `num_chunks()` entries.
-    pub fn forces_into(
-        &self,
-        u: &[[f64; 3]],
-        slots: &mut [[f64; 3]],
-        chunk_checks: &mut [ElementCheck],
-    ) -> ElementCheck {
-        debug_assert_eq!(slots.len(), 8 * self.len());
-        let run = |ci: usize, out: &mut [[f64; 3]]| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            let first = self.first_element + r.start;
-            match self.material.law {
-                MaterialLaw::NeoHookean(m) => forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out),
-                MaterialLaw::StVenantKirchhoff(m) => {
-                    forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out)
-                }
-            }
-        };
-        super::chunked_forces(self.len(), 8, slots, chunk_checks, run)
-    }
-
-    /// Strain energy (module docs); no hourglass energy.
-    pub fn energies(&self, u: &[[f64; 3]]) -> Energies {
-        let strain = match self.material.law {
-            MaterialLaw::NeoHookean(m) => energy_kernel(m, &self.conn, &self.pre, u),
-            MaterialLaw::StVenantKirchhoff(m) => energy_kernel(m, &self.conn, &self.pre, u),
-        };
-        Energies { strain, hourglass: 0.0 }
-    }
-
-    /// Lumped mass: ρ V0 / 8 to each node (as hex8_ui).
-    pub fn accumulate_mass(&self, mass: &mut [f64]) {
-        let rho = self.material.elastic.density;
-        for (c, p) in self.conn.iter().zip(&self.pre) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
-    }
-
-    /// Lumped mass with a density per element: ρ_e V0 / 8 to each node.
-    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
-        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
-    }
-
-    /// Characteristic length (module docs): L_e = sqrt((λ+2μ) / (2 (κ B_e + 2μ S_e))).
-    pub fn critical_length(&self, e: usize) -> f64 {
-        let el = &self.material.elastic;
-        (el.p_modulus() / (2.0 * self.stiffness_bound(e))).sqrt()
-    }
-
+impl Hex8FullPre {
     /// κ B_e + 2μ S_e: ω_e² ≤ 8 (κ B_e + 2μ S_e) / ρ (module docs).
-    fn stiffness_bound(&self, e: usize) -> f64 {
-        let el = &self.material.elastic;
-        let (s, b) = self.pre[e].gradient_sums();
+    fn stiffness_bound(&self, el: &Elastic) -> f64 {
+        let (s, b) = self.gradient_sums();
         el.kappa() * b + 2.0 * el.mu() * s
     }
+}
 
-    /// Smallest element critical time step L_e / c and its global element index.
-    pub fn critical_dt(&self) -> (f64, usize) {
-        let c = self.material.elastic.wave_speed();
-        (0..self.len())
-            .map(|e| (self.critical_length(e) / c, self.first_element + e))
-            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
+impl Kernel for Hex8Full {
+    type Conn = [u32; 8];
+    type Pre = Hex8FullPre;
+    const NODES: usize = 8;
+    const QUANTITY: &'static str = "reference Jacobian at a Gauss point (min det J)";
+    const MIRROR_FIX: &'static str = super::HEX8_MIRROR_FIX;
+
+    fn formulation(&self) -> Formulation {
+        Formulation::Hex8Full
     }
-
+    fn precompute(&self, x: &[[f64; 3]], _elastic: &Elastic) -> std::result::Result<Hex8FullPre, (f64, bool)> {
+        Hex8FullPre::new(x.try_into().expect("8 nodes"))
+    }
+    fn volume(pre: &Hex8FullPre) -> f64 {
+        pre.v0
+    }
+    #[inline(always)]
+    fn forces<M: Material>(
+        &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8FullPre],
+        first: usize,
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        forces_kernel(mat, conn, pre, first, u, out)
+    }
+    /// Strain energy (module docs); no hourglass energy.
+    fn energies<M: Material>(
+        &self,
+        mat: M,
+        _elastic: &Elastic,
+        conn: &[[u32; 8]],
+        pre: &[Hex8FullPre],
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+    ) -> Energies {
+        Energies { strain: energy_kernel(mat, conn, pre, u), hourglass: 0.0 }
+    }
+    /// Characteristic length (module docs): L_e = sqrt((λ+2μ) / (2 (κ B_e + 2μ S_e))).
+    fn critical_length(&self, pre: &Hex8FullPre, el: &Elastic) -> f64 {
+        (el.p_modulus() / (2.0 * pre.stiffness_bound(el))).sqrt()
+    }
     /// Reference eigenvalue bound coefficient k_e = 8 (κ B_e + 2μ S_e) = 4 (λ+2μ) / L_e²
     /// (λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e for the lumped mass ρ_e V0/8, module docs).
-    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
-        for (e, k) in out.iter_mut().enumerate() {
-            *k = 8.0 * self.stiffness_bound(e);
-        }
+    fn eigenvalue_bound(&self, pre: &Hex8FullPre, el: &Elastic) -> f64 {
+        8.0 * pre.stiffness_bound(el)
     }
-
-    /// Per-element mean dilatation J̄ and the volume-weighted mean of the Gauss points' von
+    /// The element's mean dilatation J̄ and the volume-weighted mean of the Gauss points' von
     /// Mises stress (the pressure replacement does not change the deviatoric stress).
-    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], vm: &mut [f64]) {
-        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
-            let fs = deformation_gradients(p, &gather(c, u));
-            let (mut v, mut s) = (0.0, 0.0);
-            for g in 0..8 {
-                v += p.w[g] * fs[g].determinant();
-                s += p.w[g] * von_mises(&fs[g], &self.material.law.pk1(&fs[g]));
-            }
-            j[e] = v / p.v0;
-            vm[e] = s / p.v0;
+    fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8FullPre, u: &[[f64; 3]]) -> (f64, f64) {
+        let fs = deformation_gradients(p, &gather(c, u));
+        let (mut v, mut s) = (0.0, 0.0);
+        for g in 0..8 {
+            v += p.w[g] * fs[g].determinant();
+            s += p.w[g] * von_mises(&fs[g], &mat.pk1(&fs[g]));
         }
+        (v / p.v0, s / p.v0)
     }
 }

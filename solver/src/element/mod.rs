@@ -137,19 +137,513 @@ impl Energies {
     }
 }
 
-/// One element block.
+/// A formulation's element kernel: its per-element precomputed data and the loops over a chunk
+/// of elements, generic over the material so that each (formulation, material) pair is
+/// monomorphised. [`ElementBlock`] holds the data and runs these per chunk; nothing here is
+/// called per element through a dynamic dispatch. A new formulation is one file with one
+/// `impl Kernel` and one arm in [`Block::new`].
+pub trait Kernel: std::fmt::Debug + Clone + Send + Sync + 'static {
+    /// Node indices of one element ([u32; NODES]).
+    type Conn: Copy + Default + AsRef<[u32]> + AsMut<[u32]> + Send + Sync + std::fmt::Debug + 'static;
+    /// Per-element precomputed data (Total Lagrangian: constant over the run).
+    type Pre: Copy + Send + Sync + std::fmt::Debug + 'static;
+    /// Nodes per element.
+    const NODES: usize;
+    /// What a failed precomputation measured, for the diagnostic.
+    const QUANTITY: &'static str;
+    /// The reordering that fixes a mirrored element.
+    const MIRROR_FIX: &'static str;
+    /// Whether [`Kernel::current_bounds`] gives a current-configuration eigenvalue bound.
+    const CURRENT_BOUND: bool = false;
+
+    fn formulation(&self) -> Formulation;
+    /// Precompute one element from its reference node coordinates (`x.len() == NODES`), or the
+    /// offending value and whether the node order is mirrored.
+    fn precompute(&self, x: &[[f64; 3]], elastic: &Elastic) -> std::result::Result<Self::Pre, (f64, bool)>;
+    /// Reference volume V0 of an element.
+    fn volume(pre: &Self::Pre) -> f64;
+    /// Element forces of a chunk into `out` (NODES slots per element); `first` is the global
+    /// index of the chunk's first element, `nodal` the model's nodal average (empty unless
+    /// [`Kernel::nodal_average`]). Implementations are `#[inline(always)]`: the block layer
+    /// compiles each into its non-inlined per-chunk functions ([`chunk_forces`]).
+    #[allow(clippy::too_many_arguments)]
+    fn forces<M: Material>(
+        &self,
+        mat: M,
+        conn: &[Self::Conn],
+        pre: &[Self::Pre],
+        first: usize,
+        u: &[[f64; 3]],
+        nodal: &[f64],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck;
+    /// Strain (and hourglass) energy of a range of elements.
+    fn energies<M: Material>(
+        &self,
+        mat: M,
+        elastic: &Elastic,
+        conn: &[Self::Conn],
+        pre: &[Self::Pre],
+        u: &[[f64; 3]],
+        nodal: &[f64],
+    ) -> Energies;
+    /// Characteristic length L_e with Δt_e = L_e / c.
+    fn critical_length(&self, pre: &Self::Pre, elastic: &Elastic) -> f64;
+    /// Reference eigenvalue bound coefficient k_e (see [`ElementOps::eigenvalue_bound_coefficients`]).
+    fn eigenvalue_bound(&self, pre: &Self::Pre, elastic: &Elastic) -> f64;
+    /// Current-configuration bound coefficients of a chunk (only if [`Kernel::CURRENT_BOUND`]).
+    fn current_bounds<M: Material>(
+        &self,
+        _mat: M,
+        _conn: &[Self::Conn],
+        _pre: &[Self::Pre],
+        _u: &[[f64; 3]],
+        _out: &mut [f64],
+    ) {
+    }
+    /// J and von Mises stress of one element, for output.
+    fn element_field<M: Material>(&self, mat: M, conn: &Self::Conn, pre: &Self::Pre, u: &[[f64; 3]]) -> (f64, f64);
+    /// The model-level nodal average the forces need (ANP, IANP), if any.
+    fn nodal_average(&self) -> Option<tet4::Volumetric> {
+        None
+    }
+    /// Pass 1 of the averaged formulations for a chunk: each element's V0 J or V0 p(J).
+    fn volumetric_values<M: Material>(
+        &self,
+        _mat: M,
+        _conn: &[Self::Conn],
+        _pre: &[Self::Pre],
+        _u: &[[f64; 3]],
+        _out: &mut [f64],
+    ) {
+    }
+    /// The hourglass-control coefficient κ_HG of a formulation with hourglass modes, or None.
+    fn hourglass_kappa(&self) -> Option<f64> {
+        None
+    }
+    /// The energy the hourglass modes of `u` would store under hourglass control κ (see
+    /// [`ElementOps::hourglass_energy_at`]); 0 for formulations without hourglass modes.
+    fn hourglass_energy_at(
+        &self,
+        _elastic: &Elastic,
+        _conn: &[Self::Conn],
+        _pre: &[Self::Pre],
+        _u: &[[f64; 3]],
+        _kappa: f64,
+    ) -> f64 {
+        0.0
+    }
+}
+
+/// One element block: a formulation's kernel `K` with one material `M`, the block's
+/// connectivity and precomputed data, held once.
 #[derive(Debug, Clone)]
-pub enum Block {
-    Hex8Ui(hex8::Hex8UiBlock),
-    Hex8Full(hex8_full::Hex8FullBlock),
-    /// tet4, tet4_anp and tet4_ianp (by [`tet4::Tet4Block::volumetric`]).
-    Tet4(tet4::Tet4Block),
+pub struct ElementBlock<K: Kernel, M: Material> {
+    pub name: String,
+    pub kernel: K,
+    pub material: M,
+    /// The material as assigned (law and elastic constants).
+    pub spec: MaterialSpec,
+    pub conn: Vec<K::Conn>,
+    pub pre: Vec<K::Pre>,
+    /// Global index of the first element (elements are numbered block after block).
+    pub first_element: usize,
+}
+
+impl<K: Kernel, M: Material> ElementBlock<K, M> {
+    /// Precompute a block from flat connectivity (`K::NODES` node indices per cell);
+    /// `first_element` numbers its elements globally for diagnostics.
+    pub fn new(
+        kernel: K,
+        material: M,
+        spec: MaterialSpec,
+        name: &str,
+        nodes: &[[f64; 3]],
+        conn: &[usize],
+        first_element: usize,
+    ) -> crate::error::Result<Self> {
+        let conn: Vec<K::Conn> = conn
+            .chunks(K::NODES)
+            .map(|c| {
+                let mut k = K::Conn::default();
+                for (a, &n) in k.as_mut().iter_mut().zip(c) {
+                    *a = n as u32;
+                }
+                k
+            })
+            .collect();
+        let pre = precompute_block(name, nodes, &conn, first_element, K::QUANTITY, K::MIRROR_FIX, |x| {
+            kernel.precompute(x, &spec.elastic)
+        })?;
+        Ok(ElementBlock { name: name.to_string(), kernel, material, spec, conn, pre, first_element })
+    }
+
+    pub fn len(&self) -> usize {
+        self.conn.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.conn.is_empty()
+    }
+    fn range(&self, ci: usize) -> std::ops::Range<usize> {
+        ci * CHUNK..((ci + 1) * CHUNK).min(self.len())
+    }
+    /// Characteristic length of element `e` (Δt_e = L_e / c).
+    pub fn critical_length(&self, e: usize) -> f64 {
+        self.kernel.critical_length(&self.pre[e], &self.spec.elastic)
+    }
+}
+
+/// What the model and the integrators ask of a block, whatever its formulation and material:
+/// one dynamic dispatch per block per call, monomorphised loops inside.
+pub trait ElementOps: std::fmt::Debug + Send + Sync {
+    fn formulation(&self) -> Formulation;
+    fn name(&self) -> &str;
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn nodes_per_element(&self) -> usize;
+    /// Global index of this block's first element.
+    fn first_element(&self) -> usize;
+    /// Node indices of local element `e`.
+    fn element_nodes(&self, e: usize) -> &[u32];
+    /// Reference volume V0 of local element `e`.
+    fn element_volume(&self, e: usize) -> f64;
+    /// Σ V0 of the block's elements.
+    fn reference_volume(&self) -> f64 {
+        (0..self.len()).map(|e| self.element_volume(e)).sum()
+    }
+    fn material(&self) -> &MaterialSpec;
+    /// The model-level nodal average this block's forces need (ANP: volume ratios, IANP:
+    /// pressures), or None (no averaging pass).
+    fn nodal_average(&self) -> Option<tet4::Volumetric>;
+    /// Pass 1 of the averaged formulations: each element's V0 J (ANP) or V0 p(J) (IANP) into
+    /// `out` (len = len()); nothing for blocks without a nodal average.
+    fn volumetric_values_into(&self, u: &[[f64; 3]], out: &mut [f64]);
+    /// Write per-element nodal forces into `slots` (len = len() × nodes_per_element()).
+    /// `nodal` is the model's nodal average for blocks with [`ElementOps::nodal_average`] (one
+    /// value per node, from [`crate::model::Model::nodal_averages_into`]); empty for the others.
+    /// `chunk_checks` is scratch of `num_chunks()` entries.
+    fn forces_into(
+        &self,
+        u: &[[f64; 3]],
+        nodal: &[f64],
+        slots: &mut [[f64; 3]],
+        chunk_checks: &mut [ElementCheck],
+    ) -> ElementCheck;
+    fn num_chunks(&self) -> usize {
+        self.len().div_ceil(CHUNK)
+    }
+    /// Strain (and hourglass) energy; `nodal` as for [`ElementOps::forces_into`].
+    fn energies(&self, u: &[[f64; 3]], nodal: &[f64]) -> Energies;
+    /// Add each element's lumped mass ρ V0 / nodes to its nodes.
+    fn accumulate_mass(&self, mass: &mut [f64]);
+    /// Add each element's lumped mass with a per-element density `density[e]` to its nodes.
+    fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]);
+    /// Smallest element critical time step L_e / c_e and its global element index.
+    fn critical_dt(&self) -> (f64, usize);
+    /// Dynamic relaxation: per element (`out.len() == len()`), the coefficient k_e such that the
+    /// largest eigenvalue of the element's stiffness against its lumped mass with density ρ_e is
+    /// at most k_e / ρ_e, in the reference configuration. DR sets ρ_e = k_e / Am so that every
+    /// element bound equals Am (the assembled maximum is bounded by the largest element one).
+    /// A block without a bound of its own can use [`eigenvalue_bound_from_critical_dt`] with its
+    /// per-element Courant step. Blocks that couple elements (nodal averaging) must bound the
+    /// coupled stiffness instead.
+    fn eigenvalue_bound_coefficients(&self, out: &mut [f64]);
+    /// As [`ElementOps::eigenvalue_bound_coefficients`], in the configuration `u` (the tangent
+    /// stiffness there), for DR's re-check as elements deform. Returns false if the block has
+    /// no current-configuration bound and wrote the reference one (DR's growth watchdog then
+    /// remains the only guard for that block).
+    fn current_eigenvalue_bound_coefficients(&self, u: &[[f64; 3]], out: &mut [f64]) -> bool;
+    /// Per-element J and von Mises stress for output.
+    fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], von_mises: &mut [f64]);
+    /// κ_HG of a formulation with hourglass control (hex8_ui), None for the others.
+    fn hourglass_kappa(&self) -> Option<f64>;
+    /// True for a formulation with hourglass modes whose control is off (κ_HG = 0).
+    fn hourglass_control_off(&self) -> bool {
+        self.hourglass_kappa() == Some(0.0)
+    }
+    /// The energy Σ ½ k(κ) Σ_α |q_α|² the hourglass modes of `u` would store under hourglass
+    /// control κ, whatever the block's own κ_HG: with control off it measures the hourglass
+    /// content of a result (diagnostics). 0 without hourglass modes.
+    fn hourglass_energy_at(&self, u: &[[f64; 3]], kappa: f64) -> f64;
+    /// Bytes of connectivity and precomputed data per element (what the force pass streams).
+    fn bytes_per_element(&self) -> usize;
+    /// The concrete block, for code that needs its layout (the GPU backend's upload).
+    fn as_any(&self) -> &dyn std::any::Any;
+    fn clone_box(&self) -> Box<dyn ElementOps>;
+}
+
+impl<K: Kernel, M: Material + std::fmt::Debug> ElementOps for ElementBlock<K, M> {
+    fn formulation(&self) -> Formulation {
+        self.kernel.formulation()
+    }
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn len(&self) -> usize {
+        self.conn.len()
+    }
+    fn nodes_per_element(&self) -> usize {
+        K::NODES
+    }
+    fn first_element(&self) -> usize {
+        self.first_element
+    }
+    fn element_nodes(&self, e: usize) -> &[u32] {
+        self.conn[e].as_ref()
+    }
+    fn element_volume(&self, e: usize) -> f64 {
+        K::volume(&self.pre[e])
+    }
+    fn reference_volume(&self) -> f64 {
+        self.pre.iter().map(K::volume).sum()
+    }
+    fn material(&self) -> &MaterialSpec {
+        &self.spec
+    }
+    fn nodal_average(&self) -> Option<tet4::Volumetric> {
+        self.kernel.nodal_average()
+    }
+    fn volumetric_values_into(&self, u: &[[f64; 3]], out: &mut [f64]) {
+        if self.kernel.nodal_average().is_none() {
+            return;
+        }
+        debug_assert_eq!(out.len(), self.len());
+        let wide = wide_vectors();
+        for_chunks(self.len(), out, 1, |ci, o| {
+            let r = self.range(ci);
+            chunk_volumetric_values(&self.kernel, self.material, &self.conn[r.clone()], &self.pre[r], u, o, wide)
+        });
+    }
+    fn forces_into(
+        &self,
+        u: &[[f64; 3]],
+        nodal: &[f64],
+        slots: &mut [[f64; 3]],
+        chunk_checks: &mut [ElementCheck],
+    ) -> ElementCheck {
+        debug_assert_eq!(slots.len(), K::NODES * self.len());
+        debug_assert!(
+            self.kernel.nodal_average().is_none() || nodal.len() == u.len(),
+            "averaged blocks need the nodal average"
+        );
+        let wide = wide_vectors();
+        let run = |ci: usize, out: &mut [[f64; 3]]| {
+            let r = self.range(ci);
+            let first = self.first_element + r.start;
+            let (conn, pre) = (&self.conn[r.clone()], &self.pre[r]);
+            chunk_forces(&self.kernel, self.material, conn, pre, first, u, nodal, out, wide)
+        };
+        chunked_forces(self.len(), K::NODES, slots, chunk_checks, run)
+    }
+    fn energies(&self, u: &[[f64; 3]], nodal: &[f64]) -> Energies {
+        self.kernel.energies(self.material, &self.spec.elastic, &self.conn, &self.pre, u, nodal)
+    }
+    fn accumulate_mass(&self, mass: &mut [f64]) {
+        let rho = self.spec.elastic.density;
+        let share = 1.0 / K::NODES as f64;
+        for (c, p) in self.conn.iter().zip(&self.pre) {
+            for &n in c.as_ref() {
+                mass[n as usize] += rho * K::volume(p) * share;
+            }
+        }
+    }
+    fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
+        let share = 1.0 / K::NODES as f64;
+        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
+            for &n in c.as_ref() {
+                mass[n as usize] += rho * K::volume(p) * share;
+            }
+        }
+    }
+    fn critical_dt(&self) -> (f64, usize) {
+        let c = self.spec.elastic.wave_speed();
+        (0..self.len())
+            .map(|e| (self.critical_length(e) / c, self.first_element + e))
+            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
+    }
+    fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
+        for (k, p) in out.iter_mut().zip(&self.pre) {
+            *k = self.kernel.eigenvalue_bound(p, &self.spec.elastic);
+        }
+    }
+    fn current_eigenvalue_bound_coefficients(&self, u: &[[f64; 3]], out: &mut [f64]) -> bool {
+        if !K::CURRENT_BOUND {
+            self.eigenvalue_bound_coefficients(out);
+            return false;
+        }
+        for_chunks(self.len(), out, 1, |ci, o| {
+            let r = self.range(ci);
+            self.kernel.current_bounds(self.material, &self.conn[r.clone()], &self.pre[r], u, o)
+        });
+        true
+    }
+    fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], von_mises: &mut [f64]) {
+        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
+            (j[e], von_mises[e]) = self.kernel.element_field(self.material, c, p, u);
+        }
+    }
+    fn hourglass_kappa(&self) -> Option<f64> {
+        self.kernel.hourglass_kappa()
+    }
+    fn hourglass_energy_at(&self, u: &[[f64; 3]], kappa: f64) -> f64 {
+        self.kernel.hourglass_energy_at(&self.spec.elastic, &self.conn, &self.pre, u, kappa)
+    }
+    fn bytes_per_element(&self) -> usize {
+        std::mem::size_of::<K::Conn>() + std::mem::size_of::<K::Pre>()
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+    fn clone_box(&self) -> Box<dyn ElementOps> {
+        Box::new(self.clone())
+    }
+}
+
+static WIDE_VECTORS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Allow (the default) or forbid the force kernels' wide-vector (AVX2) versions. Both give
+/// bit-identical results (the same operations in the same order, no fused multiply-add): the
+/// switch is for the benchmark's side-by-side timing and for tests.
+pub fn set_wide_vectors(enabled: bool) {
+    WIDE_VECTORS.store(enabled, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether the force kernels run their wide-vector versions: allowed and the CPU has AVX2.
+pub fn wide_vectors() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        WIDE_VECTORS.load(std::sync::atomic::Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The per-chunk force function: one non-inlined function per (kernel, material), called by
+/// both the serial and the parallel path (PERFORMANCE.md: a kernel inlined into the rayon
+/// closure made 2 threads slower than 1), with the kernel inlined into it. With `wide` it runs
+/// the copy compiled for AVX2 (the portable build targets SSE2, two f64 per vector: the
+/// node-minor rows of 8 values take half the instructions with four); without it, the portable one.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+pub fn chunk_forces<K: Kernel, M: Material>(
+    kernel: &K,
+    mat: M,
+    conn: &[K::Conn],
+    pre: &[K::Pre],
+    first: usize,
+    u: &[[f64; 3]],
+    nodal: &[f64],
+    out: &mut [[f64; 3]],
+    wide: bool,
+) -> ElementCheck {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: `wide` is only true when the CPU has AVX2 (`wide_vectors`).
+        return unsafe { chunk_forces_avx2(kernel, mat, conn, pre, first, u, nodal, out) };
+    }
+    let _ = wide;
+    kernel.forces(mat, conn, pre, first, u, nodal, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn chunk_forces_avx2<K: Kernel, M: Material>(
+    kernel: &K,
+    mat: M,
+    conn: &[K::Conn],
+    pre: &[K::Pre],
+    first: usize,
+    u: &[[f64; 3]],
+    nodal: &[f64],
+    out: &mut [[f64; 3]],
+) -> ElementCheck {
+    kernel.forces(mat, conn, pre, first, u, nodal, out)
+}
+
+/// [`chunk_forces`] for pass 1 of the averaged formulations.
+#[inline(never)]
+fn chunk_volumetric_values<K: Kernel, M: Material>(
+    kernel: &K,
+    mat: M,
+    conn: &[K::Conn],
+    pre: &[K::Pre],
+    u: &[[f64; 3]],
+    out: &mut [f64],
+    wide: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: as in `chunk_forces`.
+        return unsafe { chunk_volumetric_values_avx2(kernel, mat, conn, pre, u, out) };
+    }
+    let _ = wide;
+    kernel.volumetric_values(mat, conn, pre, u, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+unsafe fn chunk_volumetric_values_avx2<K: Kernel, M: Material>(
+    kernel: &K,
+    mat: M,
+    conn: &[K::Conn],
+    pre: &[K::Pre],
+    u: &[[f64; 3]],
+    out: &mut [f64],
+) {
+    kernel.volumetric_values(mat, conn, pre, u, out)
+}
+
+/// One element block of any formulation and material (see [`ElementOps`] for what it does).
+#[derive(Debug)]
+pub struct Block(Box<dyn ElementOps>);
+
+impl Clone for Block {
+    fn clone(&self) -> Self {
+        Block(self.0.clone_box())
+    }
+}
+
+impl std::ops::Deref for Block {
+    type Target = dyn ElementOps;
+    fn deref(&self) -> &Self::Target {
+        &*self.0
+    }
+}
+
+/// Instantiate `ElementBlock<K, M>` for the law's material type: the one place a material law
+/// is matched (a new material is one type, one `impl Material` and one arm here).
+fn build<K: Kernel>(
+    kernel: K,
+    name: &str,
+    nodes: &[[f64; 3]],
+    conn: &[usize],
+    spec: MaterialSpec,
+    first_element: usize,
+) -> crate::error::Result<Block> {
+    fn boxed<K: Kernel, M: Material + std::fmt::Debug>(
+        b: crate::error::Result<ElementBlock<K, M>>,
+    ) -> crate::error::Result<Block> {
+        b.map(|b| Block(Box::new(b)))
+    }
+    match spec.law {
+        MaterialLaw::NeoHookean(m) => boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element)),
+        MaterialLaw::StVenantKirchhoff(m) => {
+            boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element))
+        }
+    }
 }
 
 impl Block {
     /// Precompute a block of `formulation` from flat connectivity (`cell_kind().nodes_per_cell()`
     /// node indices per cell). `hourglass_kappa` is used by hex8_ui only; `first_element` numbers
-    /// the elements globally for diagnostics.
+    /// the elements globally for diagnostics. The registry of formulations: one arm each.
     pub fn new(
         formulation: Formulation,
         name: &str,
@@ -159,191 +653,34 @@ impl Block {
         hourglass_kappa: f64,
         first_element: usize,
     ) -> crate::error::Result<Block> {
-        fn cells<const N: usize>(conn: &[usize]) -> Vec<[u32; N]> {
-            conn.chunks(N).map(|c| std::array::from_fn(|a| c[a] as u32)).collect()
-        }
+        let b = (name, nodes, conn, material, first_element);
         match formulation {
-            Formulation::Hex8Ui => {
-                hex8::Hex8UiBlock::new(name, nodes, cells(conn), material, hourglass_kappa, first_element)
-                    .map(Block::Hex8Ui)
-            }
-            Formulation::Hex8Full => {
-                hex8_full::Hex8FullBlock::new(name, nodes, cells(conn), material, first_element).map(Block::Hex8Full)
-            }
+            Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, b.0, b.1, b.2, b.3, b.4),
+            Formulation::Hex8Full => build(hex8_full::Hex8Full, b.0, b.1, b.2, b.3, b.4),
             Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp => {
-                let v = formulation.volumetric().expect("tet formulations have a volumetric treatment");
-                tet4::Tet4Block::new(name, nodes, cells(conn), material, v, first_element).map(Block::Tet4)
+                let volumetric = formulation.volumetric().expect("tet formulations have a volumetric treatment");
+                build(tet4::Tet4 { volumetric }, b.0, b.1, b.2, b.3, b.4)
             }
         }
     }
-    pub fn formulation(&self) -> Formulation {
-        match self {
-            Block::Hex8Ui(_) => Formulation::Hex8Ui,
-            Block::Hex8Full(_) => Formulation::Hex8Full,
-            Block::Tet4(b) => match b.volumetric {
-                tet4::Volumetric::Element => Formulation::Tet4,
-                tet4::Volumetric::NodalVolume => Formulation::Tet4Anp,
-                tet4::Volumetric::NodalPressure => Formulation::Tet4Ianp,
-            },
-        }
+
+    /// All cells of the formulation's kind in `mesh` as one block (element numbering from 0).
+    pub fn from_mesh(
+        formulation: Formulation,
+        name: &str,
+        mesh: &crate::mesh::Mesh,
+        material: MaterialSpec,
+        hourglass_kappa: f64,
+    ) -> crate::error::Result<Block> {
+        let kind = formulation.cell_kind();
+        let conn: Vec<usize> =
+            mesh.blocks.iter().filter(|b| b.kind == kind).flat_map(|b| b.conn.iter().copied()).collect();
+        Block::new(formulation, name, &mesh.nodes, &conn, material, hourglass_kappa, 0)
     }
-    /// The model-level nodal average this block's forces need (ANP: volume ratios, IANP:
-    /// pressures), or None (no averaging pass).
-    pub fn nodal_average(&self) -> Option<tet4::Volumetric> {
-        match self {
-            Block::Tet4(b) if b.volumetric != tet4::Volumetric::Element => Some(b.volumetric),
-            _ => None,
-        }
-    }
-    /// Pass 1 of the averaged formulations: each element's V0 J (ANP) or V0 p(J) (IANP) into
-    /// `out` (len = len()); nothing for blocks without a nodal average.
-    pub fn volumetric_values_into(&self, u: &[[f64; 3]], out: &mut [f64]) {
-        if let Block::Tet4(b) = self {
-            b.volumetric_values_into(u, out)
-        }
-    }
-    pub fn name(&self) -> &str {
-        match self {
-            Block::Hex8Ui(b) => &b.name,
-            Block::Hex8Full(b) => &b.name,
-            Block::Tet4(b) => &b.name,
-        }
-    }
-    pub fn len(&self) -> usize {
-        match self {
-            Block::Hex8Ui(b) => b.len(),
-            Block::Hex8Full(b) => b.len(),
-            Block::Tet4(b) => b.len(),
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    pub fn nodes_per_element(&self) -> usize {
-        match self {
-            Block::Hex8Ui(_) | Block::Hex8Full(_) => 8,
-            Block::Tet4(_) => 4,
-        }
-    }
-    /// Global index of this block's first element.
-    pub fn first_element(&self) -> usize {
-        match self {
-            Block::Hex8Ui(b) => b.first_element,
-            Block::Hex8Full(b) => b.first_element,
-            Block::Tet4(b) => b.first_element,
-        }
-    }
-    /// Node indices of local element `e`.
-    pub fn element_nodes(&self, e: usize) -> &[u32] {
-        match self {
-            Block::Hex8Ui(b) => &b.conn[e],
-            Block::Hex8Full(b) => &b.conn[e],
-            Block::Tet4(b) => &b.conn[e],
-        }
-    }
-    /// Write per-element nodal forces into `slots` (len = len() × nodes_per_element()).
-    /// `nodal` is the model's nodal average for blocks with [`Block::nodal_average`] (one value
-    /// per node, from [`crate::model::Model::nodal_averages_into`]); empty for the others.
-    pub fn forces_into(
-        &self,
-        u: &[[f64; 3]],
-        nodal: &[f64],
-        slots: &mut [[f64; 3]],
-        chunk_checks: &mut [ElementCheck],
-    ) -> ElementCheck {
-        match self {
-            Block::Hex8Ui(b) => b.forces_into(u, slots, chunk_checks),
-            Block::Hex8Full(b) => b.forces_into(u, slots, chunk_checks),
-            Block::Tet4(b) => b.forces_into(u, nodal, slots, chunk_checks),
-        }
-    }
-    pub fn num_chunks(&self) -> usize {
-        self.len().div_ceil(CHUNK)
-    }
-    /// Strain (and hourglass) energy; `nodal` as for [`Block::forces_into`].
-    pub fn energies(&self, u: &[[f64; 3]], nodal: &[f64]) -> Energies {
-        match self {
-            Block::Hex8Ui(b) => b.energies(u),
-            Block::Hex8Full(b) => b.energies(u),
-            Block::Tet4(b) => b.energies(u, nodal),
-        }
-    }
-    /// Add each element's lumped mass to its nodes.
-    pub fn accumulate_mass(&self, mass: &mut [f64]) {
-        match self {
-            Block::Hex8Ui(b) => b.accumulate_mass(mass),
-            Block::Hex8Full(b) => b.accumulate_mass(mass),
-            Block::Tet4(b) => b.accumulate_mass(mass),
-        }
-    }
-    /// Critical time step of each element (its own, from L_e / c_e), with the minimum.
-    pub fn critical_dt(&self) -> (f64, usize) {
-        match self {
-            Block::Hex8Ui(b) => b.critical_dt(),
-            Block::Hex8Full(b) => b.critical_dt(),
-            Block::Tet4(b) => b.critical_dt(),
-        }
-    }
-    /// Dynamic relaxation: per element (`out.len() == len()`), the coefficient k_e such that the
-    /// largest eigenvalue of the element's stiffness against its lumped mass with density ρ_e is
-    /// at most k_e / ρ_e, in the reference configuration. DR sets ρ_e = k_e / Am so that every
-    /// element bound equals Am (the assembled maximum is bounded by the largest element one).
-    /// A block without a bound of its own can use [`eigenvalue_bound_from_critical_dt`] with its
-    /// per-element Courant step. Blocks that couple elements (nodal averaging) must bound the
-    /// coupled stiffness instead.
-    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
-        match self {
-            Block::Hex8Ui(b) => b.eigenvalue_bound_coefficients(out),
-            Block::Hex8Full(b) => b.eigenvalue_bound_coefficients(out),
-            Block::Tet4(b) => b.eigenvalue_bound_coefficients(out),
-        }
-    }
-    /// As [`Block::eigenvalue_bound_coefficients`], in the configuration `u` (the tangent
-    /// stiffness there), for DR's re-check as elements deform. Returns false if the block has
-    /// no current-configuration bound and wrote the reference one (DR's growth watchdog then
-    /// remains the only guard for that block).
-    pub fn current_eigenvalue_bound_coefficients(&self, u: &[[f64; 3]], out: &mut [f64]) -> bool {
-        match self {
-            Block::Hex8Ui(b) => {
-                b.current_eigenvalue_bound_coefficients(u, out);
-                true
-            }
-            Block::Hex8Full(_) | Block::Tet4(_) => {
-                self.eigenvalue_bound_coefficients(out);
-                false
-            }
-        }
-    }
-    /// Add each element's lumped mass with a per-element density `density[e]` to its nodes.
-    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
-        match self {
-            Block::Hex8Ui(b) => b.accumulate_mass_with_density(density, mass),
-            Block::Hex8Full(b) => b.accumulate_mass_with_density(density, mass),
-            Block::Tet4(b) => b.accumulate_mass_with_density(density, mass),
-        }
-    }
-    /// Per-element J and von Mises stress for output.
-    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], von_mises: &mut [f64]) {
-        match self {
-            Block::Hex8Ui(b) => b.element_fields_into(u, j, von_mises),
-            Block::Hex8Full(b) => b.element_fields_into(u, j, von_mises),
-            Block::Tet4(b) => b.element_fields_into(u, j, von_mises),
-        }
-    }
-    /// Σ V0 of the block's elements.
-    pub fn reference_volume(&self) -> f64 {
-        match self {
-            Block::Hex8Ui(b) => b.pre.iter().map(|p| p.v0).sum(),
-            Block::Hex8Full(b) => b.pre.iter().map(|p| p.v0).sum(),
-            Block::Tet4(b) => b.pre.iter().map(|p| p.v0).sum(),
-        }
-    }
-    pub fn material(&self) -> &MaterialSpec {
-        match self {
-            Block::Hex8Ui(b) => &b.material,
-            Block::Hex8Full(b) => &b.material,
-            Block::Tet4(b) => &b.material,
-        }
+
+    /// The concrete block, if it is `ElementBlock<K, M>`.
+    pub fn downcast<K: Kernel, M: Material>(&self) -> Option<&ElementBlock<K, M>> {
+        self.0.as_any().downcast_ref()
     }
 }
 
@@ -351,19 +688,22 @@ impl Block {
 /// node coordinates, or, for an inverted or degenerate element, the offending value and whether
 /// the node order is mirrored. Each bad element gets a diagnostic naming it, its block and nodes,
 /// `quantity` and the value, with `mirror_fix` as the hint when mirrored; at most 20 are listed.
-pub fn precompute_block<const N: usize, P>(
+pub fn precompute_block<C: AsRef<[u32]>, P>(
     name: &str,
     nodes: &[[f64; 3]],
-    conn: &[[u32; N]],
+    conn: &[C],
     first_element: usize,
     quantity: &str,
     mirror_fix: &str,
-    pre: impl Fn(&[[f64; 3]; N]) -> std::result::Result<P, (f64, bool)>,
+    pre: impl Fn(&[[f64; 3]]) -> std::result::Result<P, (f64, bool)>,
 ) -> crate::error::Result<Vec<P>> {
     let mut out = Vec::with_capacity(conn.len());
     let mut errors = Vec::new();
+    let mut x = Vec::new();
     for (e, c) in conn.iter().enumerate() {
-        let x: [[f64; 3]; N] = std::array::from_fn(|a| nodes[c[a] as usize]);
+        let c = c.as_ref();
+        x.clear();
+        x.extend(c.iter().map(|&n| nodes[n as usize]));
         match pre(&x) {
             Ok(p) => out.push(p),
             Err((value, mirrored)) => {

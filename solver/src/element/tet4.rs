@@ -46,7 +46,7 @@
 //! in tests/elements.rs measures it); use conforming transitions where accuracy there matters.
 //!
 //! The averages need a model-level pass before the forces (see [`crate::model::Model`]): each
-//! element writes V0_e J_e (ANP) or V0_e p_e (IANP) ([`Tet4Block::volumetric_values_into`]), the
+//! element writes V0_e J_e (ANP) or V0_e p_e (IANP) ([`Kernel::volumetric_values`]), the
 //! model sums them per node through a tet-only incidence list and divides by Σ V0_e, and the force
 //! kernel reads the nodal field.
 //!
@@ -58,9 +58,8 @@
 //! tet's own breathing mode has exactly ω² = 4c²Σ|∂h/∂X|² = 16c²/H², i.e. Δt = H/(2c) for ν → ½;
 //! see the test `critical_time_step_is_conservative` in tests/elements.rs for meshes).
 
-use super::{ElementCheck, Energies, MaterialLaw, MaterialSpec, CHUNK};
-use crate::error::Result;
-use crate::material::{cofactor, von_mises, Material};
+use super::{ElementCheck, Energies, Formulation, Kernel};
+use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::Mat3;
 
 /// How a tet block takes its volumetric response.
@@ -109,16 +108,10 @@ impl Tet4Pre {
     }
 }
 
-/// A block of linear tetrahedra with one material and one volumetric treatment.
-#[derive(Debug, Clone)]
-pub struct Tet4Block {
-    pub name: String,
-    pub conn: Vec<[u32; 4]>,
-    pub pre: Vec<Tet4Pre>,
-    pub material: MaterialSpec,
+/// The tet4 kernel, with its volumetric treatment (tet4, tet4_anp, tet4_ianp).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tet4 {
     pub volumetric: Volumetric,
-    /// Global index of the first element (elements are numbered block after block).
-    pub first_element: usize,
 }
 
 /// F = I + Σ_{a=1..3} (u_a − u_0) ⊗ ∂h_a/∂X.
@@ -166,9 +159,8 @@ fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
     }
 }
 
-/// Plain tet4 force kernel: one non-inlined function per material, called by both the serial
-/// and the parallel path (PERFORMANCE.md: inlined into the rayon closure, 2 threads ran slower).
-#[inline(never)]
+/// Plain tet4 force kernel, inlined into the block layer's per-chunk functions.
+#[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
     conn: &[[u32; 4]],
@@ -190,7 +182,7 @@ fn forces_kernel<M: Material>(
 
 /// Averaged-volume (ANP/IANP) force kernel: P̂ = P(F) + (p(J̃) − p(J)) cof(F) with
 /// J̃ = scale · ¼ Σ_a nodal[a] + shift ((1, 0) for ANP's nodal J_a; (1/κ, 1) for IANP's p_a).
-#[inline(never)]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn averaged_forces_kernel<M: Material>(
     mat: M,
@@ -218,7 +210,7 @@ fn averaged_forces_kernel<M: Material>(
 }
 
 /// Pass 1 of the averaged variants: V0 J (PRESSURE = false, ANP) or V0 p(J) (IANP) per element.
-#[inline(never)]
+#[inline(always)]
 fn volumetric_kernel<M: Material, const PRESSURE: bool>(
     mat: M,
     conn: &[[u32; 4]],
@@ -255,159 +247,108 @@ fn energy_kernel<M: Material>(
     w
 }
 
-impl Tet4Block {
-    /// Precompute a block. `first_element` numbers its elements globally for diagnostics.
-    pub fn new(
-        name: &str,
-        nodes: &[[f64; 3]],
-        conn: Vec<[u32; 4]>,
-        material: MaterialSpec,
-        volumetric: Volumetric,
-        first_element: usize,
-    ) -> Result<Self> {
-        let pre = super::precompute_block(
-            name,
-            nodes,
-            &conn,
-            first_element,
-            "reference volume (6 V0)",
-            "swap nodes 1↔2 (VTK tetrahedron order: nodes 0-1-2 counter-clockwise seen from node 3)",
-            |x| Tet4Pre::new(x).map_err(|det| (det, det < 0.0)),
-        )?;
-        Ok(Tet4Block { name: name.to_string(), conn, pre, material, volumetric, first_element })
-    }
-
-    /// All tet4 cells of a mesh as one block (element numbering from 0).
-    pub fn from_mesh(
-        name: &str,
-        mesh: &crate::mesh::Mesh,
-        material: MaterialSpec,
-        volumetric: Volumetric,
-    ) -> Result<Self> {
-        let conn: Vec<[u32; 4]> = mesh
-            .blocks
-            .iter()
-            .filter(|b| b.kind == crate::mesh::CellKind::Tet4)
-            .flat_map(|b| b.conn.chunks(4).map(|c| std::array::from_fn(|a| c[a] as u32)))
-            .collect();
-        Self::new(name, &mesh.nodes, conn, material, volumetric, 0)
-    }
-
-    pub fn len(&self) -> usize {
-        self.conn.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.conn.is_empty()
-    }
-
+impl Tet4 {
     /// (scale, shift) turning the nodal field into the volume ratio an element sees:
     /// J_a itself (ANP), p_a/κ_e + 1 (IANP); None for plain tet4.
-    fn average_map(&self) -> Option<(f64, f64)> {
+    fn average_map<M: Material>(&self, mat: &M) -> Option<(f64, f64)> {
         match self.volumetric {
             Volumetric::Element => None,
             Volumetric::NodalVolume => Some((1.0, 0.0)),
-            Volumetric::NodalPressure => Some((1.0 / self.kappa(), 1.0)),
+            Volumetric::NodalPressure => Some((1.0 / mat.bulk_modulus(), 1.0)),
         }
     }
+}
 
-    fn kappa(&self) -> f64 {
-        match self.material.law {
-            MaterialLaw::NeoHookean(m) => m.bulk_modulus(),
-            MaterialLaw::StVenantKirchhoff(m) => m.bulk_modulus(),
+impl Kernel for Tet4 {
+    type Conn = [u32; 4];
+    type Pre = Tet4Pre;
+    const NODES: usize = 4;
+    const QUANTITY: &'static str = "reference volume (6 V0)";
+    const MIRROR_FIX: &'static str =
+        "swap nodes 1↔2 (VTK tetrahedron order: nodes 0-1-2 counter-clockwise seen from node 3)";
+
+    fn formulation(&self) -> Formulation {
+        match self.volumetric {
+            Volumetric::Element => Formulation::Tet4,
+            Volumetric::NodalVolume => Formulation::Tet4Anp,
+            Volumetric::NodalPressure => Formulation::Tet4Ianp,
         }
     }
-
-    /// Run `body(chunk index, its part of out)` over the block's chunks ([`super::for_chunks`]).
-    fn for_chunks<T: Send>(&self, out: &mut [T], per_element: usize, body: impl Fn(usize, &mut [T]) + Sync) {
-        super::for_chunks(self.len(), out, per_element, body)
+    fn precompute(&self, x: &[[f64; 3]], _elastic: &Elastic) -> std::result::Result<Tet4Pre, (f64, bool)> {
+        Tet4Pre::new(x.try_into().expect("4 nodes")).map_err(|det| (det, det < 0.0))
     }
-
-    /// Element forces into `slots` (4 per element); deterministic (each element writes only its
-    /// own slots). `nodal` is the model's nodal average for ANP/IANP (J_a or p_a per node; empty
-    /// for plain tet4). `chunk_checks` is scratch of `num_chunks()` entries.
-    pub fn forces_into(
+    fn volume(pre: &Tet4Pre) -> f64 {
+        pre.v0
+    }
+    /// Element forces (4 slots per element); `nodal` is the model's nodal average for ANP/IANP
+    /// (J_a or p_a per node; empty for plain tet4).
+    #[inline(always)]
+    fn forces<M: Material>(
         &self,
+        mat: M,
+        conn: &[[u32; 4]],
+        pre: &[Tet4Pre],
+        first: usize,
         u: &[[f64; 3]],
         nodal: &[f64],
-        slots: &mut [[f64; 3]],
-        chunk_checks: &mut [ElementCheck],
+        out: &mut [[f64; 3]],
     ) -> ElementCheck {
-        debug_assert_eq!(slots.len(), 4 * self.len());
-        let avg = self.average_map();
-        debug_assert!(avg.is_none() || nodal.len() == u.len(), "ANP/IANP blocks need the nodal average");
-        let run = |ci: usize, out: &mut [[f64; 3]]| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            let first = self.first_element + r.start;
-            let (conn, pre) = (&self.conn[r.clone()], &self.pre[r]);
-            match (self.material.law, avg) {
-                (MaterialLaw::NeoHookean(m), None) => forces_kernel(m, conn, pre, first, u, out),
-                (MaterialLaw::StVenantKirchhoff(m), None) => forces_kernel(m, conn, pre, first, u, out),
-                (MaterialLaw::NeoHookean(m), Some((s, t))) => {
-                    averaged_forces_kernel(m, s, t, conn, pre, first, nodal, u, out)
-                }
-                (MaterialLaw::StVenantKirchhoff(m), Some((s, t))) => {
-                    averaged_forces_kernel(m, s, t, conn, pre, first, nodal, u, out)
-                }
-            }
-        };
-        super::chunked_forces(self.len(), 4, slots, chunk_checks, run)
-    }
-
-    /// Pass 1 of ANP/IANP: V0_e J_e (ANP) or V0_e p(J_e) (IANP) per element into `out`
-    /// (len = len()); nothing for plain tet4.
-    pub fn volumetric_values_into(&self, u: &[[f64; 3]], out: &mut [f64]) {
-        debug_assert_eq!(out.len(), self.len());
-        let pressure = match self.volumetric {
-            Volumetric::Element => return,
-            Volumetric::NodalVolume => false,
-            Volumetric::NodalPressure => true,
-        };
-        self.for_chunks(out, 1, |ci, o| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            let (conn, pre) = (&self.conn[r.clone()], &self.pre[r]);
-            match (self.material.law, pressure) {
-                (MaterialLaw::NeoHookean(m), false) => volumetric_kernel::<_, false>(m, conn, pre, u, o),
-                (MaterialLaw::NeoHookean(m), true) => volumetric_kernel::<_, true>(m, conn, pre, u, o),
-                (MaterialLaw::StVenantKirchhoff(m), false) => volumetric_kernel::<_, false>(m, conn, pre, u, o),
-                (MaterialLaw::StVenantKirchhoff(m), true) => volumetric_kernel::<_, true>(m, conn, pre, u, o),
-            }
-        });
-    }
-
-    /// Strain energy (module docs); `nodal` as for [`Tet4Block::forces_into`].
-    pub fn energies(&self, u: &[[f64; 3]], nodal: &[f64]) -> Energies {
-        let avg = self.average_map();
-        let strain = match self.material.law {
-            MaterialLaw::NeoHookean(m) => energy_kernel(m, avg, &self.conn, &self.pre, nodal, u),
-            MaterialLaw::StVenantKirchhoff(m) => energy_kernel(m, avg, &self.conn, &self.pre, nodal, u),
-        };
-        Energies { strain, hourglass: 0.0 }
-    }
-
-    /// Lumped mass: ρ V0 / 4 to each node.
-    pub fn accumulate_mass(&self, mass: &mut [f64]) {
-        let rho = self.material.elastic.density;
-        for (c, p) in self.conn.iter().zip(&self.pre) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 4.0;
-            }
+        match self.average_map(&mat) {
+            None => forces_kernel(mat, conn, pre, first, u, out),
+            Some((s, t)) => averaged_forces_kernel(mat, s, t, conn, pre, first, nodal, u, out),
         }
     }
-
-    /// Lumped mass with a density per element: ρ_e V0 / 4 to each node.
-    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
-        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 4.0;
-            }
-        }
+    /// Strain energy (module docs); `nodal` as for [`Kernel::forces`].
+    fn energies<M: Material>(
+        &self,
+        mat: M,
+        _elastic: &Elastic,
+        conn: &[[u32; 4]],
+        pre: &[Tet4Pre],
+        u: &[[f64; 3]],
+        nodal: &[f64],
+    ) -> Energies {
+        Energies { strain: energy_kernel(mat, self.average_map(&mat), conn, pre, nodal, u), hourglass: 0.0 }
     }
-
     /// Characteristic length (module docs): L_e = (Σ_a |∂h_a/∂X|²)^(−1/2).
-    pub fn critical_length(&self, e: usize) -> f64 {
-        1.0 / self.pre[e].sum_sq_gradient().sqrt()
+    fn critical_length(&self, pre: &Tet4Pre, _elastic: &Elastic) -> f64 {
+        1.0 / pre.sum_sq_gradient().sqrt()
     }
+    /// Reference eigenvalue bound coefficient k_e = 4 (λ+2μ) / L_e² (λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e for
+    /// the lumped mass ρ_e V0/4, module docs). ANP's averaged volumetric stiffness is below the
+    /// tet4 one, so the bound holds for it; for IANP across materials it is not a proven bound
+    /// (the coupled stiffness mixes the neighbours' κ; checked by power iteration in the tests).
+    fn eigenvalue_bound(&self, pre: &Tet4Pre, elastic: &Elastic) -> f64 {
+        4.0 * elastic.p_modulus() * pre.sum_sq_gradient()
+    }
+    /// J = det F and von Mises stress. The averaged variants only change the pressure, so their
+    /// von Mises stress is that of F too.
+    fn element_field<M: Material>(&self, mat: M, c: &[u32; 4], p: &Tet4Pre, u: &[[f64; 3]]) -> (f64, f64) {
+        let f = deformation_gradient(p, c, u);
+        (f.determinant(), von_mises(&f, &mat.pk1(&f)))
+    }
+    fn nodal_average(&self) -> Option<Volumetric> {
+        (self.volumetric != Volumetric::Element).then_some(self.volumetric)
+    }
+    /// Pass 1 of ANP/IANP: V0_e J_e (ANP) or V0_e p(J_e) (IANP) per element.
+    #[inline(always)]
+    fn volumetric_values<M: Material>(
+        &self,
+        mat: M,
+        conn: &[[u32; 4]],
+        pre: &[Tet4Pre],
+        u: &[[f64; 3]],
+        out: &mut [f64],
+    ) {
+        match self.volumetric {
+            Volumetric::Element => {}
+            Volumetric::NodalVolume => volumetric_kernel::<_, false>(mat, conn, pre, u, out),
+            Volumetric::NodalPressure => volumetric_kernel::<_, true>(mat, conn, pre, u, out),
+        }
+    }
+}
 
+impl<M: Material> super::ElementBlock<Tet4, M> {
     /// Smallest altitude 3V/A_max of element `e` (the spec's length; not conservative, see the
     /// module docs; for reports and tests).
     pub fn smallest_altitude(&self, e: usize) -> f64 {
@@ -417,34 +358,5 @@ impl Tet4Block {
             .iter()
             .map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt())
             .fold(0.0, f64::max)
-    }
-
-    /// Smallest element critical time step L_e / c and its global element index.
-    pub fn critical_dt(&self) -> (f64, usize) {
-        let c = self.material.elastic.wave_speed();
-        (0..self.len())
-            .map(|e| (self.critical_length(e) / c, self.first_element + e))
-            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
-    }
-
-    /// Reference eigenvalue bound coefficient k_e = 4 (λ+2μ) / L_e² (λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e for
-    /// the lumped mass ρ_e V0/4, module docs). ANP's averaged volumetric stiffness is below the
-    /// tet4 one, so the bound holds for it; for IANP across materials it is not a proven bound
-    /// (the coupled stiffness mixes the neighbours' κ; checked by power iteration in the tests).
-    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
-        let m = self.material.elastic.p_modulus();
-        for (e, k) in out.iter_mut().enumerate() {
-            *k = 4.0 * m * self.pre[e].sum_sq_gradient();
-        }
-    }
-
-    /// Per-element J = det F and von Mises stress. The averaged variants only change the
-    /// pressure, so their von Mises stress is that of F too.
-    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], vm: &mut [f64]) {
-        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
-            let f = deformation_gradient(p, c, u);
-            j[e] = f.determinant();
-            vm[e] = von_mises(&f, &self.material.law.pk1(&f));
-        }
     }
 }

@@ -40,11 +40,12 @@ use std::time::Instant;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::element::{Block, ElementCheck, MaterialLaw};
+use crate::element::{hex8::Hex8Ui, tet4::Tet4, ElementCheck, Formulation, MaterialLaw};
 use crate::error::{Diagnostic, Error, Result};
 use crate::integrator::dr::{self, A0Mode, DrParams, DrResult, DrSample, FictitiousMass, MassReport};
 use crate::integrator::tled::{choose_dt, EnergySample, TledParams, TledResult};
 use crate::integrator::{Progress, Status};
+use crate::material::NeoHookean;
 use crate::model::{Curve, Model};
 
 const COMMON: &str = include_str!("common.wgsl");
@@ -115,10 +116,12 @@ pub fn unsupported(model: &Model) -> Option<String> {
         return Some("contact ([contact]) is not implemented on the GPU backend".to_string());
     }
     for b in &model.blocks {
-        if matches!(b, Block::Hex8Full(_)) {
+        let f = b.formulation();
+        if !matches!(f, Formulation::Hex8Ui | Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp) {
             return Some(format!(
-                "element set '{}': formulation hex8_full is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
-                b.name()
+                "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
+                b.name(),
+                f.name()
             ));
         }
         if !matches!(b.material().law, MaterialLaw::NeoHookean(_)) {
@@ -258,41 +261,39 @@ impl<'g> DeviceRun<'g> {
                 n_nodes: n as u32,
                 ..Default::default()
             };
-            match b {
-                Block::Hex8Ui(h) => {
-                    bu.elem_offset = (hconn.len() / 8) as u32;
-                    for (c, p) in h.conn.iter().zip(&h.pre) {
-                        hconn.extend_from_slice(c);
-                        for row in &p.dh {
-                            hpre.extend(row.iter().map(|&v| v as f32));
-                        }
-                        for row in &p.xg {
-                            hpre.extend(row.iter().map(|&v| v as f32));
-                        }
-                        hpre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
+            if let Some(h) = b.downcast::<Hex8Ui, NeoHookean>() {
+                bu.elem_offset = (hconn.len() / 8) as u32;
+                for (c, p) in h.conn.iter().zip(&h.pre) {
+                    hconn.extend_from_slice(c);
+                    for row in &p.dh {
+                        hpre.extend(row.iter().map(|&v| v as f32));
                     }
-                    blocks_u.push((false, bu));
+                    for row in &p.xg {
+                        hpre.extend(row.iter().map(|&v| v as f32));
+                    }
+                    hpre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
                 }
-                Block::Tet4(t) => {
-                    bu.elem_offset = (tconn.len() / 4) as u32;
-                    let (scale, shift, averaged) = match t.volumetric {
-                        crate::element::tet4::Volumetric::Element => (0.0, 0.0, 0.0),
-                        crate::element::tet4::Volumetric::NodalVolume => (1.0, 0.0, 1.0),
-                        crate::element::tet4::Volumetric::NodalPressure => (1.0 / m.kappa, 1.0, 1.0),
-                    };
-                    if let Some(g) = model.block_average[bi] {
-                        bu.nodal_base = (g * n) as u32;
-                    }
-                    for (c, p) in t.conn.iter().zip(&t.pre) {
-                        tconn.extend_from_slice(c);
-                        for (d, w) in p.dinv.iter().zip([p.v0, m.mu, m.kappa]) {
-                            tpre.extend([d[0] as f32, d[1] as f32, d[2] as f32, w as f32]);
-                        }
-                        tpre.extend([scale as f32, shift as f32, averaged as f32, 0.0]);
-                    }
-                    blocks_u.push((true, bu));
+                blocks_u.push((false, bu));
+            } else if let Some(t) = b.downcast::<Tet4, NeoHookean>() {
+                bu.elem_offset = (tconn.len() / 4) as u32;
+                let (scale, shift, averaged) = match t.kernel.volumetric {
+                    crate::element::tet4::Volumetric::Element => (0.0, 0.0, 0.0),
+                    crate::element::tet4::Volumetric::NodalVolume => (1.0, 0.0, 1.0),
+                    crate::element::tet4::Volumetric::NodalPressure => (1.0 / m.kappa, 1.0, 1.0),
+                };
+                if let Some(g) = model.block_average[bi] {
+                    bu.nodal_base = (g * n) as u32;
                 }
-                Block::Hex8Full(_) => unreachable!("checked by unsupported()"),
+                for (c, p) in t.conn.iter().zip(&t.pre) {
+                    tconn.extend_from_slice(c);
+                    for (d, w) in p.dinv.iter().zip([p.v0, m.mu, m.kappa]) {
+                        tpre.extend([d[0] as f32, d[1] as f32, d[2] as f32, w as f32]);
+                    }
+                    tpre.extend([scale as f32, shift as f32, averaged as f32, 0.0]);
+                }
+                blocks_u.push((true, bu));
+            } else {
+                unreachable!("checked by unsupported()")
             }
         }
         // Averages: element values (all averages concatenated), node → value CSRs, 1/ΣV0.

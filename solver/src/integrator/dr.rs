@@ -7,11 +7,11 @@
 //!
 //! **Fictitious mass (Am).** Only the end state matters, so M is chosen for convergence: each
 //! element gets the density ρ_e = k_e / Am, with k_e the element's eigenvalue bound coefficient
-//! ([`Block::eigenvalue_bound_coefficients`]: λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e). Then every element bound
+//! ([`ElementOps::eigenvalue_bound_coefficients`](crate::element::ElementOps::eigenvalue_bound_coefficients): λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e). Then every element bound
 //! equals Am, and Am bounds the assembled maximum (Irons: xᵀKx = Σ_e x_eᵀK_e x_e ≤
 //! Am Σ_e x_eᵀM_e x_e = Am xᵀMx; restricting to the free DOFs only lowers it). The reference
 //! bound is the larger of the Flanagan–Belytschko bound and the tangent bound at the initial state
-//! ([`Block::current_eigenvalue_bound_coefficients`]). Am itself is a free scale (α M⁻¹ is
+//! ([`ElementOps::current_eigenvalue_bound_coefficients`](crate::element::ElementOps::current_eigenvalue_bound_coefficients)). Am itself is a free scale (α M⁻¹ is
 //! invariant under M → sM, Am → Am/s); it is set to the smallest element bound at the physical
 //! density, so no element is lighter than its physical mass and A0, Am are in 1/s².
 //!
@@ -61,7 +61,7 @@
 use std::time::Instant;
 
 use super::{Progress, Status};
-use crate::element::{Block, ElementCheck};
+use crate::element::ElementCheck;
 use crate::error::{Diagnostic, Error, Result};
 use crate::model::{Model, NODE_CHUNK};
 use rayon::prelude::*;
@@ -325,10 +325,7 @@ pub fn diagnose(model: &Model, check: &ElementCheck, iteration: usize, load: usi
     let mut hourglass_off = false;
     if let Some((bi, _)) = model.locate_element(check.element) {
         msg.push_str(&format!(" (block '{}')", model.blocks[bi].name()));
-        #[allow(irrefutable_let_patterns)]
-        if let Block::Hex8Ui(b) = &model.blocks[bi] {
-            hourglass_off = b.kappa_hg == 0.0;
-        }
+        hourglass_off = model.blocks[bi].hourglass_control_off();
     }
     let (cause, fix) = if hourglass_off {
         (

@@ -47,13 +47,11 @@ pub fn likely_cause(model: &Model, element: usize, dt: f64, dt_cr: f64) -> (Stri
         );
     }
     if let Some((bi, _)) = model.locate_element(element) {
-        if let crate::element::Block::Hex8Ui(b) = &model.blocks[bi] {
-            if b.kappa_hg == 0.0 {
-                return (
-                    "hourglassing (under-integrated hex8 with hourglass control off)".into(),
-                    "set solver.hourglass_kappa to 0.05–0.1".into(),
-                );
-            }
+        if model.blocks[bi].hourglass_control_off() {
+            return (
+                "hourglassing (under-integrated hex8 with hourglass control off)".into(),
+                "set solver.hourglass_kappa to 0.05–0.1".into(),
+            );
         }
     }
     // Load rate: the fastest prescribed DOF velocity against the slowest wave speed.
@@ -125,17 +123,16 @@ pub fn result_warnings(model: &Model, u: &[[f64; 3]]) -> Vec<String> {
     }
     let kappa_ref = crate::case::schema::DEFAULT_KAPPA_HG;
     for b in &model.blocks {
-        if let crate::element::Block::Hex8Ui(h) = b {
-            if h.kappa_hg == 0.0 {
-                let e_hg = h.hourglass_energy_at(u, kappa_ref);
-                let total = en.strain + e_hg;
-                if total > 0.0 && e_hg > HOURGLASS_SHARE_WARN * total {
-                    out.push(format!(
-                        "block '{}' (hex8_ui) has hourglass control off and its hourglass modes are excited: at κ_HG = {kappa_ref} they would hold {:.1} % of the strain energy: the answer is polluted by zero-energy modes; set solver.hourglass_kappa (e.g. {kappa_ref})",
-                        h.name,
-                        100.0 * e_hg / total
-                    ));
-                }
+        if b.hourglass_control_off() {
+            let e_hg = b.hourglass_energy_at(u, kappa_ref);
+            let total = en.strain + e_hg;
+            if total > 0.0 && e_hg > HOURGLASS_SHARE_WARN * total {
+                out.push(format!(
+                    "block '{}' ({}) has hourglass control off and its hourglass modes are excited: at κ_HG = {kappa_ref} they would hold {:.1} % of the strain energy: the answer is polluted by zero-energy modes; set solver.hourglass_kappa (e.g. {kappa_ref})",
+                    b.name(),
+                    b.formulation().name(),
+                    100.0 * e_hg / total
+                ));
             }
         }
     }

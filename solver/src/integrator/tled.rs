@@ -97,7 +97,7 @@ pub struct TledResult {
 
 /// Lumped nodal masses with selective mass scaling by the factor `f` ≥ 1 on Δt_cr, and the
 /// resulting Δt_cr. Each element's own stable step is Δt_e = c_b · 2 sqrt(ρ_e / k_e) (k_e of
-/// [`Block::eigenvalue_bound_coefficients`](crate::element::Block::eigenvalue_bound_coefficients),
+/// [`ElementOps::eigenvalue_bound_coefficients`](crate::element::ElementOps::eigenvalue_bound_coefficients),
 /// c_b calibrating the block to its own Δt_cr so that min_e Δt_e = the block's Δt_cr); with the
 /// target T = f · Δt_cr every element with Δt_e < T gets ρ_e (T / Δt_e)², the others keep ρ_e.
 /// On a uniform mesh of one material this is uniform scaling by f². `f = 1`: the model's masses.
@@ -135,7 +135,7 @@ pub fn scaled_mass(model: &Model, f: f64) -> (Vec<f64>, f64) {
 }
 
 /// The stable step of the mesh deformed to `u`, from the elements' current eigenvalue bounds
-/// ([`Block::current_eigenvalue_bound_coefficients`](crate::element::Block::current_eigenvalue_bound_coefficients);
+/// ([`ElementOps::current_eigenvalue_bound_coefficients`](crate::element::ElementOps::current_eigenvalue_bound_coefficients);
 /// blocks without one keep their reference bound), with the same per-element mass scaling as
 /// [`scaled_mass`]. Returns (Δt_cr, element).
 pub fn current_critical_dt(model: &Model, u: &[[f64; 3]], mass_scaling: f64) -> (f64, usize) {

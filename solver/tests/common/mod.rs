@@ -1,7 +1,7 @@
 //! Shared builders for the integration tests.
 #![allow(dead_code)]
 
-use tled::element::{hex8::Hex8UiBlock, Block, MaterialLaw, MaterialSpec};
+use tled::element::{Block, Formulation, MaterialLaw, MaterialSpec};
 use tled::material::{Elastic, NeoHookean, StVenantKirchhoff};
 use tled::mesh::generate::box_hex8;
 use tled::mesh::Mesh;
@@ -20,8 +20,8 @@ pub fn svk(e: Elastic) -> MaterialSpec {
 }
 
 pub fn hex_model(mesh: &Mesh, material: MaterialSpec, kappa: f64, cons: Constraints, loaded: Vec<LoadedSet>) -> Model {
-    let b = Hex8UiBlock::from_mesh("body", mesh, material, kappa).expect("valid mesh");
-    Model::new(mesh.nodes.clone(), vec![Block::Hex8Ui(b)], cons, loaded)
+    let b = Block::from_mesh(Formulation::Hex8Ui, "body", mesh, material, kappa).expect("valid mesh");
+    Model::new(mesh.nodes.clone(), vec![b], cons, loaded)
 }
 
 /// Deterministic pseudo-random numbers in [−1, 1) (a 64-bit LCG; no dependency).

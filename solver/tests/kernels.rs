@@ -1,0 +1,169 @@
+//! The element force kernels against plain reference implementations (the formulas of each
+//! element module written out with nalgebra, one element at a time), and their determinism:
+//! bit-identical on 1 and 2 threads and between the portable and the wide-vector builds.
+
+mod common;
+
+use common::*;
+use nalgebra::{Matrix3, Vector3};
+use tled::element::{hex8::Hex8Ui, hex8_full::Hex8Full, tet4::Tet4, Block, ElementBlock, Formulation};
+use tled::material::{cofactor, Material, NeoHookean, StVenantKirchhoff};
+use tled::mesh::generate::{box_hex8, hex_to_tet};
+use tled::model::{Constraints, Model};
+
+/// A distorted 12×10×8 block of `formulation` (tets: 6 per hex) with a non-trivial u.
+fn setup(formulation: Formulation, svk_law: bool) -> (Model, Vec<[f64; 3]>) {
+    let mut mesh = box_hex8([0.0; 3], [0.06, 0.05, 0.04], [12, 10, 8]);
+    distort_interior(&mut mesh, 0.005, 0.15, 7);
+    if formulation.cell_kind() == tled::mesh::CellKind::Tet4 {
+        mesh = hex_to_tet(&mesh);
+    }
+    let m = if svk_law { svk(brain(0.45)) } else { neo(brain(0.45)) };
+    let block = Block::from_mesh(formulation, "body", &mesh, m, 0.075).expect("valid mesh");
+    let model = Model::new(mesh.nodes.clone(), vec![block], Constraints::default(), vec![]);
+    let mut rng = Lcg(11);
+    let u = mesh
+        .nodes
+        .iter()
+        .map(|x| {
+            let r = [rng.next(), rng.next(), rng.next()];
+            [0.1 * x[1] + 2e-4 * r[0], -0.05 * x[2] + 2e-4 * r[1], 0.08 * x[0] + 2e-4 * r[2]]
+        })
+        .collect();
+    (model, u)
+}
+
+fn slots(model: &Model, u: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let mut ws = model.workspace();
+    let mut f = vec![[0.0; 3]; model.num_nodes()];
+    assert!(model.internal_forces_into(u, &mut ws, &mut f).ok());
+    ws.slots
+}
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
+}
+
+fn v(a: [f64; 3]) -> Vector3<f64> {
+    Vector3::new(a[0], a[1], a[2])
+}
+
+fn grad(u: &[Vector3<f64>], g: &[Vector3<f64>]) -> Matrix3<f64> {
+    Matrix3::identity() + u.iter().zip(g).map(|(ua, ga)| ua * ga.transpose()).sum::<Matrix3<f64>>()
+}
+
+/// Reference forces of every element, NODES per element, as the element modules define them.
+fn reference<M: Material + std::fmt::Debug>(model: &Model, u: &[[f64; 3]]) -> Vec<Vector3<f64>> {
+    let b = &model.blocks[0];
+    let mut out = Vec::new();
+    if let Some(h) = b.downcast::<Hex8Ui, M>() {
+        for (c, p) in h.conn.iter().zip(&h.pre) {
+            let ue: Vec<_> = c.iter().map(|&n| v(u[n as usize])).collect();
+            let g: Vec<_> = p.dhdx().iter().map(|&d| v(d)).collect();
+            let pk = h.material.pk1(&grad(&ue, &g));
+            let gamma = p.gamma();
+            for a in 0..8 {
+                let mut f = pk * g[a] * p.v0;
+                for al in 0..4 {
+                    let q: Vector3<f64> = (0..8).map(|bn| ue[bn] * gamma[bn][al]).sum();
+                    f += q * (p.k_hg * gamma[a][al]);
+                }
+                out.push(f);
+            }
+        }
+    } else if let Some(h) = b.downcast::<Hex8Full, M>() {
+        for (c, p) in h.conn.iter().zip(&h.pre) {
+            let ue: Vec<_> = c.iter().map(|&n| v(u[n as usize])).collect();
+            let fs: Vec<_> = (0..8).map(|g| grad(&ue, &p.gradients(g).map(v))).collect();
+            let jbar = (0..8).map(|g| p.w[g] * fs[g].determinant()).sum::<f64>() / p.v0;
+            let mut f = [Vector3::zeros(); 8];
+            for (g, fg) in fs.iter().enumerate() {
+                let ph = h.material.pk1(fg)
+                    + cofactor(fg) * (h.material.pressure(jbar) - h.material.pressure(fg.determinant()));
+                for (a, d) in p.gradients(g).iter().enumerate() {
+                    f[a] += ph * v(*d) * p.w[g];
+                }
+            }
+            out.extend(f);
+        }
+    } else if let Some(t) = b.downcast::<Tet4, M>() {
+        let n = model.num_nodes();
+        // Nodal averages written out: J_a = Σ V0 J / Σ V0 (ANP), p_a = Σ V0 p / Σ V0 (IANP).
+        let fs: Vec<_> = t
+            .conn
+            .iter()
+            .zip(&t.pre)
+            .map(|(c, p)| {
+                let ue: Vec<_> = c.iter().map(|&i| v(u[i as usize])).collect();
+                grad(&ue, &p.gradients().map(v))
+            })
+            .collect();
+        let (mut num, mut den) = (vec![0.0; n], vec![0.0; n]);
+        let pressure = t.kernel.volumetric == tled::element::tet4::Volumetric::NodalPressure;
+        for ((c, p), f) in t.conn.iter().zip(&t.pre).zip(&fs) {
+            let j = f.determinant();
+            for &i in c {
+                num[i as usize] += p.v0 * if pressure { t.material.pressure(j) } else { j };
+                den[i as usize] += p.v0;
+            }
+        }
+        for ((c, p), f) in t.conn.iter().zip(&t.pre).zip(&fs) {
+            let mut pk = t.material.pk1(f);
+            if t.kernel.volumetric != tled::element::tet4::Volumetric::Element {
+                let mean = c.iter().map(|&i| num[i as usize] / den[i as usize]).sum::<f64>() / 4.0;
+                let jt = if pressure { mean / t.material.bulk_modulus() + 1.0 } else { mean };
+                pk += cofactor(f) * (t.material.pressure(jt) - t.material.pressure(f.determinant()));
+            }
+            out.extend(p.gradients().iter().map(|&g| pk * v(g) * p.v0));
+        }
+    } else {
+        panic!("no reference for {}", b.formulation().name());
+    }
+    out
+}
+
+#[test]
+fn kernels_match_the_reference_formulas() {
+    for (name, f) in Formulation::ALL {
+        for svk_law in [false, true] {
+            let (model, u) = setup(f, svk_law);
+            let got = slots(&model, &u);
+            let want =
+                if svk_law { reference::<StVenantKirchhoff>(&model, &u) } else { reference::<NeoHookean>(&model, &u) };
+            assert_eq!(got.len(), want.len());
+            let scale = want.iter().map(|w| w.norm()).fold(0.0, f64::max);
+            let worst = got.iter().zip(&want).map(|(g, w)| (v(*g) - w).norm()).fold(0.0, f64::max) / scale;
+            eprintln!("{name} svk={svk_law}: max |f − f_ref| / max |f_ref| = {worst:.2e}");
+            assert!(scale > 0.0 && worst < 1e-13, "{name} svk={svk_law}: {worst:e}");
+        }
+    }
+}
+
+#[test]
+fn kernels_are_bit_identical_on_1_and_2_threads_and_both_builds() {
+    for (name, f) in Formulation::ALL {
+        let (model, u) = setup(f, false);
+        assert!(model.blocks[0].num_chunks() > 1, "{name}: the test needs several chunks");
+        let one = in_pool(1, || slots(&model, &u));
+        let two = in_pool(2, || slots(&model, &u));
+        tled::element::set_wide_vectors(false);
+        let portable = in_pool(2, || slots(&model, &u));
+        tled::element::set_wide_vectors(true);
+        let bits = |s: &[[f64; 3]]| s.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert!(bits(&one) == bits(&two), "{name}: 1 vs 2 threads differ");
+        assert!(bits(&one) == bits(&portable), "{name}: the portable and the wide-vector builds differ");
+    }
+}
+
+/// The block layer is generic: a block built directly as `ElementBlock<K, M>` behaves as the
+/// registered one.
+#[test]
+fn element_block_built_directly_matches_the_registry() {
+    let (model, u) = setup(Formulation::Tet4, false);
+    let b = model.blocks[0].downcast::<Tet4, NeoHookean>().expect("tet4 with neo-Hookean");
+    let conn: Vec<usize> = b.conn.iter().flatten().map(|&n| n as usize).collect();
+    let direct = ElementBlock::new(b.kernel, b.material, b.spec, "direct", &model.nodes, &conn, 0).unwrap();
+    assert_eq!(direct.pre, b.pre);
+    use tled::element::ElementOps;
+    assert_eq!(direct.energies(&u, &[]), model.blocks[0].energies(&u, &[]));
+}
