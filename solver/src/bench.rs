@@ -229,6 +229,7 @@ fn measure(
 /// Time every formulation × size × thread count (medians of `repeats` samples of `steps` steps
 /// each); returns the table as JSON.
 pub fn run(cfg: &BenchConfig) -> serde_json::Value {
+    let load_before = load_average();
     let mut rows = Vec::new();
     for &f in &cfg.formulations {
         for &n in &cfg.cells {
@@ -243,8 +244,14 @@ pub fn run(cfg: &BenchConfig) -> serde_json::Value {
         "model": "0.1 m cube, n³ hex8 (tets: 6 per hex), bottom fixed, top pushed 1 cm; ν = 0.49, κ_HG = 0.075",
         "steps_per_sample": cfg.steps, "repeats": cfg.repeats, "statistic": "median",
         "machine": crate::run::machine(), "date": crate::run::timestamp(),
+        "load_average_1min": {"before": load_before, "after": load_average()},
         "rows": rows,
     })
+}
+
+/// The 1-minute load average (Linux), to flag timings taken on a busy machine.
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg").ok()?.split_whitespace().next()?.parse().ok()
 }
 
 /// The project's 2-thread whole-step target for a formulation at about `elements` elements
@@ -276,6 +283,18 @@ pub fn markdown(table: &serde_json::Value) -> String {
         table["repeats"],
         table["steps_per_sample"],
     ));
+    let load = &table["load_average_1min"];
+    if let (Some(a), Some(b)) = (load["before"].as_f64(), load["after"].as_f64()) {
+        s.push_str(&format!(
+            "1-minute load average {a:.1} before and {b:.1} after the run on {} logical CPUs{}.\n\n",
+            m["logical_cpus"],
+            if a.max(b) > m["logical_cpus"].as_f64().unwrap_or(1.0) {
+                ": the machine was busy with other work, so these timings are inflated and noisy; compare only ratios within a row"
+            } else {
+                ""
+            }
+        ));
+    }
     s.push_str(
         "Kernel (portable): the same kernel built for the portable x86-64 target (SSE2, the build before \
                 the wide-vector dispatch); kernel: the AVX2 build the solver dispatches to where the CPU has it \
