@@ -47,8 +47,7 @@
 //! λ_max(γᵀγ) by the largest absolute row sum of the 4×4 Gram matrix.
 
 use super::hex8::{uniform_gradient, GAMMA};
-use super::{ElementCheck, Energies, MaterialLaw, MaterialSpec, CHUNK};
-use crate::error::Result;
+use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::{Mat3, Vec3};
 use crate::mesh::HEX8_NATURAL;
@@ -233,18 +232,13 @@ pub fn element_energy<M: Material>(p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) ->
     p.v0 * mat.energy(&f) + 0.5 * stab
 }
 
-/// A block of physically stabilised one-point hexahedra with one material.
-#[derive(Debug, Clone)]
-pub struct Hex8PsBlock {
-    pub name: String,
-    pub conn: Vec<[u32; 8]>,
-    pub pre: Vec<Hex8PsPre>,
-    pub material: MaterialSpec,
-    /// Global index of the first element (elements are numbered block after block).
-    pub first_element: usize,
-}
+/// The hex8_ps kernel: one-point hex8 with physical hourglass stabilisation (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hex8Ps;
 
-#[inline(never)]
+/// The force kernel for a range of elements, inlined into the block layer's non-inlined
+/// per-chunk functions ([`super::chunk_forces`]).
+#[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
     conn: &[[u32; 8]],
@@ -273,111 +267,60 @@ fn forces_kernel<M: Material>(
     check
 }
 
-impl Hex8PsBlock {
-    /// Precompute a block. `first_element` numbers its elements globally for diagnostics.
-    pub fn new(
-        name: &str,
-        nodes: &[[f64; 3]],
-        conn: Vec<[u32; 8]>,
-        material: MaterialSpec,
-        first_element: usize,
-    ) -> Result<Self> {
-        let pre = super::precompute_block(
-            name,
-            nodes,
-            &conn,
-            first_element,
-            "reference Jacobian (min det J)",
-            super::HEX8_MIRROR_FIX,
-            |x| Hex8PsPre::new(x, &material.elastic),
-        )?;
-        Ok(Hex8PsBlock { name: name.to_string(), conn, pre, material, first_element })
-    }
+impl Kernel for Hex8Ps {
+    type Conn = [u32; 8];
+    type Pre = Hex8PsPre;
+    const NODES: usize = 8;
+    const QUANTITY: &'static str = "reference Jacobian (min det J)";
+    const MIRROR_FIX: &'static str = super::HEX8_MIRROR_FIX;
 
-    pub fn len(&self) -> usize {
-        self.conn.len()
+    fn formulation(&self) -> Formulation {
+        Formulation::Hex8Ps
     }
-    pub fn is_empty(&self) -> bool {
-        self.conn.is_empty()
+    fn precompute(&self, x: &[[f64; 3]], elastic: &Elastic) -> std::result::Result<Hex8PsPre, (f64, bool)> {
+        Hex8PsPre::new(x.try_into().expect("8 nodes"), elastic)
     }
-
-    /// Element forces into `slots` (8 per element) in parallel; deterministic (each element
-    /// writes only its own slots). `chunk_checks` is scratch of `num_chunks()` entries.
-    pub fn forces_into(
+    fn volume(pre: &Hex8PsPre) -> f64 {
+        pre.v0
+    }
+    #[inline(always)]
+    fn forces<M: Material>(
         &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8PsPre],
+        first: usize,
         u: &[[f64; 3]],
-        slots: &mut [[f64; 3]],
-        chunk_checks: &mut [ElementCheck],
+        _nodal: &[f64],
+        out: &mut [[f64; 3]],
     ) -> ElementCheck {
-        debug_assert_eq!(slots.len(), 8 * self.len());
-        let run = |ci: usize, out: &mut [[f64; 3]]| {
-            let r = ci * CHUNK..((ci + 1) * CHUNK).min(self.len());
-            let first = self.first_element + r.start;
-            match self.material.law {
-                MaterialLaw::NeoHookean(m) => forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out),
-                MaterialLaw::StVenantKirchhoff(m) => {
-                    forces_kernel(m, &self.conn[r.clone()], &self.pre[r], first, u, out)
-                }
-            }
-        };
-        super::chunked_forces(self.len(), 8, slots, chunk_checks, run)
+        forces_kernel(mat, conn, pre, first, u, out)
     }
-
     /// Strain energy Σ W_e (the stabilisation energy is physical: no hourglass share).
-    pub fn energies(&self, u: &[[f64; 3]]) -> Energies {
-        let strain = match self.material.law {
-            MaterialLaw::NeoHookean(m) => {
-                self.conn.iter().zip(&self.pre).map(|(c, p)| element_energy(p, &m, &gather(c, u))).sum()
-            }
-            MaterialLaw::StVenantKirchhoff(m) => {
-                self.conn.iter().zip(&self.pre).map(|(c, p)| element_energy(p, &m, &gather(c, u))).sum()
-            }
-        };
+    fn energies<M: Material>(
+        &self,
+        mat: M,
+        _elastic: &Elastic,
+        conn: &[[u32; 8]],
+        pre: &[Hex8PsPre],
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+    ) -> Energies {
+        let strain = conn.iter().zip(pre).map(|(c, p)| element_energy(p, &mat, &gather(c, u))).sum();
         Energies { strain, hourglass: 0.0 }
     }
-
-    /// Lumped mass: ρ V0 / 8 to each node.
-    pub fn accumulate_mass(&self, mass: &mut [f64]) {
-        let rho = self.material.elastic.density;
-        for (c, p) in self.conn.iter().zip(&self.pre) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
+    /// Characteristic length from the element bound (module docs): Δt_e = 2/ω_e with
+    /// ω_e² ≤ k_e/ρ, so L_e = c Δt_e = 2 √((λ+2μ)/k_e).
+    fn critical_length(&self, pre: &Hex8PsPre, elastic: &Elastic) -> f64 {
+        2.0 * (elastic.p_modulus() / pre.bound).sqrt()
     }
-
-    /// Lumped mass with a density per element: ρ_e V0 / 8 to each node.
-    pub fn accumulate_mass_with_density(&self, density: &[f64], mass: &mut [f64]) {
-        for ((c, p), &rho) in self.conn.iter().zip(&self.pre).zip(density) {
-            for &n in c {
-                mass[n as usize] += rho * p.v0 / 8.0;
-            }
-        }
+    /// Reference eigenvalue bound coefficient k_e (module docs).
+    fn eigenvalue_bound(&self, pre: &Hex8PsPre, _elastic: &Elastic) -> f64 {
+        pre.bound
     }
-
-    /// Smallest element critical time step 2/ω_e, ω_e² ≤ k_e/ρ (module docs), and its element.
-    pub fn critical_dt(&self) -> (f64, usize) {
-        let rho = self.material.elastic.density;
-        self.pre
-            .iter()
-            .enumerate()
-            .map(|(e, p)| (2.0 * (rho / p.bound).sqrt(), self.first_element + e))
-            .fold((f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a })
-    }
-
-    /// Reference eigenvalue bound coefficients k_e (module docs).
-    pub fn eigenvalue_bound_coefficients(&self, out: &mut [f64]) {
-        for (k, p) in out.iter_mut().zip(&self.pre) {
-            *k = p.bound;
-        }
-    }
-
-    /// Per-element J and von Mises stress of the one-point F.
-    pub fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], vm: &mut [f64]) {
-        for (e, (c, p)) in self.conn.iter().zip(&self.pre).enumerate() {
-            let f = deformation_gradient(p, &rows(&gather(c, u)));
-            j[e] = f.determinant();
-            vm[e] = von_mises(&f, &self.material.law.pk1(&f));
-        }
+    /// J and von Mises stress of the one-point F.
+    fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8PsPre, u: &[[f64; 3]]) -> (f64, f64) {
+        let f = deformation_gradient(p, &rows(&gather(c, u)));
+        (f.determinant(), von_mises(&f, &mat.pk1(&f)))
     }
 }
