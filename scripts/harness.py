@@ -157,9 +157,28 @@ def run_solver(case_toml: Path, scene: str | None, out_dir: Path, threads: int |
     return res
 
 
+def mesh_content_digest(path: Path) -> bytes:
+    """SHA-256 of a mesh file's content as meshio reads it (points, cell blocks, cell data), not of
+    its bytes: the same mesh written as ASCII or binary VTU, compressed or not, hashes the same."""
+    import meshio
+    import numpy as np
+
+    m = meshio.read(path)
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(m.points, dtype=np.float64).tobytes())
+    for block in m.cells:
+        h.update(block.type.encode())
+        h.update(np.ascontiguousarray(block.data, dtype=np.int64).tobytes())
+    for name in sorted(m.cell_data):
+        h.update(name.encode())
+        for arr in m.cell_data[name]:
+            h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+    return h.digest()
+
+
 def oracle_key(problem_dir: Path) -> str:
-    """Hash of what the oracle solution depends on: the oracle's code, the mesh file and the physics
-    in mesh.json (not the solver settings: scenes that differ only there share one solve)."""
+    """Hash of what the oracle solution depends on: the oracle's code, the mesh (its content:
+    [`mesh_content_digest`]) and the physics in mesh.json (not the solver settings: scenes that differ only there share one solve)."""
     prob = json.loads((problem_dir / "mesh.json").read_text())
     physics = {k: prob[k] for k in ("element_sets", "node_sets", "boundary_conditions", "loaded_sets")}
     if prob.get("contact") is not None:
@@ -176,7 +195,7 @@ def oracle_key(problem_dir: Path) -> str:
     # the oracle's own code: a changed oracle invalidates its stored results
     for src in sorted((ROOT / "oracles").glob("*.py")):
         h.update(src.read_bytes())
-    h.update((problem_dir / "mesh.vtu").read_bytes())
+    h.update(mesh_content_digest(problem_dir / "mesh.vtu"))
     h.update(json.dumps(physics, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
