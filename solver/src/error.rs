@@ -60,17 +60,52 @@ impl Diagnostic {
     }
 }
 
+/// Longest run of non-blank characters a message echoes whole (a key or value from the input).
+pub const MAX_ECHOED_WORD: usize = 80;
+
+/// `s` with every run of non-blank characters longer than [`MAX_ECHOED_WORD`] cut to its first
+/// and last 32 characters around "…(N characters)…", so that an echoed megabyte key or value
+/// stays one readable line.
+pub fn shorten_long_words(s: &str) -> std::borrow::Cow<'_, str> {
+    if !s.split_whitespace().any(|w| w.chars().count() > MAX_ECHOED_WORD) {
+        return std::borrow::Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len().min(4096));
+    let mut word = String::new();
+    let flush = |word: &mut String, out: &mut String| {
+        let n = word.chars().count();
+        if n > MAX_ECHOED_WORD {
+            let head: String = word.chars().take(32).collect();
+            let tail: String = word.chars().skip(n - 32).collect();
+            out.push_str(&format!("{head}…({n} characters)…{tail}"));
+        } else {
+            out.push_str(word);
+        }
+        word.clear();
+    };
+    for ch in s.chars() {
+        if ch.is_whitespace() {
+            flush(&mut word, &mut out);
+            out.push(ch);
+        } else {
+            word.push(ch);
+        }
+    }
+    flush(&mut word, &mut out);
+    std::borrow::Cow::Owned(out)
+}
+
 impl fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match (&self.file, &self.location) {
-            (Some(file), Some(loc)) => write!(f, "{}: {}: ", file.display(), loc)?,
+            (Some(file), Some(loc)) => write!(f, "{}: {}: ", file.display(), shorten_long_words(loc))?,
             (Some(file), None) => write!(f, "{}: ", file.display())?,
-            (None, Some(loc)) => write!(f, "{}: ", loc)?,
+            (None, Some(loc)) => write!(f, "{}: ", shorten_long_words(loc))?,
             (None, None) => {}
         }
-        write!(f, "{}", self.message)?;
+        write!(f, "{}", shorten_long_words(&self.message))?;
         if let Some(h) = &self.hint {
-            write!(f, " (hint: {h})")?;
+            write!(f, " (hint: {})", shorten_long_words(h))?;
         }
         Ok(())
     }

@@ -168,7 +168,7 @@ fn unknown_scene_is_named() {
     let e = load_str(&text, &file(), Some("soft_on")).unwrap_err().to_string();
     assert!(e.contains("no scene named 'soft_on'") && e.contains("did you mean `soft_one`"), "{e}");
     let e = load_str(&text, &file(), Some("soft_one")).unwrap_err().to_string();
-    assert!(e.contains("scene 'soft_one'") || e.contains("solver.damping = -1"), "{e}");
+    assert!(e.contains("scene 'soft_one'") && e.contains("solver.damping = -1"), "{e}");
 }
 
 #[test]

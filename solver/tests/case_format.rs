@@ -224,6 +224,23 @@ fn a_typo_in_any_scene_is_an_error_for_every_load() {
     assert!(tled::case::load_str(BLOCK, &file(), None).is_ok());
 }
 
+#[test]
+fn a_bad_value_set_by_a_scene_names_the_scene() {
+    let t = format!("{BLOCK}\n[scenes.loose]\nsolver.tolerance = -1.0\n");
+    let e = err_with(&t, Some("loose"), &[]);
+    assert!(e.contains("scene 'loose'") && e.contains("solver.tolerance"), "{e}");
+    // the base case (no scene) is fine and names no scene
+    assert!(tled::case::load_str(&t, &file(), None).is_ok());
+}
+
+#[test]
+fn an_echoed_megabyte_key_is_shortened() {
+    let key = "a".repeat(1 << 20);
+    let e = err_with(BLOCK, None, &[set(&format!("{key}.b=1"))]);
+    assert!(e.len() < 2000, "{} bytes: {}", e.len(), &e[..300]);
+    assert!(e.contains(&format!("({} characters)", 1 << 20)), "{e}");
+}
+
 // ---- the command line ----
 
 fn tled() -> Command {

@@ -134,9 +134,25 @@ pub fn load_str(text: &str, path: &Path, scene: Option<&str>) -> Result<Case> {
 /// As [`load_with`], from text.
 pub fn load_str_with(text: &str, path: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<Case> {
     let spec = deserialize_case(text, path, scene, overrides)?;
-    let mut case = build(spec, path, scene).map_err(|e| annotate(e, overrides))?;
+    let mut case = build(spec, path, scene).map_err(|e| in_scene(annotate(e, overrides), path, scene))?;
     case.overrides = overrides.iter().map(Override::display).collect();
     Ok(case)
+}
+
+/// Name the scene in each diagnostic of the case file `file` (a value that is bad once scene
+/// `scene` is merged in), unless it already does.
+fn in_scene(mut e: Error, file: &Path, scene: Option<&str>) -> Error {
+    let Some(s) = scene else { return e };
+    for d in &mut e.diagnostics {
+        if d.file.as_deref() != Some(file) || d.location.as_deref().is_some_and(|l| l.starts_with("scene '")) {
+            continue;
+        }
+        d.location = Some(match d.location.take() {
+            Some(l) => format!("scene '{s}': {l}"),
+            None => format!("scene '{s}'"),
+        });
+    }
+    e
 }
 
 fn build(spec: CaseFile, file: &Path, scene: Option<&str>) -> Result<Case> {
