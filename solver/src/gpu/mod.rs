@@ -861,9 +861,16 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
             if !check.ok() {
                 return Err(Error::one(dr::diagnose(model, &check, it, load, &mass)));
             }
+            let quotient_raises = ctl.bound_exceeded;
             let raised_now =
                 dr::refresh(model, &mut ctl, &mut fm, &mut mass, &u, &f, &u_k, &f_k, &free, &mut w, &mut f_w, &mut ws)?;
             upload_mass(&run, &fm, &mut mass_host);
+            if ctl.bound_exceeded != quotient_raises {
+                // A quotient above Am made the masses heavier: the policy restarts the hold
+                // count (as on the CPU), and the device keeps it in its control block.
+                let c = run.read_ctrl();
+                run.write_ctrl(&Ctrl { hold: 0, ..c });
+            }
             u_k.copy_from_slice(&u);
             f_k.copy_from_slice(&f);
             history.push(ctl.open_window(it, raised_now));
