@@ -15,11 +15,15 @@ Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_C
 cases, default column,cylinder,ellipsoid):
 - column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
-  1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here); oracles Q1/P0 on every
+  1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here), hex8_ps (the physically
+  stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4,6) with the DR load ramp
+  over 2000 iterations (solver.load_iterations; at the case's 500, DR with hex8_ps does not converge on
+  n = 3 and 4: configuration "hex8_ps_ramp2000"); oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
   n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
-  with κ_HG 0.075 (the case's) and 0.005, DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
+  with κ_HG 0.075 (the case's) and 0.005, and hex8_ps on $CONV_ELLIPSOID_PS_LEVELS (default: the same
+  levels; the case's DR settings), DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
   ε = 1e-7 runs are the convergence study's); oracles Q1/P0 on every level, Q2/Q1 (degree 6) on
   $CONV_ELLIPSOID_Q2Q1_LEVELS (default 3/1,5/1,7/1; 10/2 would be about 60000 dofs); reference
   Q1/P0 on $CONV_ELLIPSOID_REF (default 20/4, finer than every solver level; about 10 min of
@@ -64,13 +68,15 @@ def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
+    ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
     mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
     form = {"hex8_ui": ({}, ui),
-            "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full)}
+            "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full),
+            "hex8_ps_ramp2000": ({"element_sets.0.formulation": "hex8_ps", "solver.load_iterations": 2000}, ps)}
     q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
     jobs = []
-    for n in sorted(set(ui) | set(full)):
+    for n in sorted(set(ui) | set(full) | set(ps)):
         jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q1p0",
                      "extra": ORACLE_INC, "level": n, "formulation": "oracle_q1p0"})
         for f, (body, levels) in form.items():
@@ -82,13 +88,14 @@ def column_jobs() -> dict:
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "set": mesh(ref), "element": "q2q1",
                  "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
-    return {"case": "column", "levels": sorted(set(ui) | set(full)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
+    return {"case": "column", "levels": sorted(set(ui) | set(full) | set(ps)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
 
 
 def ellipsoid_jobs() -> dict:
     levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_LEVELS", "3/1,5/1,7/1,10/2,15/3")]
+    ps = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_PS_LEVELS", ",".join(f"{a}/{b}" for a, b in levels))]
     ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "20/4").split("/"))
     mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
     jobs = []
@@ -99,6 +106,11 @@ def ellipsoid_jobs() -> dict:
                 jobs.append({"kind": "tled", "case": "ellipsoid", "variant": f"{tag}_k{kappa:g}_e{eps:g}",
                              "set": mesh(lv) | {"solver.hourglass_kappa": kappa, "solver.tolerance": eps},
                              "threads": THREADS, "level": lv, "formulation": f"hex8_ui_k{kappa:g}", "eps": eps})
+        if lv in ps:
+            for eps in EPS:
+                jobs.append({"kind": "tled", "case": "ellipsoid", "variant": f"{tag}_ps_e{eps:g}",
+                             "set": mesh(lv) | {"element_sets.0.formulation": "hex8_ps", "solver.tolerance": eps},
+                             "threads": THREADS, "level": lv, "formulation": "hex8_ps", "eps": eps})
         if lv != ref:
             jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "set": mesh(lv), "element": "q1p0",
                          "extra": ORACLE_INC, "level": lv, "formulation": "oracle_q1p0"})

@@ -14,11 +14,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import element_table as ET  # noqa: E402
 import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 SCENES = ["tension", "tension_nohg", "compression", "compression_nohg", "tled"]
 REFERENCE_MAX_REL = 0.014  # the reference's figure (docs/algorithms.md §7, case 1), hourglass control on
+# the elements side by side (scripts/element_table.py): each loading's scene once per formulation
+ELEMENT_LOADINGS = ["tension", "compression"]
+SYMMETRIC_TOL_M = 1e-6  # out-of-plane part below this: the symmetric branch (the buckled ones have ~0.1 m)
 
 
 def solve_all() -> dict:
@@ -34,6 +38,75 @@ def solve_all() -> dict:
             oracles[el] = H.run_oracle(d, el, extra)
         out[scene] = {"dir": d, "run": run, "oracles": oracles, "scale": H.imposed_magnitude(d)}
     return out
+
+
+def element_jobs() -> list[tuple[str, str, dict]]:
+    """(loading scene, formulation, overrides) of the element table; hex8_ui is the scene itself
+    (the reference's κ_HG), already run by solve_all."""
+    return [(scene, f, ET.formulation_overrides(f)) for scene in ELEMENT_LOADINGS for f in ET.HEX if f != "hex8_ui"]
+
+
+def solve_elements(res: dict) -> dict:
+    out = {scene: {"hex8_ui": res[scene]["run"]} for scene in ELEMENT_LOADINGS}
+    for scene, f, overrides in element_jobs():
+        out[scene][f] = ET.run(CASE, scene, H.RUNS / "column" / scene / f"tled_{f}", overrides)
+    return out
+
+
+def element_verdict(scene: str, e: dict) -> dict:
+    """The column target (≤ 1.4 % max relative against Q1/P0, compression on the symmetric branch)."""
+    if e["status"] != "converged":
+        return ET.verdict(None, REFERENCE_MAX_REL * 100, "%", "{:.2f}", why=f"the run {e['status']}")
+    if scene.startswith("compression") and e["out_of_plane_m"] > SYMMETRIC_TOL_M:
+        return ET.verdict(None, REFERENCE_MAX_REL * 100, "%", "{:.2f}",
+                          why=f"ended on a buckled branch (out-of-plane {e['out_of_plane_m']:.1e} m)")
+    share = e.get("hourglass_energy_share") or 0.0
+    why = (f"the hourglass control holds {share:.0%} of the strain energy (κ_HG (λ + 2μ) ≈ 52 μ κ_HG at ν = 0.49)"
+           if share > 0.05 else "")
+    return ET.verdict(e["vs_q1p0"]["max_rel"] * 100, REFERENCE_MAX_REL * 100, "%", "{:.2f}", why=why)
+
+
+def element_figures(res: dict, runs: dict) -> dict:
+    table = {}
+    for scene, by_el in runs.items():
+        orc, scale = res[scene]["oracles"]["q1p0"], res[scene]["scale"]
+        for f, run in by_el.items():
+            e = {"loading": scene, "formulation": f, "status": ET.status(run), **ET.cost(run),
+                 "first_attempt": run.get("first_attempt")}
+            if "u" in run:
+                e["vs_q1p0"] = H.nodal_errors(run["u"], orc["u"], scale)
+                e["out_of_plane_m"] = mirror_asymmetry(res[scene]["dir"], run["u"])
+                e["hourglass_energy_share"] = run["summary"].get("hourglass_energy_share")
+            else:
+                e["diagnosis"] = ET.diagnosis(run)[:300]
+            e["target"] = element_verdict(scene, e)
+            table[f"{scene}/{f}"] = e
+    return table
+
+
+def element_markdown(table: dict, bench: dict | None) -> list[str]:
+    L = ["## Elements side by side\n",
+         "Each loading on the reference mesh with every hex formulation (overrides `element_sets.0.formulation`; the case's "
+         "DR settings), against Q1/P0 on the same mesh. Target: ≤ 1.4 % max relative on both signs, compression on the "
+         f"symmetric branch (out-of-plane part < {SYMMETRIC_TOL_M:g} m).\n",
+         "| loading | element | status | vs Q1/P0 max | mean | target ≤ 1.4 % max | out-of-plane [m] | iterations | wall [s] | "
+         "ns/element-iteration | note |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for e in table.values():
+        note = ET.first_attempt_note(e) or e.get("diagnosis", "")
+        if "vs_q1p0" in e:
+            a = e["vs_q1p0"]
+            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {e['status']} | {a['max_rel'] * 100:.2f} % | "
+                     f"{a['mean_rel'] * 100:.2f} % | {e['target']['text']} | {e['out_of_plane_m']:.1e} | {ET.fmt(e['steps'], '{}')} | "
+                     f"{ET.fmt(e['wall_seconds'], '{:.2f}')} | {ET.fmt(e['ns_per_element_step'], '{:.0f}')} | {note} |")
+        else:
+            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {e['status']} | — | — | {e['target']['text']} | — | — | — | — | "
+                     f"{note} |")
+    L.append("\nRun wall times and ns/element-iteration are the report's own runs (one after the other, machine shared); "
+             "the like-for-like cost is the benchmark below.\n")
+    if bench is not None:
+        L.extend(ET.bench_markdown(bench, target_of="hex8_ps"))
+    return L
 
 
 def side_line(d: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +220,7 @@ def fmt_vec(v) -> str:
     return "—" if v is None else "(" + ", ".join(f"{c:+.4f}" for c in v) + ")"
 
 
-def markdown(rows: dict, meta: dict) -> str:
+def markdown(rows: dict, meta: dict, elements: dict | None = None, bench: dict | None = None) -> str:
     L = []
     L.append("# Hourglass column: the solver (DR and damped TLED) against the FEniCSx u–p oracles\n")
     L.append(f"Generated by `scripts/report_column.py` (main job) on {meta['date']} on {meta['machine']['hostname']} "
@@ -179,6 +252,8 @@ def markdown(rows: dict, meta: dict) -> str:
             L.append(f"| {scene} | Q1/P0 oracle | — | — | — | {q['max_rel']*100:.2f} % | {q['mean_rel']*100:.2f} % | "
                      f"{q['rms_rel']*100:.2f} % | {rows[scene]['oracle_q1p0']['max_abs_uy_m']:.2e} |")
     L.append(f"\nReference figure: {REFERENCE_MAX_REL*100:.1f} % max relative error, hourglass control on, against a hybrid element.\n")
+    if elements:
+        L.extend(element_markdown(elements, bench))
     L.append("## Reaction force on the top face [N]\n")
     L.append("| scene | solver | FEniCSx Q1/P0 | FEniCSx Q2/Q1 |")
     L.append("|---|---|---|---|")
@@ -231,6 +306,8 @@ def main() -> dict:
     t0 = time.time()
     res = solve_all()
     rows = figures(res)
+    elements = element_figures(res, solve_elements(res))
+    bench = ET.kernel_bench(ET.HEX)
     any_oracle = next(iter(res.values()))["oracles"]["q1p0"]
     tled_sum = next((r["run"]["summary"] for r in res.values() if r["run"]["ok"]), {})
     meta = {
@@ -241,11 +318,11 @@ def main() -> dict:
         "reference_max_rel": REFERENCE_MAX_REL,
         "report_seconds": time.time() - t0,
     }
-    out = {"case": "column", "meta": meta, "scenes": rows}
+    out = {"case": "column", "meta": meta, "scenes": rows, "elements": elements, "element_bench": bench}
     reports = H.ROOT / "reports"
     reports.mkdir(exist_ok=True)
     H.write_json_atomic(reports / "column.json", out)
-    H.write_text_atomic(reports / "column.md", markdown(rows, meta))
+    H.write_text_atomic(reports / "column.md", markdown(rows, meta, elements, bench))
     plot(res, reports / "column.png")
     H.log("wrote reports/column.md, column.json, column.png")
     return out

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import element_table as ET  # noqa: E402
 import harness as H  # noqa: E402
 import meshinterp as MI  # noqa: E402
 
@@ -36,8 +37,15 @@ LEVELS = {
 }
 # damped TLED to rest (Hexa on the level's hex mesh) beside the DR default: the dynamic comparison
 TLED_SCENES = {"coarse": "tled", "medium": "tled_medium"}
-TETS = ["tet4", "anp", "ianp"]
-LABEL = {"hexa": "Hexa", "tet4": "Tet4", "anp": "ANP", "ianp": "IANP"}
+# the variational averaged-volume tet (tet4_vanp): the Tet4 scene of each level with its formulation overridden
+for _lv in LEVELS.values():
+    _lv["vanp"] = _lv["tet4"]
+OVERRIDES = {"vanp": ET.formulation_overrides("tet4_vanp", 2)}
+TETS = ["tet4", "anp", "ianp", "vanp"]
+FORMULATION = {"hexa": "hex8_full", "tet4": "tet4", "anp": "tet4_anp", "ianp": "tet4_ianp", "vanp": "tet4_vanp"}
+LABEL = {"hexa": "Hexa", "tet4": "Tet4", "anp": "ANP", "ianp": "IANP", "vanp": "VANP"}
+TARGET_MAX_MM = 1.5  # IANP or its fixed variant (VANP) against Hexa at the reference size
+ORDER_CHAINS = [[("ianp", "<=", "anp"), ("anp", "<", "tet4")], [("vanp", "<=", "anp"), ("anp", "<", "tet4")]]
 REFERENCE_MAX_MM = {"tet4": 3.8, "anp": 2.3, "ianp": 1.5}  # docs/algorithms.md §7 case 2, vs Hexa
 ORACLE_EXTRA = ["--increments", "10"]
 LOADED = "top_half"
@@ -57,8 +65,9 @@ def read_mesh(d: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.points, float), np.asarray(c)
 
 
-def reuse(scene: str, out: Path) -> dict | None:
-    """A complete earlier run of the scene (summary.json newer than the case file and the mesh), or None."""
+def reuse(scene: str, out: Path, formulation: str | None = None) -> dict | None:
+    """A complete earlier run of the scene (summary.json newer than the case file and the mesh, and
+    of `formulation` when given), or None."""
     import re
 
     summary = out / "summary.json"
@@ -67,6 +76,8 @@ def reuse(scene: str, out: Path) -> dict | None:
     mesh = re.search(r'mesh\.path = "([^"]+)"', CASE.read_text().split(f"[scenes.{scene}]", 1)[1].split("[scenes.", 1)[0])
     mesh_file = CASE.parent / (mesh.group(1) if mesh else "meshes/hex_coarse.vtu")
     if summary.stat().st_mtime < max(CASE.stat().st_mtime, mesh_file.stat().st_mtime):
+        return None
+    if formulation and any(es.get("formulation") != formulation for es in json.loads(summary.read_text()).get("element_sets", [])):
         return None
     H.log(f"cylinder/{scene}: reusing the complete run in {out}")
     return {"ok": True, "summary": json.loads(summary.read_text()), "u": H.read_vtu_points(out / "result.vtu", "displacement"),
@@ -79,20 +90,27 @@ def solve_level(level: str, p2p1: bool, partial: bool = False) -> dict:
     out = {}
     for el, scene in LEVELS[level].items():
         d = H.RUNS / "cylinder" / scene
-        run = reuse(scene, d / "tled") if (partial or os.environ.get("CYLINDER_REUSE_RUNS") == "1") else None
+        rd = d / ("tled" if el not in OVERRIDES else f"tled_{el}")
+        run = reuse(scene, rd, FORMULATION[el]) if (partial or os.environ.get("CYLINDER_REUSE_RUNS") == "1") else None
         if run is None:
             if partial:
                 H.log(f"cylinder/{scene}: no complete run, skipped (partial level)")
                 continue
             H.export_mesh(CASE, scene, d)
             H.log(f"tled run cylinder/{scene}")
-            run = H.run_solver(CASE, scene, d / "tled")
-            if not run["ok"]:
+            run = H.run_solver(CASE, scene, rd, overrides=OVERRIDES.get(el))
+            if not run["ok"] and el not in OVERRIDES:
                 raise RuntimeError(f"cylinder/{scene} stopped: {run['failure']}")
+            if not run["ok"]:  # the element table reports it
+                H.log(f"cylinder/{scene} {el}: {ET.status(run)}: {ET.diagnosis(run)[:300]}")
+                out[el] = {"scene": scene, "failed": run}
+                continue
         else:
             H.export_mesh(CASE, scene, d)
         X, C = read_mesh(d)
         r = {"scene": scene, "dir": d, "run": run, "X": X, "C": C}
+        if el in OVERRIDES:
+            r["overrides"] = OVERRIDES[el]
         oracle = {"hexa": "q1p0", "tet4": "p2p1" if p2p1 else None}.get(el)
         if oracle:
             cached = (H.RUNS / "oracle_cache" / H.oracle_key(d) / "-".join([oracle, *(a.strip("-") for a in ORACLE_EXTRA)]) / "result.json").exists()
@@ -131,7 +149,7 @@ def mm_errors(u: np.ndarray, ref: np.ndarray, X: np.ndarray | None = None) -> di
 
 def figures(res: dict) -> dict:
     hexa = res["hexa"]
-    tet = next(res[el] for el in TETS if el in res)
+    tet = next(res[el] for el in TETS if el in res and "failed" not in res[el])
     surf = MI.surface_nodes(tet["C"])
     Xs = tet["X"][surf]
     interp = MI.HexInterpolant(hexa["X"], hexa["C"])
@@ -164,6 +182,9 @@ def figures(res: dict) -> dict:
         if el not in res:
             continue
         r = res[el]
+        if "failed" in r:
+            row.setdefault("failed", {})[el] = {"status": ET.status(r["failed"]), "diagnosis": ET.diagnosis(r["failed"])[:300]}
+            continue
         s = r["run"]["summary"]
         e = {"scene": r["scene"], "reaction_N": s["reaction_forces"][LOADED], "reaction_bottom_N": s["reaction_forces"]["bottom"],
              **run_figures(s)}
@@ -206,7 +227,7 @@ def plot(rows: dict, path: Path) -> None:
         for ax, key in zip(axes[:2], ["vs_hexa", "vs_q1p0"]):
             ax.bar(x + i * w, [E.get(el, {}).get(key, nan)["max_mm"] for el in TETS], w, label=f"{lv} max")
             ax.bar(x + i * w, [E.get(el, {}).get(key, nan)["mean_mm"] for el in TETS], w * 0.5, color="k", alpha=0.5)
-    axes[0].plot(x + 0.4 - w / 2, [REFERENCE_MAX_MM[el] for el in TETS], "r*", ms=12, label="reference (max)")
+    axes[0].plot(x + 0.4 - w / 2, [REFERENCE_MAX_MM.get(el, np.nan) for el in TETS], "r*", ms=12, label="reference (max)")
     for ax, t in zip(axes[:2], ["vs Hexa", "vs FEniCSx Q1/P0"]):
         ax.set_xticks(x + 0.4 - w / 2, [LABEL[el] for el in TETS])
         ax.set_ylabel("surface-node difference [mm] (bars: max; dark: mean)")
@@ -231,11 +252,64 @@ def plot(rows: dict, path: Path) -> None:
     tmp.replace(path)
 
 
+def element_targets(r: dict, level: str) -> dict:
+    """The cylinder's targets on one level: IANP and VANP ≤ 1.5 mm max against Hexa (at the reference
+    size), and the ordering near the interfaces (max and mean) of ORDER_CHAINS."""
+    E = r["elements"]
+    out = {"max_vs_hexa": {}, "ordering_near_interfaces": {}}
+    for el in ("ianp", "vanp"):
+        v = E.get(el, {}).get("vs_hexa")
+        why = "" if v is not None else (r.get("failed", {}).get(el, {}).get("status") or "not run")
+        t = ET.verdict(v and v["max_mm"], TARGET_MAX_MM, "mm", "{:.2f}", why=why)
+        if level != "reference":
+            t["text"] += " (the target is for the reference size)"
+        out["max_vs_hexa"][el] = t
+    for stat in ("max_mm", "mean_mm"):
+        vals = {FORMULATION[el]: E[el]["vs_hexa_near_interfaces"][stat] for el in TETS if el in E}
+        out["ordering_near_interfaces"][stat] = [
+            ET.ordering(vals, [(FORMULATION[a], op, FORMULATION[b]) for a, op, b in chain]) for chain in ORDER_CHAINS]
+    return out
+
+
+def element_markdown(rows: dict, bench: dict | None) -> list[str]:
+    L = ["## Elements side by side\n",
+         "Tet4, ANP, IANP and VANP (`tet4_vanp`, the variational averaged-volume tet: each level's Tet4 scene with "
+         "`element_sets.<i>.formulation` overridden) on the same tet mesh, DR with the case's settings, against Hexa on the "
+         f"hex mesh of the level (surface nodes; near the interfaces: within {BAND * 1e3:.1f} mm of a section plane). Targets: "
+         f"IANP or VANP ≤ {TARGET_MAX_MM} mm max against Hexa at the reference size; IANP ≤ ANP < Tet4 near the interfaces.\n",
+         "| level | element | vs Hexa max [mm] | mean [mm] | near the interfaces max [mm] | mean [mm] | target ≤ 1.5 mm max | "
+         "DR iterations | wall [s] | ns/element-iteration |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    for lv, r in rows.items():
+        T = element_targets(r, lv)
+        r["element_targets"] = T
+        for el in TETS:
+            e = r["elements"].get(el)
+            tgt = T["max_vs_hexa"][el]["text"] if el in T["max_vs_hexa"] else "—"
+            if e is None:
+                f = r.get("failed", {}).get(el)
+                L.append(f"| {lv} | {LABEL[el]} | {f['status'] + ': ' + f['diagnosis'][:160] if f else 'not run'} | | | | {tgt} | | | |")
+                continue
+            a, b = e["vs_hexa"], e["vs_hexa_near_interfaces"]
+            L.append(f"| {lv} | {LABEL[el]} | {a['max_mm']:.2f} | {a['mean_mm']:.3f} | {b['max_mm']:.2f} | {b['mean_mm']:.3f} | {tgt} | "
+                     f"{e['steps']} | {e['wall_seconds']:.1f} | {e['ns_per_element_step']:.0f} |")
+    L.append("")
+    for lv, r in rows.items():
+        o = r["element_targets"]["ordering_near_interfaces"]
+        L.append(f"- {lv}, near the interfaces: max — " + "; ".join(x["text"] for x in o["max_mm"])
+                 + "; mean — " + "; ".join(x["text"] for x in o["mean_mm"]) + ".")
+    L.append("\nRun wall times: the report's own DR runs, one after the other on a shared machine; the like-for-like cost "
+             "is the benchmark below (Tet4 as the base).\n")
+    if bench is not None:
+        L.extend(ET.bench_markdown(bench))
+    return L
+
+
 def vec(v) -> str:
     return "—" if v is None else "(" + ", ".join(f"{c:+.4f}" for c in v) + ")"
 
 
-def markdown(rows: dict, meta: dict) -> str:
+def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
     m = meta["machine"]
     L = ["# Bi-material cylinder: Tet4, ANP, IANP against Hexa and the FEniCSx u–p oracles\n",
          f"Generated by `scripts/report_cylinder.py` (main job) on {meta['date']} on {m['hostname']} ({m['cpu']}, "
@@ -267,9 +341,9 @@ def markdown(rows: dict, meta: dict) -> str:
         for el in TETS:
             e = r["elements"].get(el)
             if e is None:
-                L.append(f"| {lv} | {LABEL[el]} | not run | | {REFERENCE_MAX_MM[el]} | | | | |")
+                L.append(f"| {lv} | {LABEL[el]} | not run | | {REFERENCE_MAX_MM.get(el, '—')} | | | | |")
                 continue
-            L.append(f"| {lv} | {LABEL[el]} | {mm(e, 'vs_hexa')} | {REFERENCE_MAX_MM[el]} | {mm(e, 'vs_q1p0')} | {mm(e, 'vs_p2p1')} |")
+            L.append(f"| {lv} | {LABEL[el]} | {mm(e, 'vs_hexa')} | {REFERENCE_MAX_MM.get(el, '—')} | {mm(e, 'vs_q1p0')} | {mm(e, 'vs_p2p1')} |")
         L.append(f"| {lv} | Hexa | — | — | — | {mm(r, 'hexa_vs_q1p0_surface')} | {mm(r, 'hexa_vs_p2p1_surface')} |")
         if "q1p0_vs_p2p1_surface" in r:
             L.append(f"| {lv} | Q1/P0 oracle | — | — | — | — | — | {mm(r, 'q1p0_vs_p2p1_surface')} |")
@@ -295,9 +369,10 @@ def markdown(rows: dict, meta: dict) -> str:
                  for lv, r in rows.items() if "ianp" in r["elements"] and "anp" in r["elements"]) + ".\n")
     L.append("\nHexa vs Q1/P0 is at the hex surface nodes (same mesh). Interpolation overshoot (max over the tet surface "
              "nodes of max|ξ| − 1): " + ", ".join(f"{lv} {r['interpolation_outside_max']:.2f}" for lv, r in rows.items()) + ".\n")
+    L.extend(element_markdown(rows, bench))
     L.append("## Reaction force on the displaced half face [N] (Fx, Fy, Fz)\n")
-    L.append("| level | Hexa | Tet4 | ANP | IANP | Q1/P0 (hex mesh) | P2/P1 (tet mesh) |")
-    L.append("|---|---|---|---|---|---|---|")
+    L.append("| level | " + " | ".join(LABEL[el] for el in ["hexa", *TETS]) + " | Q1/P0 (hex mesh) | P2/P1 (tet mesh) |")
+    L.append("|" + "---|" * (len(TETS) + 4))
     for lv, r in rows.items():
         E, O = r["elements"], r["oracles"]
         L.append(f"| {lv} | " + " | ".join(vec(E[el]["reaction_N"]) if el in E else "not run" for el in ["hexa", *TETS]) + " | "
@@ -385,11 +460,13 @@ def main() -> dict:
             "oracle_versions": any_oracle.get("versions", {}) if any_oracle else {},
             "reference_max_mm_vs_hexa": REFERENCE_MAX_MM, "levels": levels, "p2p1_levels": p2p1_levels, "partial_levels": partial_levels,
             "report_seconds": time.time() - t0}
-    out = {"case": "cylinder", "meta": meta, "levels": rows}
+    bench = ET.kernel_bench(ET.TETS)
+    text = markdown(rows, meta, bench)  # adds each level's element_targets
+    out = {"case": "cylinder", "meta": meta, "levels": rows, "element_bench": bench}
     reports = H.ROOT / "reports"
     reports.mkdir(exist_ok=True)
     H.write_json_atomic(reports / "cylinder.json", out)
-    H.write_text_atomic(reports / "cylinder.md", markdown(rows, meta))
+    H.write_text_atomic(reports / "cylinder.md", text)
     plot(rows, reports / "cylinder.png")
     H.log("wrote reports/cylinder.md, cylinder.json, cylinder.png")
     return out

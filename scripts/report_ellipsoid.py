@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import element_table as ET  # noqa: E402
 import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
 REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # docs/algorithms.md §7 case 3, against a hybrid-element static solution
+ELEMENT_SCENE = "reference"  # the elements side by side: the reference mesh, the case's DR settings
 KAPPA_SCENES = [("reference", 0.075), ("kappa_0p02", 0.02), ("kappa_0p005", 0.005)]
 
 
@@ -35,6 +37,19 @@ def run_scene(scene: str, sub: str | None = None, **kw) -> dict:
     out = H.RUNS / "ellipsoid" / scene / (sub or "tled")
     H.log(f"tled run ellipsoid/{scene} {sub or ''}")
     return H.run_solver(CASE, scene, out, **kw)
+
+
+def element_jobs() -> list[tuple[str, str, dict]]:
+    """(scene, formulation, overrides) of the element table; hex8_ui is the scene itself (κ_HG 0.075)."""
+    return [(ELEMENT_SCENE, f, ET.formulation_overrides(f)) for f in ET.HEX if f != "hex8_ui"]
+
+
+def element_table(runs: dict, ref_u: np.ndarray, vs_oracle) -> dict:
+    """The elements side by side against the Q1/P0 oracle on the same mesh, with the targets."""
+    by_el = {"hex8_ui": runs[ELEMENT_SCENE]}
+    for scene, f, overrides in element_jobs():
+        by_el[f] = ET.run(CASE, scene, H.RUNS / "ellipsoid" / scene / f"tled_{f}", overrides)
+    return {f: ET.mm_row(f, r, ref_u, vs_oracle, REFERENCE) for f, r in by_el.items()}
 
 
 def main() -> dict:
@@ -87,6 +102,7 @@ def main() -> dict:
         return {"max_mm": float(d.max() * 1e3), "mean_mm": float(d.mean() * 1e3), "argmax_node": i,
                 "argmax_X": pts[i].tolist(), "argmax_distance_to_top_cap_mm": None if dist is None else dist * 1e3}
 
+    elements = element_table(runs, q1["u"], vs_oracle)
     summary = {}
     for scene, kappa in KAPPA_SCENES:
         r = runs[scene]
@@ -115,6 +131,7 @@ def main() -> dict:
                  "coarse_elements": runs["coarse"]["summary"]["elements"]},
         "reference_figures": REFERENCE,
         "accuracy_vs_q1p0": summary,
+        "elements": elements,
         "coarse": coarse,
         "dr": dr,
         "tled": [{k: v for k, v in t.items() if k not in ("u", "summary")} for t in tled_runs],
@@ -179,6 +196,12 @@ def markdown(o: dict, tled_final: dict) -> str:
         L.append(f"| {a['hourglass_kappa']} | {v['max_mm']:.3f} | {v['mean_mm']:.4f} | ({X}) m, {v['argmax_distance_to_top_cap_mm']:.0f} mm | "
                  f"{a['reaction_top_N'][2]:.4f} | {a['hourglass_energy_share']:.3f} |")
     L.append(f"| oracle Q1/P0 | — | — | — | {q1r:.4f} | — |")
+    if o.get("elements"):
+        L.append("\n## Elements side by side\n")
+        L.append("The reference mesh with every hex formulation (overrides `element_sets.0.formulation`; the case's DR "
+                 f"settings, ε = 1e-5 m), against Q1/P0 on the same mesh; targets {REFERENCE['max_mm']} mm max and "
+                 f"{REFERENCE['mean_mm']} mm mean.\n")
+        L.extend(ET.mm_markdown(o["elements"], REFERENCE))
     L.append(f"\nThe reference found {REFERENCE['max_mm']} mm max (at the edge of the displaced area) and {REFERENCE['mean_mm']} mm "
              "mean against a hybrid-element static solution.\n")
     L.append("The hourglass stiffness of docs/algorithms.md §4, k = κ_HG (λ+2μ) V0 Σ(∂h/∂X)²/8, scales with the P-wave modulus, "

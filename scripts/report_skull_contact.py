@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import element_table as ET  # noqa: E402
 import harness as H  # noqa: E402
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
@@ -169,6 +170,26 @@ def oracle_scalars(o: dict, pdir: Path) -> dict:
             "total_seconds": o["wall_time_total_s"]}
 
 
+def element_jobs(ref: str = "reference") -> list[tuple[str | None, str, dict]]:
+    """(scene, formulation, overrides) of the element table on the mesh `ref`; hex8_ui is the
+    accuracy table's run at the case's κ_HG."""
+    sc, base = variant(ref)
+    return [(sc, f, base | ET.formulation_overrides(f)) for f in ET.HEX if f != "hex8_ui"]
+
+
+def nodal_mm(u: np.ndarray, ref: np.ndarray) -> dict:
+    d = np.linalg.norm(u - ref, axis=1) * 1e3
+    return {"max_mm": float(d.max()), "mean_mm": float(d.mean())}
+
+
+def element_table(ref: str, base_run: dict, orc: dict) -> dict:
+    """The elements side by side on the mesh `ref` against the oracle, with the target."""
+    by_el = {"hex8_ui": base_run}
+    for sc, f, overrides in element_jobs(ref):
+        by_el[f] = ET.run(CASE, sc, H.RUNS / "skull_contact" / ref / f"tled_{f}", overrides)
+    return {f: ET.mm_row(f, r, orc["u"], nodal_mm, REFERENCE) for f, r in by_el.items()}
+
+
 def main() -> dict:
     t0 = time.time()
     if not CASE.exists():
@@ -221,6 +242,7 @@ def main() -> dict:
                                "tled_not_converged": bool(r.get("not_converged"))})
             if find(r["summary"], "nodes_in_contact_final", "nodes_in_contact") is None:
                 H.log(f"warning: skull_contact/{label} summary.json has no contact figures (keys: {sorted(r['summary'])})")
+    elements = element_table(ref, runs[ref], orcs[ref]) if ref in runs else {}
     default_vs_stiff = next(p["max_change_vs_stiff_al_mm"] for p in pen
                             if p["k"] == DEFAULT_K and p["al_updates_requested"] == AL_UPDATES)
     out = {
@@ -232,6 +254,7 @@ def main() -> dict:
                  "oracle_versions": orcs[ref].get("versions"), "report_seconds": time.time() - t0},
         "reference_figures": REFERENCE,
         "accuracy": acc,
+        "elements": elements,
         "tled_failures": failures,
         "penalty_convergence": {"mesh": ref, "stiff_reference": {"k": STIFF_K, "al_updates": AL_UPDATES}, "runs": pen,
                                 "default_k": DEFAULT_K,
@@ -355,6 +378,11 @@ def markdown(o: dict) -> str:
              "commercial code. κ_HG: the case uses the spec's hourglass stiffness; the report also runs κ_HG = "
              f"{SOFT_KAPPA:g}, the value that matched the oracle on the indentation case (reports/ellipsoid.md: the spec's "
              "stiffness, ∝ λ + 2μ ≈ 52 μ at ν = 0.49, over-stiffens these cube-sphere meshes).\n")
+    if o.get("elements"):
+        L.append(f"## Elements side by side ({ref} mesh)\n")
+        L.append("Every hex formulation on the same mesh (overrides `element_sets.0.formulation`; the case's DR settings), "
+                 f"against the oracle (k = {DEFAULT_K:g} Pa/m with AL updates); target: mean below {REFERENCE['mean_mm']} mm.\n")
+        L.extend(ET.mm_markdown(o["elements"], REFERENCE, oracle_name="oracle"))
     if o["accuracy"]:
         L.append("![differences](skull_contact_diff.png)\n")
     L.append("## Contact: nodes, area, penetration\n")
