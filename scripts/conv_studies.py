@@ -16,9 +16,10 @@ cases, default column,cylinder,ellipsoid):
 - column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
   1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here), hex8_ps (the physically
-  stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4,6) with the DR load ramp
-  over 2000 iterations (solver.load_iterations; at the case's 500, DR with hex8_ps does not converge on
-  n = 3 and 4: configuration "hex8_ps_ramp2000"); oracles Q1/P0 on every
+  stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4; n = 6 costs about
+  1.5 min) by damped TLED to rest (scene tled: configuration "hex8_ps_tled"; DR with hex8_ps does not
+  reach the static state here: at the case's load ramp it ends unconverged on n = 3 and 4, with a
+  4× ramp n = 4 stops with a NaN force); oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
   n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
@@ -68,12 +69,13 @@ def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
-    ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
+    ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
     mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
     form = {"hex8_ui": ({}, ui),
             "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full),
-            "hex8_ps_ramp2000": ({"element_sets.0.formulation": "hex8_ps", "solver.load_iterations": 2000}, ps)}
+            "hex8_ps_tled": ({"element_sets.0.formulation": "hex8_ps"}, ps)}
+    scene = {"hex8_ps_tled": "tled"}  # hex8_ps by damped TLED to rest (docstring: DR with hex8_ps fails on this case)
     q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
     jobs = []
     for n in sorted(set(ui) | set(full) | set(ps)):
@@ -82,7 +84,7 @@ def column_jobs() -> dict:
         for f, (body, levels) in form.items():
             if n in levels:
                 jobs.append({"kind": "tled", "case": "column", "variant": f"n{n}_{f}", "set": mesh(n) | body,
-                             "threads": THREADS, "level": n, "formulation": f})
+                             "threads": THREADS, "level": n, "formulation": f, **({"scene": scene[f]} if f in scene else {})})
         if n in q2 and n != ref:
             jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q2q1",
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
@@ -247,10 +249,16 @@ def analyse(spec: dict, res: list[dict]) -> dict:
             same[(lvkey(j["level"]), C.shape[1])] = r
     P = np.array(spec["point"])
     memo: dict[str, tuple] = {}  # mesh digest -> (reference at its nodes, outside, interpolant of the mesh)
-    rows = []
+    rows, failed, ref_row = [], [], None
     for r in res:
         j = r["job"]
         X, C = meshes[r["problem_dir"]]
+        if "u" not in r:
+            # a solver run stopped by a diagnosis: no state to measure; listed under "failed"
+            f = r.get("failure") or {}
+            failed.append({"formulation": j["formulation"], "level": lvkey(j["level"]), "variant": j["variant"],
+                           "diagnosis": " ".join(f.get("diagnosis", []) if isinstance(f, dict) else [])[:400] or (r.get("stderr") or "")[-400:]})
+            continue
         u = r["u"]
         dig = hashlib.sha256(X.tobytes() + C.tobytes()).hexdigest()
         if dig not in memo:
@@ -276,12 +284,14 @@ def analyse(spec: dict, res: list[dict]) -> dict:
             row["vs_same_mesh_oracle"] = errors(u, o["u"])
             row["same_mesh_oracle"] = o["job"]["formulation"]
         rows.append(row)
+        if r is ref:
+            ref_row = row
     return {"case": spec["case"], "point_name": spec["point_name"], "point_short": spec["point_short"], "loaded_set": spec["loaded"], "h_note": spec["h_note"],
             "reference_note": spec["reference_note"],
-            "reference": {"element": ref["job"]["element"], "level": rows[res.index(ref)]["level"], "nodes": int(len(XR)),
+            "reference": {"element": ref["job"]["element"], "level": ref_row["level"], "nodes": int(len(XR)),
                           "cells": int(len(CR)), "h_m": O.mesh_h(XR, CR), "solve_seconds": ref.get("solve_wall_time_s"),
-                          "reaction_N": reaction(ref, spec["loaded"]), "point_value_m": rows[res.index(ref)]["point_value_m"]},
-            "rows": rows}
+                          "reaction_N": reaction(ref, spec["loaded"]), "point_value_m": ref_row["point_value_m"]},
+            "rows": rows, "failed": failed}
 
 
 def sequences(study: dict, eps: float | None = None) -> dict:

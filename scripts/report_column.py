@@ -104,6 +104,13 @@ def element_markdown(table: dict, bench: dict | None) -> list[str]:
                      f"{note} |")
     L.append("\nRun wall times and ns/element-iteration are the report's own runs (one after the other, machine shared); "
              "the like-for-like cost is the benchmark below.\n")
+    L.append("hex8_ps: one-point hex8 with the assumed-strain hourglass stabilisation of Belytschko & Bindeman (1993, "
+             "ASQBI type): each hourglass mode carries the bending or twisting energy it stands for, from μ, ν and the "
+             "element's half-lengths, so there is no κ_HG to tune and no volumetric locking as ν → 0.5 "
+             "(`solver/src/element/hex8_ps.rs`). Verified by the Rust tests `solver/tests/elements.rs` (patch tests on "
+             "distorted meshes, rigid rotation, finite-difference energy check, homogeneous states) and "
+             "`solver/tests/hex8_ps.rs` (a 4 × 1 × 1 cantilever against Timoshenko, where hex8_ui at κ_HG 0.075 is far off; "
+             "objectivity in a deformed state).\n")
     if bench is not None:
         L.extend(ET.bench_markdown(bench, target_of="hex8_ps"))
     return L
