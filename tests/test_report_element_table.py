@@ -136,3 +136,19 @@ def test_cylinder_targets_and_orderings_near_the_interfaces():
     assert "(the target is for the reference size)" in t2["max_vs_hexa"]["ianp"]["text"]
     assert all(lv["vanp"] == lv["tet4"] for lv in RY.LEVELS.values())
     assert RY.OVERRIDES["vanp"] == {"element_sets.0.formulation": "tet4_vanp", "element_sets.1.formulation": "tet4_vanp"}
+
+
+def test_cylinder_element_table_rows_and_a_failed_vanp():
+    def el(mx):
+        return {"vs_hexa": {"max_mm": mx, "mean_mm": mx / 10}, "vs_hexa_near_interfaces": {"max_mm": mx, "mean_mm": mx / 5},
+                "steps": 4000, "wall_seconds": 8.0, "ns_per_element_step": 400.0}
+
+    rows = {"coarse": {"elements": {"tet4": el(2.2), "anp": el(1.7), "ianp": el(1.6)},
+                       "failed": {"vanp": {"status": "not converged", "diagnosis": "iteration limit"}}},
+            "reference": {"elements": {"tet4": el(2.25), "anp": el(1.69), "ianp": el(1.69), "vanp": el(1.4)}}}
+    text = "\n".join(RY.element_markdown(rows, None))
+    table = [ln for ln in text.splitlines() if ln.startswith("|")]
+    assert len(table) == 2 + 8 and len({ln.count("|") for ln in table}) == 1
+    assert "not converged: iteration limit" in text and "met (1.40 ≤ 1.50 mm)" in text
+    assert "IANP ≤ ANP < Tet4: does not hold: IANP 1.69 against ANP 1.69" not in text  # ≤ holds on equality
+    assert rows["reference"]["element_targets"]["ordering_near_interfaces"]["max_mm"][0]["holds"] is True
