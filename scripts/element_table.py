@@ -198,7 +198,7 @@ def mm_markdown(table: dict, targets: dict, oracle_name: str = "Q1/P0") -> list[
         v = e.get("vs_q1p0")
         ns = e.get("ns_per_element_step")
         ratio = ns / base if ns and base else None
-        note = first_attempt_note(e) or e.get("diagnosis", "")
+        note = "; ".join(x for x in (first_attempt_note(e), e.get("diagnosis", "")) if x)
         L.append(f"| {LABEL[f]} | {e['status']} | {fmt(v and v['max_mm'], '{:.3f}')} | {fmt(v and v['mean_mm'], '{:.4f}')} | "
                  + " | ".join(e["targets"][k]["text"] for k in targets) + f" | {fmt(e['steps'], '{}')} | "
                  f"{fmt(e['wall_seconds'], '{:.2f}')} | {fmt(ns, '{:.0f}')} | {fmt(ratio, '{:.2f}')} | {note} |")

@@ -22,6 +22,9 @@ SCENES = ["tension", "tension_nohg", "compression", "compression_nohg", "tled"]
 REFERENCE_MAX_REL = 0.014  # the reference's figure (docs/algorithms.md §7, case 1), hourglass control on
 # the elements side by side (scripts/element_table.py): each loading's scene once per formulation
 ELEMENT_LOADINGS = ["tension", "compression"]
+# where DR does not reach the static state, the element runs by damped TLED to rest (scene tled, tension;
+# compression with the top displacement of the case's scene compression)
+TLED_FALLBACK = {"tension": {}, "compression": {"boundary.pull_top.value": [0.5, 0.0, -0.3]}}
 SYMMETRIC_TOL_M = 1e-6  # out-of-plane part below this: the symmetric branch (the buckled ones have ~0.1 m)
 
 
@@ -49,7 +52,10 @@ def element_jobs() -> list[tuple[str, str, dict]]:
 def solve_elements(res: dict) -> dict:
     out = {scene: {"hex8_ui": res[scene]["run"]} for scene in ELEMENT_LOADINGS}
     for scene, f, overrides in element_jobs():
-        out[scene][f] = ET.run(CASE, scene, H.RUNS / "column" / scene / f"tled_{f}", overrides)
+        out[scene][f] = r = ET.run(CASE, scene, H.RUNS / "column" / scene / f"tled_{f}", overrides)
+        if ET.status(r) != "converged":
+            out[scene][f + "@tled"] = ET.run(CASE, "tled", H.RUNS / "column" / scene / f"tled_{f}_damped",
+                                             overrides | TLED_FALLBACK[scene])
     return out
 
 
@@ -70,7 +76,8 @@ def element_figures(res: dict, runs: dict) -> dict:
     table = {}
     for scene, by_el in runs.items():
         orc, scale = res[scene]["oracles"]["q1p0"], res[scene]["scale"]
-        for f, run in by_el.items():
+        for key, run in by_el.items():
+            f = key.split("@")[0]
             e = {"loading": scene, "formulation": f, "status": ET.status(run), **ET.cost(run),
                  "first_attempt": run.get("first_attempt")}
             if "u" in run:
@@ -80,27 +87,28 @@ def element_figures(res: dict, runs: dict) -> dict:
             else:
                 e["diagnosis"] = ET.diagnosis(run)[:300]
             e["target"] = element_verdict(scene, e)
-            table[f"{scene}/{f}"] = e
+            table[f"{scene}/{key}"] = e
     return table
 
 
 def element_markdown(table: dict, bench: dict | None) -> list[str]:
     L = ["## Elements side by side\n",
          "Each loading on the reference mesh with every hex formulation (overrides `element_sets.0.formulation`; the case's "
-         "DR settings), against Q1/P0 on the same mesh. Target: ≤ 1.4 % max relative on both signs, compression on the "
+         "DR settings; where DR does not reach the static state, a second row by damped TLED to rest, scene `tled`), against Q1/P0 on the same mesh. Target: ≤ 1.4 % max relative on both signs, compression on the "
          f"symmetric branch (out-of-plane part < {SYMMETRIC_TOL_M:g} m).\n",
-         "| loading | element | status | vs Q1/P0 max | mean | target ≤ 1.4 % max | out-of-plane [m] | iterations | wall [s] | "
-         "ns/element-iteration | note |",
+         "| loading | element | solver, status | vs Q1/P0 max | mean | target ≤ 1.4 % max | out-of-plane [m] | iterations / steps | wall [s] | "
+         "ns/element-step (DR: per iteration) | note |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in table.values():
-        note = ET.first_attempt_note(e) or e.get("diagnosis", "")
+        note = "; ".join(x for x in (ET.first_attempt_note(e), e.get("diagnosis", "")) if x)
+        solver = (e.get("solver") or "").upper()
         if "vs_q1p0" in e:
             a = e["vs_q1p0"]
-            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {e['status']} | {a['max_rel'] * 100:.2f} % | "
+            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {solver} {e['status']} | {a['max_rel'] * 100:.2f} % | "
                      f"{a['mean_rel'] * 100:.2f} % | {e['target']['text']} | {e['out_of_plane_m']:.1e} | {ET.fmt(e['steps'], '{}')} | "
                      f"{ET.fmt(e['wall_seconds'], '{:.2f}')} | {ET.fmt(e['ns_per_element_step'], '{:.0f}')} | {note} |")
         else:
-            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {e['status']} | — | — | {e['target']['text']} | — | — | — | — | "
+            L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {solver} {e['status']} | — | — | {e['target']['text']} | — | — | — | — | "
                      f"{note} |")
     L.append("\nRun wall times and ns/element-iteration are the report's own runs (one after the other, machine shared); "
              "the like-for-like cost is the benchmark below.\n")
