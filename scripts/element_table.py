@@ -29,6 +29,9 @@ TETS = ["tet4", "tet4_anp", "tet4_ianp", "tet4_vanp"]
 LABEL = {"hex8_ui": "hex8_ui, κ_HG 0.075 (the reference's)", "hex8_ps": "hex8_ps (assumed-strain stabilisation, no parameter)",
          "hex8_full": "hex8_full (Hexa)", "tet4": "Tet4", "tet4_anp": "ANP", "tet4_ianp": "IANP", "tet4_vanp": "VANP (tet4_vanp)"}
 COST_TARGET = 1.5  # the new element's cost per element-step, relative to hex8_ui
+# the likely reason where hex8_ps misses a target on the cube-sphere meshes (not measured here)
+PS_REASON = ("likely the distorted cube-sphere cells: the stabilisation's bending is exact for rectangular cells only, "
+             "against Q1/P0's 2 × 2 × 2 Gauss points")
 LOAD_HINT = re.compile(r"solver\.load_iterations = (\d+)")
 
 
@@ -179,6 +182,8 @@ def mm_row(f: str, r: dict, ref_u, vs_oracle, targets: dict) -> dict:
         share = e["hourglass_energy_share"] or 0.0
         if share > 0.05 and not why:
             why = f"the hourglass control holds {share:.0%} of the strain energy (κ_HG (λ + 2μ) ≈ 52 μ κ_HG at ν = 0.49)"
+        elif f == "hex8_ps" and not why:
+            why = PS_REASON
     else:
         e["diagnosis"] = diagnosis(r)[:300]
     ok = "vs_q1p0" in e and e["status"] == "converged"

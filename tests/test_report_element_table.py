@@ -87,6 +87,7 @@ def test_mm_rows_and_table_give_the_targets_and_the_reason():
     assert t["hex8_ui"]["targets"]["max_mm"]["met"] is False
     assert "hourglass control holds 15%" in t["hex8_ui"]["targets"]["max_mm"]["text"]
     assert t["hex8_ps"]["targets"]["max_mm"]["met"] is True and t["hex8_ps"]["targets"]["mean_mm"]["met"] is False
+    assert t["hex8_ps"]["targets"]["mean_mm"]["text"].endswith(ET.PS_REASON)
     assert t["hex8_full"]["targets"]["max_mm"]["met"] is None and "stopped" in t["hex8_full"]["targets"]["max_mm"]["text"]
     text = "\n".join(ET.mm_markdown(t, targets))
     lines = [ln for ln in text.splitlines() if ln.startswith("|")]
