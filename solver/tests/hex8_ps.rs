@@ -104,3 +104,27 @@ fn stabilisation_is_objective_in_a_deformed_state() {
         }
     }
 }
+
+/// DR on the column's `tension_ps` scene at 3 × 3 × 30 (the case's own load ramp): the bound
+/// re-check follows hex8_ps's one-point kinematics (its centre's F). With the 2×2×2 Gauss points
+/// of hex8_full it saw the hourglass modes' strains, raised element densities at every refresh
+/// and never converged (40,000 iterations, the two supports' reactions off balance by 140 N).
+#[test]
+fn column_by_dynamic_relaxation_converges_and_balances() {
+    use tled::case::Override;
+    use tled::integrator::{dr, Status};
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../cases/column/case.toml");
+    let set = [Override::parse("mesh.cells=[3,3,30]").unwrap()];
+    let case = tled::case::load_with(&path, Some("tension_ps"), &set).unwrap();
+    let params = dr::DrParams { max_iterations: 40_000, ..case.dr.clone() };
+    let r = dr::run(&case.model, &params, None).unwrap();
+    assert_eq!(r.status, Status::Converged, "{} iterations", r.iterations);
+    // Global equilibrium: the reactions of the two supports cancel (no other load).
+    let names: Vec<&str> = case.model.loaded_sets.iter().map(|s| s.name.as_str()).collect();
+    let (b, t) = (names.iter().position(|&n| n == "bottom").unwrap(), names.iter().position(|&n| n == "top").unwrap());
+    let scale = (0..3).map(|d| r.reactions[t][d].abs()).fold(0.0, f64::max);
+    for d in 0..3 {
+        let sum = r.reactions[b][d] + r.reactions[t][d];
+        assert!(sum.abs() <= 1e-3 * scale, "reaction sum {sum} N in direction {d} (scale {scale} N)");
+    }
+}

@@ -270,7 +270,7 @@ fn forces_kernel<M: Material>(
 impl Kernel for Hex8Ps {
     type Conn = [u32; 8];
     fn cells(conn: &[Self::Conn]) -> super::Cells<'_> {
-        super::Cells::Hex8(conn)
+        super::Cells::Hex8Centre(conn)
     }
     type Pre = Hex8PsPre;
     const NODES: usize = 8;

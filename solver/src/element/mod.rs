@@ -153,14 +153,17 @@ impl Energies {
 /// The connectivity of one block, by cell kind (for checks that need only the cells).
 #[derive(Debug, Clone, Copy)]
 pub enum Cells<'a> {
+    /// Hexes whose stiffness is integrated at the 2×2×2 Gauss points (hex8_full).
     Hex8(&'a [[u32; 8]]),
+    /// Hexes with one-point kinematics (the stiffness follows the centre's F: hex8_ps).
+    Hex8Centre(&'a [[u32; 8]]),
     Tet4(&'a [[u32; 4]]),
 }
 
 impl Cells<'_> {
     pub fn len(&self) -> usize {
         match self {
-            Cells::Hex8(c) => c.len(),
+            Cells::Hex8(c) | Cells::Hex8Centre(c) => c.len(),
             Cells::Tet4(c) => c.len(),
         }
     }

@@ -11,7 +11,9 @@
 //! exactly 1 in the reference state (no element is raised before it deforms), and it follows
 //! both the material stiffening and the geometric one (a cube compressed to half its height
 //! has its axial gradients doubled in the spatial frame: 2.6× for ν = 0.499). The points are the
-//! 2×2×2 Gauss points for hexes, the centroid for tets. A ratio, not a bound of its own: it
+//! 2×2×2 Gauss points for fully integrated hexes, the centre for one-point hexes (hex8_ps, whose
+//! stiffness follows the centre's F: its Gauss points would see the hourglass modes' strains, which
+//! the element's stabilisation carries with a stiffness of its own), the centroid for tets. A ratio, not a bound of its own: it
 //! assumes the reference bound's split (mean dilatation, nodal averaging) keeps its share of the
 //! pointwise one, and the 10 % headroom of the re-check and the growth watchdog stand behind it.
 
@@ -25,6 +27,18 @@ use rayon::prelude::*;
 const CHUNK: usize = 256;
 /// Finite-difference step of the tangent.
 const H: f64 = 1e-6;
+
+/// ∂h_a/∂ξ_k of the trilinear hex at its centre (ξ = 0): the corner signs over 8.
+const HEX_CENTRE_DXI: [[[f64; 3]; 8]; 1] = {
+    let mut d = [[[0.0; 3]; 8]; 1];
+    let mut a = 0;
+    while a < 8 {
+        let n = crate::mesh::HEX8_NATURAL[a];
+        d[0][a] = [n[0] / 8.0, n[1] / 8.0, n[2] / 8.0];
+        a += 1;
+    }
+    d
+};
 
 /// ∂h_a/∂ξ_k of the linear tet (constant).
 const TET_DXI: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -135,6 +149,11 @@ fn growth_kernel<M: Material>(mat: M, nodes: &[[f64; 3]], u: &[[f64; 3]], cells:
                     let c = &c[first + k];
                     element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &DXI)
                 }
+                Cells::Hex8Centre(c) => {
+                    let c = &c[first + k];
+                    let (x, ue) = (c.map(|n| nodes[n as usize]), c.map(|n| u[n as usize]));
+                    element_growth(&mat, &a_ref, &x, &ue, &HEX_CENTRE_DXI)
+                }
                 Cells::Tet4(c) => {
                     let c = &c[first + k];
                     element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &[TET_DXI])
@@ -162,9 +181,9 @@ pub fn bound_growth(law: &MaterialLaw, nodes: &[[f64; 3]], u: &[[f64; 3]], cells
 
 #[cfg(test)]
 mod tests {
-    use crate::mesh::HEX8_NATURAL;
     use super::*;
     use crate::material::{Elastic, NeoHookean};
+    use crate::mesh::HEX8_NATURAL;
 
     fn law(nu: f64) -> MaterialLaw {
         let e = Elastic { youngs_modulus: 3000.0, poisson_ratio: nu, density: 1000.0 };
@@ -190,7 +209,8 @@ mod tests {
         assert!(g[0] > 2.0 && g[0] < 5.0, "{}", g[0]);
         // a rigid rotation changes nothing
         let (c, sn) = (0.6f64, 0.8f64);
-        let u: Vec<[f64; 3]> = nodes.iter().map(|x| [c * x[0] - sn * x[1] - x[0], sn * x[0] + c * x[1] - x[1], 0.0]).collect();
+        let u: Vec<[f64; 3]> =
+            nodes.iter().map(|x| [c * x[0] - sn * x[1] - x[0], sn * x[0] + c * x[1] - x[1], 0.0]).collect();
         bound_growth(&law(0.45), &nodes, &u, Cells::Hex8(&conn), &mut g);
         assert!((g[0] - 1.0).abs() < 1e-5, "{}", g[0]);
     }
