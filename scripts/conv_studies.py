@@ -16,10 +16,8 @@ cases, default column,cylinder,ellipsoid):
 - column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
   1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here), hex8_ps (the physically
-  stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4; n = 6 costs about
-  1.5 min) by damped TLED to rest (scene tled: configuration "hex8_ps_tled"; DR with hex8_ps does not
-  reach the static state here: at the case's load ramp it ends unconverged on n = 3 and 4, with a
-  4× ramp n = 4 stops with a NaN force); oracles Q1/P0 on every
+  stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4,6), all by DR;
+  oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
   n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
@@ -69,13 +67,13 @@ def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
-    ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4")]
+    ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
     mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
     form = {"hex8_ui": ({}, ui),
             "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full),
-            "hex8_ps_tled": ({"element_sets.0.formulation": "hex8_ps"}, ps)}
-    scene = {"hex8_ps_tled": "tled"}  # hex8_ps by damped TLED to rest (docstring: DR with hex8_ps fails on this case)
+            "hex8_ps": ({"element_sets.0.formulation": "hex8_ps"}, ps)}
+    scene: dict[str, str] = {}  # configurations run from a named scene instead of the base case
     q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
     jobs = []
     for n in sorted(set(ui) | set(full) | set(ps)):

@@ -22,8 +22,7 @@ import orders as O  # noqa: E402
 LABEL = {"hex8_ui": "TLED hex8_ui (κ_HG 0.075)", "hex8_full": "TLED Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
          "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "TLED Hexa (hex8_full)", "tet4": "TLED Tet4",
          "anp": "TLED ANP", "ianp": "TLED IANP", "hex8_ui_k0.075": "DR hex8_ui κ_HG 0.075", "hex8_ui_k0.005": "DR hex8_ui κ_HG 0.005",
-         "hex8_ps": "DR hex8_ps (physical stabilisation, no κ_HG)",
-         "hex8_ps_tled": "damped TLED hex8_ps (physical stabilisation, no κ_HG)"}
+         "hex8_ps": "DR hex8_ps (physical stabilisation, no κ_HG)"}
 
 
 def ref_nodal_spacing(study: dict) -> float:
