@@ -17,7 +17,7 @@ set -euo pipefail
 REPO_ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 VENV="$REPO_ROOT/.venv"
 SYSPY=/usr/bin/python3
-APT_PKGS=(python3-dolfinx python3-venv libopenblas0-pthread python3-gmsh python3-meshio
+APT_PKGS=(python3-dolfinx python3-venv libopenblas0-pthread python3-gmsh python3-meshio python3-vtk9
           python3-matplotlib python3-pytest python3-scipy
           mesa-vulkan-drivers libvulkan1)  # the last two: lavapipe, the CPU Vulkan adapter of the GPU tests
 PIP_PKGS=(scikit-fem "dask[distributed]")

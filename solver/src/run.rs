@@ -10,11 +10,11 @@ use std::time::Instant;
 use serde_json::json;
 
 use crate::case::Case;
-use crate::error::{Error, Result};
+use crate::error::{Diagnostic, Error, Result};
 use crate::integrator::dr::{self, DrResult};
 use crate::integrator::tled::{self, TledResult};
 use crate::io::{atomic_write, write_json};
-use crate::mesh::vtu::{write_vtu, Field};
+use crate::mesh::vtu::{write_vtu_as, Field, VtuFormat};
 
 /// Machine description for provenance in outputs.
 pub fn machine() -> serde_json::Value {
@@ -59,7 +59,8 @@ pub fn write_mesh(case: &Case, vtu_path: &Path) -> Result<()> {
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
     let ids: Vec<i32> = (0..mesh.num_nodes() as i32).collect();
-    write_vtu(vtu_path, &mesh, &[("node_id", Field::Int(&ids))], &[("block", Field::Int(&blocks))])
+    let point = [("node_id", Field::Int(&ids))];
+    write_vtu_as(vtu_path, &mesh, &point, &[("block", Field::Int(&blocks))], VtuFormat::Ascii)
         .map_err(|e| Error::msg(format!("{}: cannot write: {e}", vtu_path.display())))?;
     let json_path = vtu_path.with_extension("json");
     let name = vtu_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -112,22 +113,68 @@ fn write_failure(case: &Case, out_dir: &Path, solver: &str, mut e: Error) -> Err
 }
 
 /// The reference mesh with the nodal displacement and internal force, per-element J, von Mises
-/// stress and element-set index.
+/// stress and element-set index, in the case's `output.format`.
 /// With contact, also `contact` (1 at the slave nodes corrected in the last step).
 fn write_fields(case: &Case, path: &Path, u: &[[f64; 3]], f_int: &[[f64; 3]], contact: Option<&[u8]>) -> Result<()> {
+    write_state(case, path, u, Some(f_int), contact)
+}
+
+/// [`write_fields`] with the internal force optional (time-series snapshots have none).
+fn write_state(
+    case: &Case,
+    path: &Path,
+    u: &[[f64; 3]],
+    f_int: Option<&[[f64; 3]]>,
+    contact: Option<&[u8]>,
+) -> Result<()> {
     let (j, vm) = case.model.element_fields(u);
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
-    let mut point = vec![("displacement", Field::Vector(u)), ("internal_force", Field::Vector(f_int))];
+    let mut point = vec![("displacement", Field::Vector(u))];
+    if let Some(f) = f_int {
+        point.push(("internal_force", Field::Vector(f)));
+    }
     if let Some(flags) = contact {
         point.push(("contact", Field::Byte(flags)));
     }
-    write_vtu(
-        path,
-        &mesh,
-        &point,
-        &[("J", Field::Scalar(&j)), ("von_mises", Field::Scalar(&vm)), ("block", Field::Int(&blocks))],
-    )
+    let cell = [("J", Field::Scalar(&j)), ("von_mises", Field::Scalar(&vm)), ("block", Field::Int(&blocks))];
+    write_vtu_as(path, &mesh, &point, &cell, case.spec.output.format.vtu()).map_err(|e| io_err(path, e))
+}
+
+/// Name of time-series file `k` (`output.every`).
+fn series_name(k: usize) -> String {
+    format!("result_{k:04}.vtu")
+}
+
+/// Remove the time series (`result_NNNN.vtu`, `result.pvd`) a previous run may have left.
+fn remove_series(out_dir: &Path) {
+    let _ = std::fs::remove_file(out_dir.join("result.pvd"));
+    let Ok(dir) = std::fs::read_dir(out_dir) else { return };
+    for entry in dir.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let is_series = name
+            .strip_prefix("result_")
+            .and_then(|r| r.strip_suffix(".vtu"))
+            .is_some_and(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()));
+        if is_series {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// The ParaView collection `result.pvd` indexing the time series: (time, file) in order.
+fn write_pvd(path: &Path, series: &[(f64, String)]) -> Result<()> {
+    atomic_write(path, |w| {
+        writeln!(w, "<?xml version=\"1.0\"?>")?;
+        writeln!(w, "<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">")?;
+        writeln!(w, "  <Collection>")?;
+        for (t, file) in series {
+            writeln!(w, "    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{file}\"/>")?;
+        }
+        writeln!(w, "  </Collection>")?;
+        writeln!(w, "</VTKFile>")
+    })
     .map_err(|e| io_err(path, e))
 }
 
@@ -171,19 +218,43 @@ pub fn run_case(
     out_dir: &Path,
     progress: Option<crate::integrator::Progress>,
 ) -> Result<(TledResult, serde_json::Value)> {
-    run_case_with(case, out_dir, || tled::run(&case.model, &case.tled, progress), backend_json(None))
+    run_case_with(
+        case,
+        out_dir,
+        |snapshots| tled::run_with_snapshots(&case.model, &case.tled, progress, snapshots),
+        backend_json(None),
+    )
 }
 
 /// [`run_case`] with the solve supplied (CPU or GPU backend); `backend` is merged into the summary.
+/// With `output.every = N`, the solve is given a snapshot callback that writes the state every N
+/// steps as `result_NNNN.vtu`; `result.pvd` indexes them once the run has completed (a failed run
+/// leaves no series).
 fn run_case_with(
     case: &Case,
     out_dir: &Path,
-    solve: impl FnOnce() -> Result<TledResult>,
+    solve: impl FnOnce(Option<tled::Snapshots<'_>>) -> Result<TledResult>,
     backend: serde_json::Value,
 ) -> Result<(TledResult, serde_json::Value)> {
     prepare_out_dir(out_dir)?;
+    remove_series(out_dir);
     let t0 = Instant::now();
-    let result = solve().map_err(|e| write_failure(case, out_dir, "tled", e))?;
+    let every = case.spec.output.every;
+    let mut series: Vec<(f64, String)> = Vec::new();
+    let mut take = |_step: usize, t: f64, u: &[[f64; 3]]| -> Result<()> {
+        let name = series_name(series.len());
+        write_state(case, &out_dir.join(&name), u, None, None)?;
+        series.push((t, name));
+        Ok(())
+    };
+    let snapshots = (every > 0).then(|| tled::Snapshots { every, take: &mut take });
+    let result = solve(snapshots).map_err(|e| {
+        remove_series(out_dir);
+        write_failure(case, out_dir, "tled", e)
+    })?;
+    if every > 0 {
+        write_pvd(&out_dir.join("result.pvd"), &series)?;
+    }
     let total = t0.elapsed().as_secs_f64();
     let summary = merged_value(summary_json(case, &result, total), backend);
     let flags = result.contact.as_ref().map(|c| &c.flags[..]);
@@ -294,6 +365,12 @@ fn run_dr_case_with(
     backend: serde_json::Value,
 ) -> Result<(DrResult, serde_json::Value)> {
     prepare_out_dir(out_dir)?;
+    if case.spec.output.every > 0 {
+        let d = Diagnostic::new("output.every (a time series) applies to TLED runs; dynamic relaxation writes its final state")
+            .in_file(&case.path)
+            .at("output.every");
+        return Err(Error::one(d));
+    }
     let t0 = Instant::now();
     let result = solve().map_err(|e| write_failure(case, out_dir, "dr", e))?;
     let total = t0.elapsed().as_secs_f64();
@@ -474,7 +551,14 @@ pub fn run_case_backend(
         Some(g) => run_case_with(
             case,
             out_dir,
-            || crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, progress),
+            |snapshots| match snapshots {
+                Some(_) => Err(Error::one(
+                    Diagnostic::new("output.every (a time series) is written by the CPU backend only")
+                        .in_file(&case.path)
+                        .at("output.every"),
+                )),
+                None => crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, progress),
+            },
             backend_json(gpu),
         ),
         #[cfg(not(feature = "gpu"))]

@@ -290,6 +290,35 @@ pub struct OutputSpec {
     /// Energy history sample interval [steps] (0: only at the checks).
     #[serde(default)]
     pub history_every: usize,
+    /// Encoding of the result `.vtu` files: "binary" (raw appended, the default), "zlib"
+    /// (the same, compressed) or "ascii".
+    #[serde(default)]
+    pub format: OutputFormat,
+    /// TLED: also write the state every N steps as `result_NNNN.vtu`, indexed with their
+    /// times in `result.pvd` (0: only the final `result.vtu`).
+    #[serde(default)]
+    pub every: usize,
+}
+
+/// `output.format`: how result files encode their arrays.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputFormat {
+    Ascii,
+    #[default]
+    Binary,
+    Zlib,
+}
+
+impl OutputFormat {
+    /// The writer's format.
+    pub fn vtu(self) -> crate::mesh::vtu::VtuFormat {
+        match self {
+            OutputFormat::Ascii => crate::mesh::vtu::VtuFormat::Ascii,
+            OutputFormat::Binary => crate::mesh::vtu::VtuFormat::Binary,
+            OutputFormat::Zlib => crate::mesh::vtu::VtuFormat::Zlib,
+        }
+    }
 }
 
 /// `[contact]`: frictionless contact of a node set with a rigid triangulated surface.

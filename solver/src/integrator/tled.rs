@@ -207,6 +207,23 @@ pub fn choose_dt(model: &Model, params: &TledParams) -> Result<(f64, f64, usize)
 /// Run TLED to `end_time`. On a blow-up (NaN, J ≤ 0, energy growth) returns an error with the
 /// diagnosis; no partial state is returned that could be mistaken for a result.
 pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Result<TledResult> {
+    run_with_snapshots(model, params, progress, None)
+}
+
+/// A callback given the state every `every` steps: (step, time, displacement). An error
+/// stops the run.
+pub struct Snapshots<'a> {
+    pub every: usize,
+    pub take: &'a mut dyn FnMut(usize, f64, &[[f64; 3]]) -> Result<()>,
+}
+
+/// [`run`], handing the displacement to `snapshots` every `snapshots.every` steps.
+pub fn run_with_snapshots(
+    model: &Model,
+    params: &TledParams,
+    progress: Option<Progress>,
+    mut snapshots: Option<Snapshots<'_>>,
+) -> Result<TledResult> {
     let (dt0, dt_cr, dt_cr_element) = choose_dt(model, params)?;
     let steps = (params.end_time / dt0).ceil().max(1.0) as usize;
     let dt = params.end_time / steps as f64;
@@ -366,6 +383,9 @@ pub fn run(model: &Model, params: &TledParams, progress: Option<Progress>) -> Re
         // rotate: prev ← u, u ← next
         std::mem::swap(&mut u_prev, &mut u);
         std::mem::swap(&mut u, &mut u_next);
+        if let Some(s) = snapshots.as_mut().filter(|s| s.every > 0 && (step + 1) % s.every == 0) {
+            (s.take)(step + 1, (step + 1) as f64 * dt, &u)?;
+        }
     }
     let loop_seconds = t0.elapsed().as_secs_f64();
     // Forces at the final state, for reactions and the final energies.

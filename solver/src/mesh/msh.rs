@@ -1,14 +1,20 @@
-//! Gmsh MSH reader: format 4.1 ASCII (and the older 2.2 ASCII).
+//! Gmsh MSH reader: format 4.1 (ASCII and binary, through `mshio`) and the older 2.2 ASCII.
 //!
 //! What is read:
-//! * `$MeshFormat` (version 4.1 or 2.x, ASCII only: binary files and other versions are
-//!   rejected naming the version / file type found),
-//! * `$PhysicalNames` (names of physical groups),
+//! * `$MeshFormat` (version 4.1, ASCII or binary, or 2.x ASCII: other versions and binary
+//!   2.x are rejected naming the version / file type found),
+//! * `$PhysicalNames` (names of physical groups; read here, `mshio` skips them),
 //! * `$Entities` (4.1: which physical groups each point/curve/surface/volume belongs to),
 //! * `$Nodes` (arbitrary positive node tags, mapped to 0-based indices in order of appearance),
 //! * `$Elements`.
 //!
 //! Every other section (`$NodeData`, `$Periodic`, ...) is skipped.
+//!
+//! MSH 4.1 is parsed by the `mshio` crate and validated here; MSH 2.2 is parsed here, since
+//! `mshio` reads only 4.1. `mshio` limits: parametric nodes are refused, and when the node
+//! tags are contiguous (max − min = count − 1) it does not keep them, so node k of the file
+//! has tag min + k (as Gmsh and meshio write them). `mshio` indexes and subtracts unchecked
+//! on some malformed headers: such a panic is caught and reported as a malformed file.
 //!
 //! Conventions:
 //! * Gmsh types 5 (hex8) and 4 (tet4) become volume [`CellBlock`]s, one block per
@@ -24,9 +30,10 @@
 //! * Named volume (dimension 3) physical groups also give `tag_names[tag] = name`.
 //! * All nodes of the file are kept, also those no volume cell uses.
 //!
-//! Robustness: the parser works on whitespace-separated tokens with line numbers, never
+//! Robustness: the 2.2 parser works on whitespace-separated tokens with line numbers, never
 //! panics, checks every count against the input that is left before trusting it, and
-//! preallocates at most a bounded amount, so that it can be fed arbitrary bytes.
+//! preallocates at most a bounded amount, so that it can be fed arbitrary bytes. Errors
+//! name the file and the line (ASCII) or byte offset (binary) and the value.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -34,19 +41,18 @@ use std::path::Path;
 use super::{CellBlock, CellKind, Mesh};
 use crate::error::{Diagnostic, Error, Result};
 
-/// Read a Gmsh MSH file (4.1 or 2.2, ASCII). See the module documentation for conventions.
+/// Read a Gmsh MSH file (4.1 ASCII or binary, 2.2 ASCII). See the module documentation.
 pub fn read_msh(path: &Path) -> Result<Mesh> {
     let bytes =
         std::fs::read(path).map_err(|e| Diagnostic::new(format!("cannot read mesh file: {e}")).in_file(path))?;
-    // A lossy conversion keeps the ASCII header of a binary file readable, so that it is
-    // reported as "binary MSH" rather than as invalid UTF-8.
-    let text = String::from_utf8_lossy(&bytes);
-    parse_msh(&text, path)
+    parse_msh(&bytes, path)
 }
 
-/// Parse the text of a Gmsh MSH file; `file` is only used in error messages.
-pub fn parse_msh(text: &str, file: &Path) -> Result<Mesh> {
-    Parser::new(text, file).run()
+/// Parse the bytes of a Gmsh MSH file; `file` is only used in error messages.
+pub fn parse_msh(bytes: &[u8], file: &Path) -> Result<Mesh> {
+    // A lossy conversion keeps the ASCII sections of a binary file readable.
+    let text = String::from_utf8_lossy(bytes);
+    Parser::new(&text, file).run(bytes)
 }
 
 /// Most elements any single preallocation reserves room for; larger inputs grow normally.
@@ -132,10 +138,10 @@ struct Parser<'a> {
     pos: usize,
     line: usize,
     version: Option<Version>,
+    /// `$MeshFormat` file-type: 0 ASCII, 1 binary.
+    binary: bool,
     /// (dim, tag) -> name.
     names: BTreeMap<(i32, i32), String>,
-    /// (dim, entity tag) -> physical tags; `None` until `$Entities` is read.
-    entities: Option<HashMap<(i32, i32), Vec<i32>>>,
     nodes: Vec<[f64; 3]>,
     node_index: HashMap<u64, usize>,
     have_nodes: bool,
@@ -153,8 +159,8 @@ impl<'a> Parser<'a> {
             pos: 0,
             line: 1,
             version: None,
+            binary: false,
             names: BTreeMap::new(),
-            entities: None,
             nodes: Vec::new(),
             node_index: HashMap::new(),
             have_nodes: false,
@@ -319,7 +325,7 @@ impl<'a> Parser<'a> {
 
     // ---------------------------------------------------------------- sections
 
-    fn run(mut self) -> Result<Mesh> {
+    fn run(mut self, bytes: &[u8]) -> Result<Mesh> {
         while let Some(t) = self.next_tok() {
             if self.version.is_none() && t.s != "$MeshFormat" {
                 return Err(self
@@ -329,9 +335,13 @@ impl<'a> Parser<'a> {
                 return Err(self.err_at(t.line, format!("unexpected {} outside of a section", show(t.s))));
             };
             match name {
-                "MeshFormat" => self.mesh_format(t.line)?,
+                "MeshFormat" => {
+                    self.mesh_format(t.line)?;
+                    if self.version == Some(Version::V41) {
+                        return self.run41(bytes);
+                    }
+                }
                 "PhysicalNames" => self.physical_names()?,
-                "Entities" if self.version == Some(Version::V41) => self.entities_section(t.line)?,
                 "PartitionedEntities" => {
                     return Err(self.err_at(t.line, "partitioned MSH files ($PartitionedEntities) are not supported"))
                 }
@@ -349,6 +359,216 @@ impl<'a> Parser<'a> {
         self.finish()
     }
 
+    /// Where byte `offset` of the file is, for messages: its line in ASCII files, the offset in
+    /// binary ones.
+    fn place(&self, bytes: &[u8], offset: usize) -> String {
+        if self.binary {
+            format!("byte {offset}")
+        } else {
+            format!("line {}", bytes.iter().take(offset).filter(|&&b| b == b'\n').count() + 1)
+        }
+    }
+
+    /// MSH 4.1: `$PhysicalNames` here, everything else by `mshio`, then validated.
+    fn run41(mut self, bytes: &[u8]) -> Result<Mesh> {
+        if let Some(at) = self.text.find("\n$PhysicalNames") {
+            self.line += self.text.get(self.pos..at + 1).map_or(0, |s| s.matches('\n').count());
+            self.pos = at + 1;
+            self.next_tok();
+            self.physical_names()?;
+        }
+        if let Some(at) = self.text.find("\n$PartitionedEntities") {
+            let line = self.text.get(..at + 1).map_or(0, |s| s.matches('\n').count()) + 1;
+            return Err(self.err_at(line, "partitioned MSH files ($PartitionedEntities) are not supported"));
+        }
+        let parsed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match mshio::parse_msh_bytes(bytes) {
+            Ok(f) => Ok(f),
+            Err(e) => {
+                let trace = e.filtered_backtrace();
+                let offset = trace.first().map_or(0, |(rest, _)| bytes.len().saturating_sub(rest.len()));
+                let what = trace.first().map_or("malformed file".to_string(), |(_, k)| k.to_string());
+                let within: Vec<String> =
+                    trace.iter().skip(1).rev().filter_map(|(_, k)| k.context().map(str::to_string)).collect();
+                Err((offset, what, within.join(" > ")))
+            }
+        }));
+        let msh = match parsed {
+            Ok(Ok(f)) => f,
+            Ok(Err((offset, what, within))) => {
+                let within = if within.is_empty() { String::new() } else { format!(" (in {within})") };
+                return Err(Diagnostic::new(format!("MSH 4.1: {what}{within}"))
+                    .in_file(self.file)
+                    .at(self.place(bytes, offset))
+                    .into());
+            }
+            Err(_) => {
+                return Err(Diagnostic::new("MSH 4.1: malformed file (the mshio parser failed on it)")
+                    .in_file(self.file)
+                    .into())
+            }
+        };
+        let data = msh.data;
+
+        // Entities: (dim, tag) -> physical tags.
+        let mut entities: HashMap<(i32, i32), Vec<i32>> = HashMap::new();
+        let mut dup = None;
+        if let Some(e) = &data.entities {
+            let all = e.points.iter().map(|p| (0, p.tag, &p.physical_tags));
+            let all = all.chain(e.curves.iter().map(|c| (1, c.tag, &c.physical_tags)));
+            let all = all.chain(e.surfaces.iter().map(|s| (2, s.tag, &s.physical_tags)));
+            let all = all.chain(e.volumes.iter().map(|v| (3, v.tag, &v.physical_tags)));
+            for (dim, tag, phys) in all {
+                if entities.insert((dim, tag), phys.clone()).is_some() {
+                    dup.get_or_insert((dim, tag));
+                }
+            }
+        }
+        if let Some((dim, tag)) = dup {
+            return Err(Diagnostic::new(format!("duplicate entity: dimension {dim}, tag {tag}"))
+                .in_file(self.file)
+                .at("$Entities")
+                .into());
+        }
+
+        // Nodes.
+        let Some(nodes) = data.nodes else {
+            return Err(Diagnostic::new("no $Nodes section").in_file(self.file).into());
+        };
+        self.have_nodes = true;
+        let mut next_tag = nodes.min_node_tag;
+        for (b, block) in nodes.node_blocks.iter().enumerate() {
+            let at = || format!("$Nodes block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag);
+            let mut tags: Vec<u64> = match &block.node_tags {
+                Some(map) => {
+                    let mut t = vec![0; block.nodes.len()];
+                    for (&tag, &i) in map {
+                        if let Some(slot) = t.get_mut(i) {
+                            *slot = tag;
+                        }
+                    }
+                    t
+                }
+                None => (0..block.nodes.len() as u64).map(|i| next_tag.saturating_add(i)).collect(),
+            };
+            next_tag = next_tag.saturating_add(block.nodes.len() as u64);
+            for (i, (tag, n)) in tags.drain(..).zip(&block.nodes).enumerate() {
+                let x = [n.x, n.y, n.z];
+                if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
+                    return Err(Diagnostic::new(format!("node {} (tag {tag}) has a non-finite coordinate {bad}", i + 1))
+                        .in_file(self.file)
+                        .at(at())
+                        .into());
+                }
+                let idx = self.nodes.len();
+                if tag == 0 || self.node_index.insert(tag, idx).is_some() {
+                    return Err(Diagnostic::new(format!("duplicate or invalid node tag {tag}"))
+                        .in_file(self.file)
+                        .at(at())
+                        .into());
+                }
+                self.nodes.push(x);
+            }
+        }
+        if self.nodes.len() as u64 != nodes.num_nodes {
+            return Err(Diagnostic::new(format!(
+                "$Nodes header says {} nodes, but the blocks hold {}",
+                nodes.num_nodes,
+                self.nodes.len()
+            ))
+            .in_file(self.file)
+            .at("$Nodes")
+            .into());
+        }
+
+        // Elements.
+        let Some(elements) = data.elements else {
+            return self.finish();
+        };
+        self.have_elements = true;
+        let mut seen = 0u64;
+        let mut conn = Vec::new();
+        for (b, block) in elements.element_blocks.iter().enumerate() {
+            let at = || format!("$Elements block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag);
+            let ty = block.element_type as i64;
+            let Some(info) = gmsh_type(ty) else {
+                return Err(Diagnostic::new(format!("unknown Gmsh element type {ty}")).in_file(self.file).at(at()).into());
+            };
+            if info.1 != block.entity_dim {
+                return Err(Diagnostic::new(format!(
+                    "element type {ty} ({}) is {}-dimensional but its block is on a {}-dimensional entity",
+                    info.0, info.1, block.entity_dim
+                ))
+                .in_file(self.file)
+                .at(at())
+                .into());
+            }
+            let phys: Vec<i32> = match data.entities {
+                Some(_) => match entities.get(&(block.entity_dim, block.entity_tag)) {
+                    Some(p) => p.clone(),
+                    None => {
+                        return Err(Diagnostic::new(format!(
+                            "element block on entity (dimension {}, tag {}) that is not in $Entities",
+                            block.entity_dim, block.entity_tag
+                        ))
+                        .in_file(self.file)
+                        .at(at())
+                        .into())
+                    }
+                },
+                // Without $Entities there is nothing to map: no physical groups.
+                None => Vec::new(),
+            };
+            for e in &block.elements {
+                conn.clear();
+                for &tag in &e.nodes {
+                    match self.node_index.get(&tag) {
+                        Some(&i) => conn.push(i),
+                        None => {
+                            return Err(Diagnostic::new(format!(
+                                "element {} refers to node tag {tag}, which is not in $Nodes",
+                                e.element_tag
+                            ))
+                            .in_file(self.file)
+                            .at(at())
+                            .into())
+                        }
+                    }
+                }
+                if conn.len() != info.2 {
+                    return Err(Diagnostic::new(format!(
+                        "element {} of type {ty} ({}) has {} nodes, expected {}",
+                        e.element_tag,
+                        info.0,
+                        conn.len(),
+                        info.2
+                    ))
+                    .in_file(self.file)
+                    .at(at())
+                    .into());
+                }
+                let nodes = std::mem::take(&mut conn);
+                self.add_element(ty, info, &phys, &nodes, 0).map_err(|mut e| {
+                    if let Some(d) = e.diagnostics.first_mut() {
+                        d.location = Some(at());
+                    }
+                    e
+                })?;
+                conn = nodes;
+            }
+            seen = seen.saturating_add(block.elements.len() as u64);
+        }
+        if seen != elements.num_elements {
+            return Err(Diagnostic::new(format!(
+                "$Elements header says {} elements, but the blocks hold {seen}",
+                elements.num_elements
+            ))
+            .in_file(self.file)
+            .at("$Elements")
+            .into());
+        }
+        self.finish()
+    }
+
     fn mesh_format(&mut self, line: usize) -> Result<()> {
         if self.version.is_some() {
             return Err(self.err_at(line, "duplicate $MeshFormat section"));
@@ -359,7 +579,7 @@ impl<'a> Parser<'a> {
             "2" | "2.0" | "2.1" | "2.2" => Version::V2,
             other => {
                 return Err(Diagnostic::new(format!(
-                    "unsupported MSH format version {} (supported: 4.1 and 2.2, ASCII)",
+                    "unsupported MSH format version {} (supported: 4.1, and 2.2 ASCII)",
                     show(other)
                 ))
                 .in_file(self.file)
@@ -369,18 +589,27 @@ impl<'a> Parser<'a> {
             }
         };
         let ft = self.data_tok("MSH file-type")?;
-        if ft.s != "0" {
-            return Err(Diagnostic::new(format!(
-                "binary MSH files are not supported (file-type {} in $MeshFormat; 0 is ASCII)",
-                show(ft.s)
-            ))
-            .in_file(self.file)
-            .at_line(ft.line)
-            .hint("export as ASCII with Mesh.Binary = 0")
-            .into());
+        match (ft.s, version) {
+            ("0", _) => {}
+            ("1", Version::V41) => self.binary = true,
+            _ => {
+                return Err(Diagnostic::new(format!(
+                    "file-type {} in $MeshFormat is not supported (0 is ASCII; 1, binary, only for version 4.1)",
+                    show(ft.s)
+                ))
+                .in_file(self.file)
+                .at_line(ft.line)
+                .hint("export as MSH 4.1, or as ASCII with Mesh.Binary = 0")
+                .into())
+            }
         }
-        self.data_tok("MSH data-size")?;
-        self.expect_end("MeshFormat")?;
+        let ds = self.data_tok("MSH data-size")?;
+        if self.binary && !matches!(ds.s, "4" | "8") {
+            return Err(self.err_at(ds.line, format!("data-size {} in $MeshFormat is not 4 or 8", show(ds.s))));
+        }
+        if !self.binary {
+            self.expect_end("MeshFormat")?;
+        }
         self.version = Some(version);
         Ok(())
     }
@@ -394,54 +623,6 @@ impl<'a> Parser<'a> {
             self.names.insert((dim, tag), name);
         }
         self.expect_end("PhysicalNames")
-    }
-
-    /// MSH 4.1 `$Entities`: remember the physical tags of every entity.
-    fn entities_section(&mut self, line: usize) -> Result<()> {
-        if self.entities.is_some() {
-            return Err(self.err_at(line, "duplicate $Entities section"));
-        }
-        if self.have_elements {
-            return Err(self.err_at(line, "$Entities must come before $Elements"));
-        }
-        let mut counts = [0usize; 4];
-        for (d, c) in counts.iter_mut().enumerate() {
-            let what = [
-                "number of point entities",
-                "number of curve entities",
-                "number of surface entities",
-                "number of volume entities",
-            ][d];
-            *c = self.count(what, 8)?.0;
-        }
-        let mut map = HashMap::new();
-        for (dim, &n) in counts.iter().enumerate() {
-            let dim = dim as i32;
-            for _ in 0..n {
-                let (tag, tline) = self.i32("entity tag")?;
-                // Points have x y z; higher entities a bounding box (min xyz, max xyz).
-                let ncoord = if dim == 0 { 3 } else { 6 };
-                for _ in 0..ncoord {
-                    self.data_tok("entity coordinate")?;
-                }
-                let (nphys, _) = self.count("number of physical tags", 2)?;
-                let mut phys = Vec::with_capacity(nphys.min(64));
-                for _ in 0..nphys {
-                    phys.push(self.i32("physical tag")?.0);
-                }
-                if dim > 0 {
-                    let (nb, _) = self.count("number of bounding entities", 2)?;
-                    for _ in 0..nb {
-                        self.int("bounding entity tag")?;
-                    }
-                }
-                if map.insert((dim, tag), phys).is_some() {
-                    return Err(self.err_at(tline, format!("duplicate entity: dimension {dim}, tag {tag}")));
-                }
-            }
-        }
-        self.entities = Some(map);
-        self.expect_end("Entities")
     }
 
     fn add_node(&mut self, tag: u64, line: usize, x: [f64; 3]) -> Result<()> {
@@ -462,50 +643,12 @@ impl<'a> Parser<'a> {
             return Err(self.err_at(line, "duplicate $Nodes section"));
         }
         self.have_nodes = true;
-        match self.version {
-            Some(Version::V41) => {
-                let (nblocks, _) = self.count("number of node entity blocks", 8)?;
-                let (total, tline) = self.count("number of nodes", 8)?;
-                self.data_tok("minimum node tag")?;
-                self.data_tok("maximum node tag")?;
-                self.nodes.reserve(total.min(MAX_PREALLOC));
-                for _ in 0..nblocks {
-                    let (edim, _) = self.dim("entity dimension")?;
-                    self.i32("entity tag")?;
-                    let (param, pline) = self.int("parametric flag")?;
-                    if !(param == 0 || param == 1) {
-                        return Err(self.err_at(pline, format!("parametric flag must be 0 or 1, found {param}")));
-                    }
-                    let (n, _) = self.count("number of nodes in block", 8)?;
-                    let mut tags = Vec::with_capacity(n.min(MAX_PREALLOC));
-                    for _ in 0..n {
-                        tags.push(self.node_tag("node tag")?);
-                    }
-                    let nparam = if param == 1 { edim as usize } else { 0 };
-                    for (tag, l) in tags {
-                        let x = self.xyz()?;
-                        for _ in 0..nparam {
-                            self.float("node parametric coordinate")?;
-                        }
-                        self.add_node(tag, l, x)?;
-                    }
-                }
-                if self.nodes.len() != total {
-                    return Err(self.err_at(
-                        tline,
-                        format!("$Nodes header says {total} nodes, but the blocks hold {}", self.nodes.len()),
-                    ));
-                }
-            }
-            _ => {
-                let (n, _) = self.count("number of nodes", 8)?;
-                self.nodes.reserve(n.min(MAX_PREALLOC));
-                for _ in 0..n {
-                    let (tag, l) = self.node_tag("node tag")?;
-                    let x = self.xyz()?;
-                    self.add_node(tag, l, x)?;
-                }
-            }
+        let (n, _) = self.count("number of nodes", 8)?;
+        self.nodes.reserve(n.min(MAX_PREALLOC));
+        for _ in 0..n {
+            let (tag, l) = self.node_tag("node tag")?;
+            let x = self.xyz()?;
+            self.add_node(tag, l, x)?;
         }
         self.expect_end("Nodes")
     }
@@ -519,82 +662,28 @@ impl<'a> Parser<'a> {
         }
         self.have_elements = true;
         let mut nodes = Vec::new();
-        match self.version {
-            Some(Version::V41) => {
-                let (nblocks, _) = self.count("number of element entity blocks", 8)?;
-                let (total, tline) = self.count("number of elements", 4)?;
-                self.data_tok("minimum element tag")?;
-                self.data_tok("maximum element tag")?;
-                let mut seen = 0usize;
-                for _ in 0..nblocks {
-                    let (edim, bline) = self.dim("entity dimension")?;
-                    let (etag, _) = self.i32("entity tag")?;
-                    let (ty, _) = self.int("element type")?;
-                    let (n, _) = self.count("number of elements in block", 4)?;
-                    let Some(info) = gmsh_type(ty) else {
-                        return Err(self.err_at(bline, format!("unknown Gmsh element type {ty}")));
-                    };
-                    if info.1 != edim {
-                        return Err(self.err_at(
-                            bline,
-                            format!("element type {ty} ({}) is {}-dimensional but its block is on a {edim}-dimensional entity", info.0, info.1),
-                        ));
-                    }
-                    let phys: Vec<i32> = match &self.entities {
-                        Some(map) => match map.get(&(edim, etag)) {
-                            Some(p) => p.clone(),
-                            None => {
-                                return Err(self.err_at(
-                                    bline,
-                                    format!(
-                                    "element block on entity (dimension {edim}, tag {etag}) that is not in $Entities"
-                                ),
-                                ))
-                            }
-                        },
-                        // Without $Entities there is nothing to map: no physical groups.
-                        None => Vec::new(),
-                    };
-                    for _ in 0..n {
-                        let (_, eline) = self.int("element tag")?;
-                        nodes.clear();
-                        for _ in 0..info.2 {
-                            nodes.push(self.element_node(eline)?);
-                        }
-                        self.add_element(ty, info, &phys, &nodes, eline)?;
-                    }
-                    seen = seen.saturating_add(n);
-                }
-                if seen != total {
-                    return Err(self
-                        .err_at(tline, format!("$Elements header says {total} elements, but the blocks hold {seen}")));
+        let (n, _) = self.count("number of elements", 8)?;
+        let mut phys = Vec::with_capacity(1);
+        for _ in 0..n {
+            let (_, eline) = self.int("element tag")?;
+            let (ty, _) = self.int("element type")?;
+            let Some(info) = gmsh_type(ty) else {
+                return Err(self.err_at(eline, format!("unknown Gmsh element type {ty}")));
+            };
+            let (ntags, _) = self.count("number of element tags", 2)?;
+            phys.clear();
+            for i in 0..ntags {
+                let (t, _) = self.i32("element tag value")?;
+                // The first tag is the physical group; 0 means none.
+                if i == 0 && t != 0 {
+                    phys.push(t);
                 }
             }
-            _ => {
-                let (n, _) = self.count("number of elements", 8)?;
-                let mut phys = Vec::with_capacity(1);
-                for _ in 0..n {
-                    let (_, eline) = self.int("element tag")?;
-                    let (ty, _) = self.int("element type")?;
-                    let Some(info) = gmsh_type(ty) else {
-                        return Err(self.err_at(eline, format!("unknown Gmsh element type {ty}")));
-                    };
-                    let (ntags, _) = self.count("number of element tags", 2)?;
-                    phys.clear();
-                    for i in 0..ntags {
-                        let (t, _) = self.i32("element tag value")?;
-                        // The first tag is the physical group; 0 means none.
-                        if i == 0 && t != 0 {
-                            phys.push(t);
-                        }
-                    }
-                    nodes.clear();
-                    for _ in 0..info.2 {
-                        nodes.push(self.element_node(eline)?);
-                    }
-                    self.add_element(ty, info, &phys, &nodes, eline)?;
-                }
+            nodes.clear();
+            for _ in 0..info.2 {
+                nodes.push(self.element_node(eline)?);
             }
+            self.add_element(ty, info, &phys, &nodes, eline)?;
         }
         self.expect_end("Elements")
     }
@@ -734,9 +823,9 @@ $Nodes
 1 0 1
 1 1 1
 0 1 1
-3 2 1 1
+3 2 0 1
 19
-0.5 0.5 2 0.1 0.2 0.3
+0.5 0.5 2
 $EndNodes
 $NodeData
 1
@@ -764,7 +853,7 @@ $EndElements
 
     #[test]
     fn parses_v41() {
-        let m = parse_msh(V41, p()).unwrap();
+        let m = parse(V41).unwrap();
         assert_eq!(m.nodes.len(), 9);
         assert_eq!(m.nodes[8], [0.5, 0.5, 2.0]);
         assert_eq!(m.blocks.len(), 2);
@@ -808,7 +897,7 @@ $EndElements
 
     #[test]
     fn parses_v22() {
-        let m = parse_msh(V22, p()).unwrap();
+        let m = parse(V22).unwrap();
         assert_eq!(m.nodes.len(), 5);
         assert_eq!(m.blocks.len(), 1);
         assert_eq!(m.blocks[0].kind, CellKind::Tet4);
@@ -823,12 +912,16 @@ $EndElements
     #[test]
     fn crlf_and_odd_whitespace() {
         let text = V22.replace('\n', "\r\n").replace("10 0 0 0", "10\t0   0 0");
-        let m = parse_msh(&text, p()).unwrap();
+        let m = parse(&text).unwrap();
         assert_eq!(m.num_cells(), 2);
     }
 
+    fn parse(text: &str) -> Result<Mesh> {
+        parse_msh(text.as_bytes(), p())
+    }
+
     fn err(text: &str) -> Error {
-        match parse_msh(text, p()) {
+        match parse(text) {
             Ok(_) => panic!("expected an error for:\n{text}"),
             Err(e) => e,
         }
@@ -836,8 +929,10 @@ $EndElements
 
     #[test]
     fn rejects_binary_and_other_versions() {
-        let e = err("$MeshFormat\n4.1 1 8\n\u{1}\0\0\0\n$EndMeshFormat\n");
-        assert!(e.mentions("binary") && e.mentions("line 2") && e.mentions("test.msh"), "{e}");
+        let e = err("$MeshFormat\n2.2 1 8\n\u{1}\0\0\0\n$EndMeshFormat\n");
+        assert!(e.mentions("file-type '1'") && e.mentions("line 2") && e.mentions("test.msh"), "{e}");
+        let e = err("$MeshFormat\n4.1 1 3\n\u{1}\0\0\0\n$EndMeshFormat\n");
+        assert!(e.mentions("data-size '3'") && e.mentions("line 2"), "{e}");
         let e = err("$MeshFormat\n4 0 8\n$EndMeshFormat\n");
         assert!(e.mentions("version '4'") && e.mentions("line 2"), "{e}");
         let e = err("$MeshFormat\n3.0 0 8\n$EndMeshFormat\n");
@@ -917,7 +1012,7 @@ $EndElements
         for text in [V41, V22] {
             let bytes = text.as_bytes();
             for n in 0..bytes.len() {
-                let _ = parse_msh(&String::from_utf8_lossy(&bytes[..n]), p());
+                let _ = parse_msh(&bytes[..n], p());
             }
             let mut state: u64 = 0x2545_f491_4f6c_dd1d;
             let mut lcg = || {
@@ -931,7 +1026,7 @@ $EndElements
                     let i = lcg() % b.len();
                     b[i] = if lcg() % 2 == 0 { NASTY[lcg() % NASTY.len()] } else { lcg() as u8 };
                 }
-                let _ = parse_msh(&String::from_utf8_lossy(&b), p());
+                let _ = parse_msh(&b, p());
             }
         }
     }
@@ -1002,7 +1097,7 @@ $EndElements
     fn truncated_fixture_never_panics() {
         let text = std::fs::read_to_string(data("box_hex.msh")).unwrap();
         for n in (0..text.len()).step_by(7) {
-            assert!(parse_msh(&text[..n], p()).is_err() || n + 16 > text.len());
+            assert!(parse(&text[..n]).is_err() || n + 16 > text.len());
         }
     }
 
@@ -1022,7 +1117,7 @@ $EndElements
                 let i = lcg() % b.len();
                 b[i] = lcg() as u8;
             }
-            let _ = parse_msh(&String::from_utf8_lossy(&b), p());
+            let _ = parse_msh(&b, p());
         }
     }
 

@@ -1,19 +1,25 @@
 //! VTK XML UnstructuredGrid (`.vtu`) writer and reader.
 //!
-//! Writer ([`write_vtu`]): ASCII data arrays with full `f64` precision (shortest round-trip
-//! formatting), Float64 points, Int64 connectivity/offsets, UInt8 types; cells block after
-//! block in order. Besides the fields passed in, it writes every node set of the mesh as a
-//! UInt8 point-data array `set_<name>` (1 for members) and the cells' tags as the Int32 cell
-//! data `tag`, unless a field of that name is passed explicitly. The output is plain VTK XML
-//! (for ParaView) and is checked to read in `meshio`. Non-finite values are written as
+//! Writer ([`write_vtu_as`], [`write_vtu`] for the default [`VtuFormat::Binary`]): Float64
+//! points, Int64 connectivity/offsets, UInt8 types, cells block after block in order. Binary
+//! formats put every array in one raw `<AppendedData>` section (UInt64 size headers; with
+//! [`VtuFormat::Zlib`] compressed in 32 KiB blocks, `vtkZLibDataCompressor`); ASCII writes
+//! full `f64` precision (shortest round-trip formatting) and non-finite values as
 //! `NaN`/`inf`/`-inf`, which this reader and numpy accept (VTK's own ASCII parser may not).
+//! Besides the fields passed in, it writes every node set of the mesh as a UInt8 point-data
+//! array `set_<name>` (1 for members) and the cells' tags as the Int32 cell data `tag`,
+//! unless a field of that name is passed explicitly. The output reads in meshio and VTK
+//! (tests/io). Reading a written file gives back the same [`Mesh`], except that `tag_names`
+//! is not stored and several blocks of one kind come back as one block.
 //!
-//! Reading a written file gives back the same [`Mesh`], except that `tag_names` is not stored
-//! and several blocks of one kind come back as one block.
-//!
-//! Reader ([`read_vtu`], [`parse_vtu`]): ASCII (`format="ascii"`) and uncompressed inline
-//! base64 (`format="binary"`, UInt32 or UInt64 header, either byte order) data arrays.
-//! Appended or compressed data are rejected with a clear message. Conventions:
+//! Reader ([`read_vtu`], [`parse_vtu`]): what meshio, VTK and ParaView write: `ascii`,
+//! inline `binary` and `appended` arrays (raw or base64), UInt32 or UInt64 size headers,
+//! either byte order, uncompressed or compressed with zlib, LZ4 or LZMA. The XML is parsed
+//! by `quick-xml`, base64 by `base64`, the blocks decompressed by `flate2`, `lz4_flex` and
+//! `lzma-rs`. `vtkio` (0.7.0-rc2) is not used: it cannot read raw appended data (ParaView's
+//! default), indexes slices unchecked on malformed block headers (a panic) and allocates
+//! the sizes they claim, so VTK's block layout is decoded here, with bounds checks.
+//! Conventions:
 //! * cells of VTK type 12 (hexahedron) and 10 (tetra) become blocks, one per [`CellKind`] in
 //!   order of first appearance; type 11 (voxel) is read as a hexahedron (nodes reordered);
 //!   other 3D types are an error; 2D, 1D and vertex cells are ignored;
@@ -26,14 +32,15 @@
 //!   and other arrays are ignored;
 //! * `tag_names` is left empty (VTU has no place for them).
 //!
-//! No XML library is used: a small tolerant tag scanner handles the subset of XML VTK writes
-//! (attributes in any order and either quote style, self-closing tags, comments, processing
-//! instructions). Like the MSH reader, the parser never panics and never allocates more
-//! than the input can justify.
+//! Errors name the file, the line of the element (or the array) and the value. The reader
+//! never panics and never allocates more than the input can justify (decompressed sizes are
+//! checked against what the blocks can hold).
 
 use std::collections::BTreeMap;
-use std::io::{self, Write};
+use std::io::{self, Read, Write};
 use std::path::Path;
+
+use base64::Engine as _;
 
 use super::{CellBlock, CellKind, Mesh};
 use crate::error::{Diagnostic, Error, Result};
@@ -51,7 +58,24 @@ pub enum Field<'a> {
     Int(&'a [i32]),
     /// UInt8 scalars (flags, set membership).
     Byte(&'a [u8]),
+    /// Int64 scalars (connectivity, offsets).
+    Long(&'a [i64]),
 }
+
+/// How [`write_vtu_as`] encodes the data arrays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum VtuFormat {
+    /// Text, full precision: large and slow, but readable.
+    Ascii,
+    /// Raw little-endian binary in `<AppendedData>` (the default).
+    #[default]
+    Binary,
+    /// As `Binary`, compressed with zlib (level 1) in 32 KiB blocks.
+    Zlib,
+}
+
+/// Uncompressed bytes per compressed block, as VTK writes them.
+const BLOCK: usize = 1 << 15;
 
 impl Field<'_> {
     /// Number of tuples (points or cells) the field covers.
@@ -61,6 +85,7 @@ impl Field<'_> {
             Field::Vector(v) => v.len(),
             Field::Int(v) => v.len(),
             Field::Byte(v) => v.len(),
+            Field::Long(v) => v.len(),
         }
     }
 
@@ -74,6 +99,7 @@ impl Field<'_> {
             Field::Scalar(_) | Field::Vector(_) => "Float64",
             Field::Int(_) => "Int32",
             Field::Byte(_) => "UInt8",
+            Field::Long(_) => "Int64",
         }
     }
 
@@ -81,6 +107,28 @@ impl Field<'_> {
         match self {
             Field::Vector(_) => 3,
             _ => 1,
+        }
+    }
+
+    /// Size of the binary data in bytes.
+    fn nbytes(&self) -> usize {
+        match self {
+            Field::Scalar(v) => 8 * v.len(),
+            Field::Vector(v) => 24 * v.len(),
+            Field::Int(v) => 4 * v.len(),
+            Field::Byte(v) => v.len(),
+            Field::Long(v) => 8 * v.len(),
+        }
+    }
+
+    /// Write the values as little-endian binary.
+    fn write_le(&self, w: &mut dyn Write) -> io::Result<()> {
+        match self {
+            Field::Scalar(v) => v.iter().try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Field::Vector(v) => v.iter().flatten().try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Field::Int(v) => v.iter().try_for_each(|x| w.write_all(&x.to_le_bytes())),
+            Field::Byte(v) => w.write_all(v),
+            Field::Long(v) => v.iter().try_for_each(|x| w.write_all(&x.to_le_bytes())),
         }
     }
 
@@ -96,6 +144,7 @@ impl Field<'_> {
             }),
             Field::Int(v) => write_rows(w, v.chunks(12), |w, x| write!(w, "{x}")),
             Field::Byte(v) => write_rows(w, v.chunks(24), |w, x| write!(w, "{x}")),
+            Field::Long(v) => write_rows(w, v.chunks(12), |w, x| write!(w, "{x}")),
         }
     }
 }
@@ -167,15 +216,38 @@ fn check_fields(kind: &str, fields: &[(&str, Field<'_>)], n: usize) -> io::Resul
     Ok(())
 }
 
-fn write_array(w: &mut dyn Write, name: &str, f: &Field<'_>) -> io::Result<()> {
-    let ncomp = f.components();
-    let comps = if ncomp > 1 { format!(" NumberOfComponents=\"{ncomp}\"") } else { String::new() };
-    writeln!(w, "        <DataArray type=\"{}\" Name=\"{}\"{comps} format=\"ascii\">", f.vtk_type(), xml_escape(name))?;
-    f.write_values(w)?;
-    writeln!(w, "        </DataArray>")
+/// Compress `bytes` as VTK does: zlib blocks of [`BLOCK`] bytes behind the UInt64 header
+/// `[nblocks][block size][last block size (0: full)][compressed size of each block]`.
+fn zlib_blocks(bytes: &[u8]) -> io::Result<Vec<u8>> {
+    let blocks: Vec<Vec<u8>> = bytes
+        .chunks(BLOCK)
+        .map(|b| {
+            let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(1));
+            z.write_all(b)?;
+            z.finish()
+        })
+        .collect::<io::Result<_>>()?;
+    let last = bytes.len() % BLOCK;
+    let mut out = Vec::with_capacity(8 * (3 + blocks.len()) + blocks.iter().map(Vec::len).sum::<usize>());
+    for h in [blocks.len(), BLOCK, last].into_iter().chain(blocks.iter().map(Vec::len)) {
+        out.extend_from_slice(&(h as u64).to_le_bytes());
+    }
+    blocks.iter().for_each(|b| out.extend_from_slice(b));
+    Ok(out)
 }
 
-/// Write `mesh` and its fields as an ASCII `.vtu` file, atomically (see
+/// Write `mesh` and its fields as a binary `.vtu` file ([`VtuFormat::Binary`]); see
+/// [`write_vtu_as`].
+pub fn write_vtu(
+    path: &Path,
+    mesh: &Mesh,
+    point_data: &[(&str, Field<'_>)],
+    cell_data: &[(&str, Field<'_>)],
+) -> io::Result<()> {
+    write_vtu_as(path, mesh, point_data, cell_data, VtuFormat::default())
+}
+
+/// Write `mesh` and its fields as a `.vtu` file in `format`, atomically (see
 /// [`crate::io::atomic_write`]).
 ///
 /// `point_data` fields need one tuple per node, `cell_data` one per cell (cells counted block
@@ -184,11 +256,12 @@ fn write_array(w: &mut dyn Write, name: &str, f: &Field<'_>) -> io::Result<()> {
 /// `ErrorKind::InvalidInput` if a field has the wrong length, a name is repeated, or the mesh
 /// is inconsistent (connectivity not a multiple of the cell size, tag count, node index out
 /// of range).
-pub fn write_vtu(
+pub fn write_vtu_as(
     path: &Path,
     mesh: &Mesh,
     point_data: &[(&str, Field<'_>)],
     cell_data: &[(&str, Field<'_>)],
+    format: VtuFormat,
 ) -> io::Result<()> {
     let np = mesh.num_nodes();
     let nc = mesh.num_cells();
@@ -230,67 +303,92 @@ pub fn write_vtu(
         .collect();
     let tags: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
     let write_tags = !cell_data.iter().any(|(n, _)| *n == "tag");
+    let conn: Vec<i64> = mesh.blocks.iter().flat_map(|b| b.conn.iter().map(|&i| i as i64)).collect();
+    let mut offset = 0i64;
+    let offsets: Vec<i64> = mesh
+        .blocks
+        .iter()
+        .flat_map(|b| std::iter::repeat_n(b.kind.nodes_per_cell() as i64, b.len()))
+        .map(|n| {
+            offset += n;
+            offset
+        })
+        .collect();
+    let types: Vec<u8> = mesh.blocks.iter().flat_map(|b| std::iter::repeat_n(b.kind.vtk_id(), b.len())).collect();
+
+    // Every array in file order, by section.
+    let mut pd: Vec<(&str, Field<'_>)> = point_data.to_vec();
+    pd.extend(set_flags.iter().map(|(n, f)| (n.as_str(), Field::Byte(f))));
+    let mut cd: Vec<(&str, Field<'_>)> = cell_data.to_vec();
+    if write_tags {
+        cd.push(("tag", Field::Int(&tags)));
+    }
+    let points = [("Points", Field::Vector(&mesh.nodes))];
+    let cells = [("connectivity", Field::Long(&conn)), ("offsets", Field::Long(&offsets)), ("types", Field::Byte(&types))];
+    let sections: [(&str, &[(&str, Field<'_>)]); 4] =
+        [("PointData", &pd), ("CellData", &cd), ("Points", &points), ("Cells", &cells)];
+
+    // Binary payloads and their offsets in the appended data.
+    let all = || sections.iter().flat_map(|(_, arrays)| arrays.iter());
+    let compressed: Vec<Vec<u8>> = match format {
+        VtuFormat::Zlib => all()
+            .map(|(_, f)| {
+                let mut raw = Vec::with_capacity(f.nbytes());
+                f.write_le(&mut raw)?;
+                zlib_blocks(&raw)
+            })
+            .collect::<io::Result<_>>()?,
+        _ => Vec::new(),
+    };
+    let sizes: Vec<usize> = match format {
+        VtuFormat::Zlib => compressed.iter().map(Vec::len).collect(),
+        _ => all().map(|(_, f)| 8 + f.nbytes()).collect(),
+    };
 
     crate::io::atomic_write(path, |w| {
         writeln!(w, "<?xml version=\"1.0\"?>")?;
+        let compressor = if format == VtuFormat::Zlib { " compressor=\"vtkZLibDataCompressor\"" } else { "" };
         writeln!(
             w,
-            "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">"
+            "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"{compressor}>"
         )?;
         writeln!(w, "  <UnstructuredGrid>")?;
         writeln!(w, "    <Piece NumberOfPoints=\"{np}\" NumberOfCells=\"{nc}\">")?;
-
-        writeln!(w, "      <PointData>")?;
-        for (name, f) in point_data {
-            write_array(w, name, f)?;
+        let mut k = 0;
+        let mut at = 0usize;
+        for (section, arrays) in sections {
+            writeln!(w, "      <{section}>")?;
+            for (name, f) in arrays {
+                let ncomp = f.components();
+                let comps = if ncomp > 1 { format!(" NumberOfComponents=\"{ncomp}\"") } else { String::new() };
+                let head = format!("        <DataArray type=\"{}\" Name=\"{}\"{comps}", f.vtk_type(), xml_escape(name));
+                if format == VtuFormat::Ascii {
+                    writeln!(w, "{head} format=\"ascii\">")?;
+                    f.write_values(w)?;
+                    writeln!(w, "        </DataArray>")?;
+                } else {
+                    writeln!(w, "{head} format=\"appended\" offset=\"{at}\"/>")?;
+                    at += sizes[k];
+                }
+                k += 1;
+            }
+            writeln!(w, "      </{section}>")?;
         }
-        for (name, flags) in &set_flags {
-            write_array(w, name, &Field::Byte(flags))?;
-        }
-        writeln!(w, "      </PointData>")?;
-
-        writeln!(w, "      <CellData>")?;
-        for (name, f) in cell_data {
-            write_array(w, name, f)?;
-        }
-        if write_tags {
-            write_array(w, "tag", &Field::Int(&tags))?;
-        }
-        writeln!(w, "      </CellData>")?;
-
-        writeln!(w, "      <Points>")?;
-        writeln!(w, "        <DataArray type=\"Float64\" Name=\"Points\" NumberOfComponents=\"3\" format=\"ascii\">")?;
-        Field::Vector(&mesh.nodes).write_values(w)?;
-        writeln!(w, "        </DataArray>")?;
-        writeln!(w, "      </Points>")?;
-
-        writeln!(w, "      <Cells>")?;
-        writeln!(w, "        <DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">")?;
-        for b in &mesh.blocks {
-            write_rows(w, b.conn.chunks(b.kind.nodes_per_cell()), |w, x| write!(w, "{x}"))?;
-        }
-        writeln!(w, "        </DataArray>")?;
-        writeln!(w, "        <DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">")?;
-        let mut offset = 0usize;
-        let offsets: Vec<usize> = mesh
-            .blocks
-            .iter()
-            .flat_map(|b| std::iter::repeat_n(b.kind.nodes_per_cell(), b.len()))
-            .map(|n| {
-                offset += n;
-                offset
-            })
-            .collect();
-        write_rows(w, offsets.chunks(12), |w, x| write!(w, "{x}"))?;
-        writeln!(w, "        </DataArray>")?;
-        writeln!(w, "        <DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">")?;
-        let types: Vec<u8> = mesh.blocks.iter().flat_map(|b| std::iter::repeat_n(b.kind.vtk_id(), b.len())).collect();
-        write_rows(w, types.chunks(24), |w, x| write!(w, "{x}"))?;
-        writeln!(w, "        </DataArray>")?;
-        writeln!(w, "      </Cells>")?;
-
         writeln!(w, "    </Piece>")?;
         writeln!(w, "  </UnstructuredGrid>")?;
+        if format != VtuFormat::Ascii {
+            write!(w, "  <AppendedData encoding=\"raw\">\n   _")?;
+            match format {
+                VtuFormat::Zlib => compressed.iter().try_for_each(|c| w.write_all(c))?,
+                _ => {
+                    for (_, f) in all() {
+                        w.write_all(&(f.nbytes() as u64).to_le_bytes())?;
+                        f.write_le(w)?;
+                    }
+                }
+            }
+            writeln!(w, "\n  </AppendedData>")?;
+        }
         writeln!(w, "</VTKFile>")
     })
 }
@@ -301,16 +399,16 @@ pub fn write_vtu(
 pub fn read_vtu(path: &Path) -> Result<Mesh> {
     let bytes =
         std::fs::read(path).map_err(|e| Diagnostic::new(format!("cannot read mesh file: {e}")).in_file(path))?;
-    // Raw appended data is not UTF-8; a lossy conversion keeps the XML part readable so that
-    // the reader can say what it found.
-    let text = String::from_utf8_lossy(&bytes);
-    parse_vtu(&text, path)
+    parse_vtu(&bytes, path)
 }
 
-/// Parse the text of a `.vtu` file; `file` is only used in error messages.
-pub fn parse_vtu(text: &str, file: &Path) -> Result<Mesh> {
-    let doc = scan_document(text, file)?;
-    Reader { text, file, doc }.build()
+/// Parse the bytes of a `.vtu` file; `file` is only used in error messages.
+pub fn parse_vtu(bytes: &[u8], file: &Path) -> Result<Mesh> {
+    // Raw appended data is not text: the XML before it is parsed, the data is cut off.
+    let (xml, appended) = split_appended(bytes);
+    let text = String::from_utf8_lossy(xml);
+    let doc = scan_document(&text, file)?;
+    Reader { text: &text, file, doc, appended }.build()
 }
 
 /// Most elements any single preallocation reserves room for; larger inputs grow normally.
@@ -335,215 +433,36 @@ fn line_of(text: &str, pos: usize) -> usize {
     text.as_bytes().iter().take(pos).filter(|&&b| b == b'\n').count() + 1
 }
 
-// ---------------------------------------------------------------------- XML scanner
-
-/// A start tag: `<name a="v" ...>` or `<name .../>`. Attribute values are raw (not unescaped).
-#[derive(Debug)]
-struct Tag<'a> {
-    name: &'a str,
-    attrs: Vec<(&'a str, &'a str)>,
-    self_closing: bool,
-    /// Byte offset of `<`.
-    start: usize,
-    /// Byte offset just after `>`.
-    end: usize,
-}
-
-impl<'a> Tag<'a> {
-    fn attr(&self, name: &str) -> Option<&'a str> {
-        self.attrs.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
-    }
-}
-
-/// What the scanner reports. Text, comments, CDATA, processing instructions and DOCTYPEs
-/// are skipped: a DataArray's content is taken as the byte range between its start and end
-/// tags instead.
-#[derive(Debug)]
-enum Event<'a> {
-    Start(Tag<'a>),
-    /// `</name>` and the offset of its `<`.
-    End(&'a str, usize),
-    Eof,
-}
-
-struct Scanner<'a> {
-    text: &'a str,
-    pos: usize,
-    file: &'a Path,
-}
-
-fn is_name_end(b: u8) -> bool {
-    b.is_ascii_whitespace() || b == b'>' || b == b'/' || b == b'=' || b == b'<'
-}
-
-impl<'a> Scanner<'a> {
-    fn err(&self, pos: usize, msg: impl Into<String>) -> Error {
-        Diagnostic::new(msg).in_file(self.file).at_line(line_of(self.text, pos)).into()
-    }
-
-    fn byte(&self, i: usize) -> Option<u8> {
-        self.text.as_bytes().get(i).copied()
-    }
-
-    /// Offset of the first `pat` at or after `from`.
-    fn find(&self, pat: &str, from: usize) -> Option<usize> {
-        self.text.get(from..)?.find(pat).map(|i| from + i)
-    }
-
-    fn skip_ws(&mut self) {
-        while self.byte(self.pos).is_some_and(|b| b.is_ascii_whitespace()) {
-            self.pos += 1;
-        }
-    }
-
-    /// A name up to a delimiter (all delimiters are ASCII, so slicing is on char boundaries).
-    fn name(&mut self) -> &'a str {
-        let start = self.pos;
-        while self.byte(self.pos).is_some_and(|b| !is_name_end(b)) {
-            self.pos += 1;
-        }
-        self.text.get(start..self.pos).unwrap_or("")
-    }
-
-    fn next(&mut self) -> Result<Event<'a>> {
-        loop {
-            let Some(lt) = self.find("<", self.pos) else {
-                self.pos = self.text.len();
-                return Ok(Event::Eof);
-            };
-            self.pos = lt;
-            let rest = self.text.get(lt..).unwrap_or("");
-            if rest.starts_with("<!--") {
-                let end = self.find("-->", lt + 4).ok_or_else(|| self.err(lt, "unterminated comment <!--"))?;
-                self.pos = end + 3;
-            } else if rest.starts_with("<![CDATA[") {
-                let end = self.find("]]>", lt + 9).ok_or_else(|| self.err(lt, "unterminated <![CDATA["))?;
-                self.pos = end + 3;
-            } else if rest.starts_with("<?") {
-                let end = self.find("?>", lt + 2).ok_or_else(|| self.err(lt, "unterminated <?...?>"))?;
-                self.pos = end + 2;
-            } else if rest.starts_with("<!") {
-                let end = self.find(">", lt + 2).ok_or_else(|| self.err(lt, "unterminated <!...>"))?;
-                self.pos = end + 1;
-            } else if rest.starts_with("</") {
-                self.pos = lt + 2;
-                let name = self.name();
-                self.skip_ws();
-                if self.byte(self.pos) != Some(b'>') || name.is_empty() {
-                    return Err(
-                        self.err(lt, format!("malformed closing tag {}", show(rest.lines().next().unwrap_or(""))))
-                    );
-                }
-                self.pos += 1;
-                return Ok(Event::End(name, lt));
-            } else {
-                return self.start_tag(lt).map(Event::Start);
-            }
-        }
-    }
-
-    fn start_tag(&mut self, lt: usize) -> Result<Tag<'a>> {
-        self.pos = lt + 1;
-        let name = self.name();
-        let malformed = |s: &Self, why: &str| {
-            let head = s.text.get(lt..).unwrap_or("").lines().next().unwrap_or("");
-            s.err(lt, format!("malformed tag {}: {why}", show(head)))
-        };
-        if name.is_empty() {
-            return Err(malformed(self, "no element name"));
-        }
-        let mut attrs = Vec::new();
-        loop {
-            self.skip_ws();
-            match self.byte(self.pos) {
-                None => return Err(malformed(self, "unexpected end of file")),
-                Some(b'>') => {
-                    self.pos += 1;
-                    return Ok(Tag { name, attrs, self_closing: false, start: lt, end: self.pos });
-                }
-                Some(b'/') => {
-                    if self.byte(self.pos + 1) != Some(b'>') {
-                        return Err(malformed(self, "'/' not followed by '>'"));
-                    }
-                    self.pos += 2;
-                    return Ok(Tag { name, attrs, self_closing: true, start: lt, end: self.pos });
-                }
-                Some(_) => {
-                    let aname = self.name();
-                    if aname.is_empty() {
-                        return Err(malformed(self, "expected an attribute name"));
-                    }
-                    self.skip_ws();
-                    if self.byte(self.pos) != Some(b'=') {
-                        return Err(malformed(self, &format!("attribute {aname} has no '=' value")));
-                    }
-                    self.pos += 1;
-                    self.skip_ws();
-                    let q = match self.byte(self.pos) {
-                        Some(q @ (b'"' | b'\'')) => q,
-                        _ => return Err(malformed(self, &format!("value of attribute {aname} is not quoted"))),
-                    };
-                    let vstart = self.pos + 1;
-                    let quote = if q == b'"' { "\"" } else { "'" };
-                    let Some(vend) = self.find(quote, vstart) else {
-                        return Err(malformed(self, &format!("unterminated value of attribute {aname}")));
-                    };
-                    attrs.push((aname, self.text.get(vstart..vend).unwrap_or("")));
-                    self.pos = vend + 1;
-                }
-            }
-        }
-    }
-}
-
-/// Replace the predefined XML entities and character references; unknown ones stay as text.
-fn xml_unescape(s: &str) -> String {
-    if !s.contains('&') {
-        return s.to_string();
-    }
-    let mut out = String::with_capacity(s.len());
-    let mut rest = s;
-    while let Some(i) = rest.find('&') {
-        out.push_str(&rest[..i]);
-        rest = &rest[i..];
-        // Entities are short: looking for ';' only nearby keeps this linear on '&&&...' input.
-        let Some(semi) = rest.bytes().take(12).position(|b| b == b';') else {
-            out.push('&');
-            rest = &rest[1..];
-            continue;
-        };
-        let ent = &rest[1..semi];
-        let c = match ent {
-            "amp" => Some('&'),
-            "lt" => Some('<'),
-            "gt" => Some('>'),
-            "quot" => Some('"'),
-            "apos" => Some('\''),
-            _ => {
-                let code = if let Some(h) = ent.strip_prefix("#x").or_else(|| ent.strip_prefix("#X")) {
-                    u32::from_str_radix(h, 16).ok()
-                } else {
-                    ent.strip_prefix('#').and_then(|d| d.parse::<u32>().ok())
-                };
-                code.and_then(char::from_u32)
-            }
-        };
-        match c {
-            Some(c) => {
-                out.push(c);
-                rest = &rest[semi + 1..];
-            }
-            None => {
-                out.push('&');
-                rest = &rest[1..];
-            }
-        }
-    }
-    out.push_str(rest);
-    out
+/// Split the file into its XML part, up to and including the `<AppendedData ...>` start tag,
+/// and the appended data after its `_` marker (`Some(&[])` when the marker is missing).
+fn split_appended(bytes: &[u8]) -> (&[u8], Option<&[u8]>) {
+    let find = |hay: &[u8], pat: &[u8]| hay.windows(pat.len()).position(|w| w == pat);
+    let Some(at) = find(bytes, b"<AppendedData") else { return (bytes, None) };
+    let Some(gt) = bytes[at..].iter().position(|&b| b == b'>').map(|i| at + i + 1) else { return (bytes, None) };
+    let rest = &bytes[gt..];
+    let data = match rest.iter().position(|b| !b.is_ascii_whitespace()) {
+        Some(i) if rest[i] == b'_' => &rest[i + 1..],
+        _ => &[],
+    };
+    (&bytes[..gt], Some(data))
 }
 
 // ---------------------------------------------------------------------- document structure
+
+/// A start tag with its (unescaped) attributes.
+#[derive(Debug)]
+struct Tag {
+    name: String,
+    attrs: Vec<(String, String)>,
+    /// Byte offset of `<`.
+    start: usize,
+}
+
+impl Tag {
+    fn attr(&self, name: &str) -> Option<&str> {
+        self.attrs.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Section {
@@ -557,49 +476,80 @@ enum Section {
 #[derive(Debug)]
 struct RawArray<'a> {
     section: Section,
-    tag: Tag<'a>,
+    tag: Tag,
     /// Raw content between the start and end tags.
     content: &'a str,
-    /// Unescaped `Name` (empty if none).
+    /// `Name` (empty if none).
     name: String,
 }
 
 #[derive(Debug)]
 struct Document<'a> {
-    root: Tag<'a>,
-    piece: Tag<'a>,
+    root: Tag,
+    piece: Tag,
     arrays: Vec<RawArray<'a>>,
+    /// The `<AppendedData>` start tag, if any.
+    appended: Option<Tag>,
 }
 
-/// Scan the XML and collect the VTKFile and Piece tags and the data arrays of the piece.
-fn scan_document<'a>(text: &'a str, file: &'a Path) -> Result<Document<'a>> {
+/// Parse the XML (with `quick-xml`) and collect the VTKFile and Piece tags and the data
+/// arrays of the piece. Scanning stops at `<AppendedData>`.
+fn scan_document<'a>(text: &'a str, file: &Path) -> Result<Document<'a>> {
+    use quick_xml::events::Event;
     let err_at =
         |pos: usize, msg: String| -> Error { Diagnostic::new(msg).in_file(file).at_line(line_of(text, pos)).into() };
-    let mut sc = Scanner { text, pos: 0, file };
+    let mut rd = quick_xml::Reader::from_str(text);
+    // End tags are matched below, with a message that names both.
+    rd.config_mut().check_end_names = false;
     // Names of the open elements, outermost first.
-    let mut stack: Vec<&'a str> = Vec::new();
-    let mut root: Option<Tag<'a>> = None;
+    let mut stack: Vec<String> = Vec::new();
+    let mut root: Option<Tag> = None;
     let mut grid = false;
-    let mut piece: Option<Tag<'a>> = None;
+    let mut piece: Option<Tag> = None;
     let mut arrays: Vec<RawArray<'a>> = Vec::new();
-    // The data array whose end tag is awaited (index into `arrays`).
+    let mut appended: Option<Tag> = None;
+    // The data array whose end tag is awaited (index into `arrays`), and where its data
+    // starts (after any element nested in it).
     let mut open_array: Option<usize> = None;
+    let mut content_from = 0usize;
     loop {
-        match sc.next()? {
+        let pos = rd.buffer_position() as usize;
+        let ev = rd.read_event().map_err(|e| {
+            let at = (rd.error_position() as usize).min(text.len());
+            err_at(at, format!("malformed XML: {e}"))
+        })?;
+        let end = rd.buffer_position() as usize;
+        match ev {
             Event::Eof => break,
-            Event::Start(tag) => {
-                let (name, self_closing, start) = (tag.name, tag.self_closing, tag.start);
-                if open_array.is_some() {
-                    return Err(err_at(start, format!("unexpected <{name}> inside <DataArray>")));
+            Event::Start(ref t) | Event::Empty(ref t) => {
+                let self_closing = matches!(ev, Event::Empty(_));
+                let name = t.name().0.to_string();
+                let mut attrs = Vec::new();
+                for a in t.attributes() {
+                    let a = a.map_err(|e| err_at(pos, format!("malformed tag <{name}>: {e}")))?;
+                    let key = a.key.0.to_string();
+                    let value = a
+                        .normalized_value(quick_xml::XmlVersion::Implicit1_0)
+                        .map_err(|e| err_at(pos, format!("malformed attribute {key} of <{name}>: {e}")))?;
+                    attrs.push((key, value.into_owned()));
                 }
-                let parent = stack.last().copied();
-                let grandparent = stack.len().checked_sub(2).and_then(|i| stack.get(i)).copied();
-                match (parent, name) {
+                let tag = Tag { name, attrs, start: pos };
+                if open_array.is_some() {
+                    // ParaView puts <InformationKey> elements inside data arrays.
+                    if !self_closing {
+                        stack.push(tag.name);
+                    }
+                    continue;
+                }
+                let parent = stack.last().map(String::as_str);
+                let grandparent = stack.len().checked_sub(2).and_then(|i| stack.get(i)).map(String::as_str);
+                let name = tag.name.clone();
+                match (parent, name.as_str()) {
                     (None, "VTKFile") if root.is_none() => {
                         let ty = tag.attr("type").unwrap_or("");
                         if ty != "UnstructuredGrid" {
                             return Err(err_at(
-                                start,
+                                pos,
                                 format!(
                                     "<VTKFile type={}> is not supported: expected type 'UnstructuredGrid'",
                                     show(ty)
@@ -611,15 +561,17 @@ fn scan_document<'a>(text: &'a str, file: &'a Path) -> Result<Document<'a>> {
                     (None, _) => {
                         let what =
                             if root.is_some() { "a second root element" } else { "not a VTK XML file: root element" };
-                        return Err(err_at(start, format!("{what} <{name}>, expected <VTKFile>")));
+                        return Err(err_at(pos, format!("{what} <{name}>, expected <VTKFile>")));
                     }
                     (Some("VTKFile"), "UnstructuredGrid") => grid = true,
-                    // Raw appended data may contain anything: stop scanning here. Arrays that
-                    // refer to it are reported when they are decoded.
-                    (Some("VTKFile"), "AppendedData") => return finish_scan(root, piece, arrays, file, grid),
+                    // The appended data was cut off (see `split_appended`): the XML ends here.
+                    (Some("VTKFile"), "AppendedData") => {
+                        appended = Some(tag);
+                        return finish_scan(root, piece, arrays, appended, file, grid);
+                    }
                     (Some("UnstructuredGrid"), "Piece") => {
                         if piece.is_some() {
-                            return Err(err_at(start, "more than one <Piece> is not supported".to_string()));
+                            return Err(err_at(pos, "more than one <Piece> is not supported".to_string()));
                         }
                         piece = Some(tag);
                     }
@@ -632,10 +584,11 @@ fn scan_document<'a>(text: &'a str, file: &'a Path) -> Result<Document<'a>> {
                             _ => None,
                         };
                         if let Some(section) = section {
-                            let aname = xml_unescape(tag.attr("Name").unwrap_or(""));
+                            let aname = tag.attr("Name").unwrap_or("").to_string();
                             arrays.push(RawArray { section, tag, content: "", name: aname });
                             if !self_closing {
                                 open_array = Some(arrays.len() - 1);
+                                content_from = end;
                             }
                         }
                     }
@@ -645,7 +598,8 @@ fn scan_document<'a>(text: &'a str, file: &'a Path) -> Result<Document<'a>> {
                     stack.push(name);
                 }
             }
-            Event::End(name, pos) => {
+            Event::End(ref e) => {
+                let name = e.name().0.to_string();
                 match stack.pop() {
                     Some(open) if open == name => {}
                     Some(open) => {
@@ -653,22 +607,26 @@ fn scan_document<'a>(text: &'a str, file: &'a Path) -> Result<Document<'a>> {
                     }
                     None => return Err(err_at(pos, format!("unexpected closing tag </{name}>"))),
                 }
-                if let Some(a) = open_array.take().and_then(|i| arrays.get_mut(i)) {
-                    a.content = text.get(a.tag.end..pos).unwrap_or("");
+                if open_array.is_some() && name != "DataArray" {
+                    content_from = end; // the end of an element nested in the array
+                } else if let Some(a) = open_array.take().and_then(|i| arrays.get_mut(i)) {
+                    a.content = text.get(content_from..pos).unwrap_or("");
                 }
             }
+            _ => {}
         }
     }
     if let Some(open) = stack.last() {
         return Err(err_at(text.len(), format!("unexpected end of file: <{open}> is not closed (truncated file?)")));
     }
-    finish_scan(root, piece, arrays, file, grid)
+    finish_scan(root, piece, arrays, appended, file, grid)
 }
 
 fn finish_scan<'a>(
-    root: Option<Tag<'a>>,
-    piece: Option<Tag<'a>>,
+    root: Option<Tag>,
+    piece: Option<Tag>,
     arrays: Vec<RawArray<'a>>,
+    appended: Option<Tag>,
     file: &Path,
     grid: bool,
 ) -> Result<Document<'a>> {
@@ -678,7 +636,7 @@ fn finish_scan<'a>(
         return Err(fail("no <UnstructuredGrid> element in <VTKFile>"));
     }
     let piece = piece.ok_or_else(|| fail("no <Piece> element in <UnstructuredGrid>"))?;
-    Ok(Document { root, piece, arrays })
+    Ok(Document { root, piece, arrays, appended })
 }
 
 // ---------------------------------------------------------------------- data arrays
@@ -760,55 +718,128 @@ fn uint_from(bytes: &[u8], little: bool) -> u64 {
     }
 }
 
+/// Base64 as VTK writes it: standard alphabet, padding optional at the very end.
+const B64: base64::engine::GeneralPurpose = base64::engine::GeneralPurpose::new(
+    &base64::alphabet::STANDARD,
+    base64::engine::GeneralPurposeConfig::new()
+        .with_decode_padding_mode(base64::engine::DecodePaddingMode::Indifferent)
+        .with_decode_allow_trailing_bits(true),
+);
+
 /// Decode base64, ignoring whitespace. Padding may also appear in the middle: VTK writers
-/// encode the header and the data of an array either as one stream or as two padded ones.
-fn base64_decode(s: &str) -> std::result::Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity((s.len() / 4 * 3 + 3).min(MAX_PREALLOC * 8));
-    let (mut acc, mut n, mut pads) = (0u32, 0u32, 0u32);
-    for (i, b) in s.bytes().enumerate() {
-        let v = match b {
-            b'A'..=b'Z' => b - b'A',
-            b'a'..=b'z' => b - b'a' + 26,
-            b'0'..=b'9' => b - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            b'=' => {
-                match (n, pads) {
-                    (2, _) => {
-                        out.push((acc >> 4) as u8);
-                        pads = 1; // one more '=' expected
-                    }
-                    (3, _) => {
-                        out.push((acc >> 10) as u8);
-                        out.push((acc >> 2) as u8);
-                    }
-                    (0, 1) => pads = 0,
-                    _ => return Err(format!("misplaced base64 padding '=' at character {i}")),
-                }
-                acc = 0;
-                n = 0;
-                continue;
-            }
-            b if b.is_ascii_whitespace() => continue,
-            _ => return Err(format!("invalid base64 character {:?} at character {i}", b as char)),
-        };
-        if pads != 0 {
-            return Err(format!("base64 data after incomplete padding at character {i}"));
+/// encode the size header and the data of an array either as one stream or as two padded
+/// ones, so each padded segment is decoded on its own.
+fn base64_decode(s: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    let clean: Vec<u8> = s.iter().copied().filter(|b| !b.is_ascii_whitespace()).collect();
+    let mut out = Vec::with_capacity(clean.len() / 4 * 3 + 3);
+    let mut rest = clean.as_slice();
+    while !rest.is_empty() {
+        let mut end = rest.iter().position(|&b| b == b'=').unwrap_or(rest.len());
+        while rest.get(end) == Some(&b'=') {
+            end += 1;
         }
-        acc = (acc << 6) | v as u32;
-        n += 1;
-        if n == 4 {
-            out.extend_from_slice(&[(acc >> 16) as u8, (acc >> 8) as u8, acc as u8]);
-            acc = 0;
-            n = 0;
-        }
+        B64.decode_vec(&rest[..end], &mut out).map_err(|e| match e {
+            base64::DecodeError::InvalidByte(_, b) => format!("invalid base64 character {:?}", b as char),
+            e => format!("invalid base64 data: {e}"),
+        })?;
+        rest = &rest[end..];
     }
-    // Tolerate missing padding at the very end.
-    match n {
-        0 => {}
-        2 => out.push((acc >> 4) as u8),
-        3 => out.extend_from_slice(&[(acc >> 10) as u8, (acc >> 2) as u8]),
-        _ => return Err("base64 data ends in the middle of a character group".to_string()),
+    Ok(out)
+}
+
+/// VTK's data compressors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Compressor {
+    Zlib,
+    Lz4,
+    Lzma,
+}
+
+/// A `Write` that refuses more than `left` bytes (bounds what a decompressor may produce).
+struct Capped {
+    out: Vec<u8>,
+    left: usize,
+}
+
+impl Write for Capped {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if buf.len() > self.left {
+            return Err(io::Error::other("more data than the block header says"));
+        }
+        self.left -= buf.len();
+        self.out.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Decompress one block that must give exactly `size` bytes.
+fn decompress(c: Compressor, block: &[u8], size: usize) -> std::result::Result<Vec<u8>, String> {
+    let out = match c {
+        Compressor::Zlib => {
+            let mut out = Vec::with_capacity(size.min(8 * MAX_PREALLOC));
+            flate2::read::ZlibDecoder::new(block)
+                .take(size as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("zlib: {e}"))?;
+            out
+        }
+        Compressor::Lz4 => {
+            // LZ4 expands at most 255-fold: a larger claimed size is not allocated.
+            if size / 255 > block.len() + 16 {
+                return Err(format!("an LZ4 block of {} bytes cannot hold {size} bytes", block.len()));
+            }
+            lz4_flex::block::decompress(block, size).map_err(|e| format!("lz4: {e}"))?
+        }
+        Compressor::Lzma => {
+            let mut w = Capped { out: Vec::with_capacity(size.min(8 * MAX_PREALLOC)), left: size };
+            lzma_rs::xz_decompress(&mut io::BufReader::new(block), &mut w).map_err(|e| format!("lzma: {e}"))?;
+            w.out
+        }
+    };
+    if out.len() != size {
+        return Err(format!("a compressed block gives {} bytes, its header says {size}", out.len()));
+    }
+    Ok(out)
+}
+
+/// The data bytes of one binary array: `bytes` starts with the array's size header (and may
+/// go on past its end). Uncompressed: `[nbytes]` then the data. Compressed:
+/// `[nblocks][block size][last block size, 0 if full][compressed size of each block]` then
+/// the blocks.
+fn unpack(bytes: &[u8], little: bool, hb: usize, c: Option<Compressor>) -> std::result::Result<Vec<u8>, String> {
+    let num = |i: usize| bytes.get(i * hb..(i + 1) * hb).map(|h| uint_from(h, little));
+    let short = || "binary data is shorter than its size header".to_string();
+    let Some(c) = c else {
+        let n = num(0).ok_or_else(short)?;
+        let data = &bytes[hb..];
+        return usize::try_from(n)
+            .ok()
+            .and_then(|n| data.get(..n))
+            .map(<[u8]>::to_vec)
+            .ok_or_else(|| format!("size header says {n} bytes, but only {} follow", data.len()));
+    };
+    let nb = num(0).ok_or_else(short)?;
+    let nb = usize::try_from(nb).ok().filter(|&n| n <= bytes.len() / hb).ok_or_else(|| {
+        format!("compression header says {nb} blocks, more than the {} bytes of data can hold", bytes.len())
+    })?;
+    let (nu, np) = match (num(1), num(2)) {
+        (Some(nu), Some(np)) => (nu, np),
+        _ => return Err(short()),
+    };
+    let mut at = (3 + nb) * hb;
+    let mut out = Vec::new();
+    for k in 0..nb {
+        let nc = num(3 + k).ok_or_else(short)?;
+        let size = if k + 1 == nb && np != 0 { np } else { nu };
+        let block = usize::try_from(nc).ok().and_then(|nc| bytes.get(at..at.checked_add(nc)?)).ok_or_else(|| {
+            format!("compressed block {k} of {nb} has {nc} bytes, more than the data that is left")
+        })?;
+        at += block.len();
+        let size = usize::try_from(size).map_err(|_| format!("block size {size} is too large"))?;
+        out.extend_from_slice(&decompress(c, block, size).map_err(|e| format!("block {k} of {nb}: {e}"))?);
     }
     Ok(out)
 }
@@ -892,12 +923,14 @@ struct Reader<'a> {
     text: &'a str,
     file: &'a Path,
     doc: Document<'a>,
+    /// The bytes after the `_` of `<AppendedData>`.
+    appended: Option<&'a [u8]>,
 }
 
-struct Encoding<'a> {
+struct Encoding {
     little: bool,
     header_bytes: usize,
-    compressor: Option<&'a str>,
+    compressor: Option<Compressor>,
 }
 
 impl<'a> Reader<'a> {
@@ -922,7 +955,7 @@ impl<'a> Reader<'a> {
         (sub.as_ptr() as usize).saturating_sub(self.text.as_ptr() as usize)
     }
 
-    fn encoding(&self) -> Result<Encoding<'a>> {
+    fn encoding(&self) -> Result<Encoding> {
         let root = &self.doc.root;
         let little = match root.attr("byte_order") {
             None | Some("LittleEndian") => true,
@@ -943,7 +976,22 @@ impl<'a> Reader<'a> {
                 )
             }
         };
-        let compressor = root.attr("compressor").filter(|c| !c.trim().is_empty());
+        let compressor = match root.attr("compressor").map(str::trim) {
+            None | Some("") => None,
+            Some("vtkZLibDataCompressor") => Some(Compressor::Zlib),
+            Some("vtkLZ4DataCompressor") => Some(Compressor::Lz4),
+            Some("vtkLZMADataCompressor") => Some(Compressor::Lzma),
+            Some(other) => {
+                return Err(self.err_at(
+                    root.start,
+                    format!(
+                        "<VTKFile compressor={}> is not supported: expected vtkZLibDataCompressor, \
+                         vtkLZ4DataCompressor or vtkLZMADataCompressor",
+                        show(other)
+                    ),
+                ))
+            }
+        };
         Ok(Encoding { little, header_bytes, compressor })
     }
 
@@ -957,20 +1005,67 @@ impl<'a> Reader<'a> {
         }
     }
 
-    fn decode(&self, a: &RawArray<'_>, enc: &Encoding<'_>) -> Result<Values> {
+    fn decode(&self, a: &RawArray<'_>, enc: &Encoding) -> Result<Values> {
         let ty_name = a.tag.attr("type").unwrap_or("");
         let ty = Scalar::parse(ty_name)
             .ok_or_else(|| self.array_err(a, None, format!("unsupported type={}", show(ty_name))))?;
         match a.tag.attr("format").unwrap_or("ascii") {
             "ascii" => self.decode_ascii(a, ty),
-            "binary" => self.decode_binary(a, ty, enc),
-            "appended" => Err(self.array_err(
+            "binary" => {
+                let bytes = base64_decode(a.content.as_bytes()).map_err(|e| self.array_err(a, None, e))?;
+                let data = unpack(&bytes, enc.little, enc.header_bytes, enc.compressor)
+                    .map_err(|e| self.array_err(a, None, e))?;
+                self.decode_bytes(a, ty, enc, &data)
+            }
+            "appended" => {
+                let data = self.appended_bytes(a, enc)?;
+                self.decode_bytes(a, ty, enc, &data)
+            }
+            other => Err(self.array_err(a, None, format!("unknown format={}", show(other)))),
+        }
+    }
+
+    /// The data of an array stored in `<AppendedData>` at its `offset`.
+    fn appended_bytes(&self, a: &RawArray<'_>, enc: &Encoding) -> Result<Vec<u8>> {
+        let (Some(tag), Some(data)) = (&self.doc.appended, self.appended) else {
+            return Err(self.array_err(a, None, "format='appended', but the file has no <AppendedData>"));
+        };
+        let offset_of = |a: &RawArray<'_>| a.tag.attr("offset").and_then(|s| s.trim().parse::<usize>().ok());
+        let offset = offset_of(a).ok_or_else(|| {
+            self.array_err(
                 a,
                 None,
-                "format='appended' (data in <AppendedData>) is not supported; save as ASCII or inline binary \
-                 (ParaView: Data Mode Ascii or Binary; meshio: binary=False)",
+                format!("format='appended' needs an offset, found {}", show(a.tag.attr("offset").unwrap_or("(none)"))),
+            )
+        })?;
+        let encoding = tag.attr("encoding").unwrap_or("");
+        let fail = |e: String| self.array_err(a, None, format!("appended data at offset {offset}: {e}"));
+        match encoding {
+            "raw" => {
+                let bytes = data.get(offset..).ok_or_else(|| fail(format!("only {} bytes of data", data.len())))?;
+                unpack(bytes, enc.little, enc.header_bytes, enc.compressor).map_err(fail)
+            }
+            "base64" => {
+                // The array's text runs to the next array's offset (or to the end tag).
+                let end = data.iter().position(|&b| b == b'<').unwrap_or(data.len());
+                let next = self
+                    .doc
+                    .arrays
+                    .iter()
+                    .filter(|b| b.tag.attr("format") == Some("appended"))
+                    .filter_map(offset_of)
+                    .filter(|&o| o > offset)
+                    .min()
+                    .unwrap_or(end)
+                    .min(end);
+                let text = data.get(offset..next).ok_or_else(|| fail(format!("only {end} characters of data")))?;
+                let bytes = base64_decode(text).map_err(fail)?;
+                unpack(&bytes, enc.little, enc.header_bytes, enc.compressor).map_err(fail)
+            }
+            other => Err(self.err_at(
+                tag.start,
+                format!("<AppendedData encoding={}> is not supported: expected 'raw' or 'base64'", show(other)),
             )),
-            other => Err(self.array_err(a, None, format!("unknown format={}", show(other)))),
         }
     }
 
@@ -1011,27 +1106,8 @@ impl<'a> Reader<'a> {
         }
     }
 
-    fn decode_binary(&self, a: &RawArray<'_>, ty: Scalar, enc: &Encoding<'_>) -> Result<Values> {
-        if let Some(c) = enc.compressor {
-            return Err(self.array_err(
-                a,
-                None,
-                format!(
-                    "compressed binary data (compressor={}) is not supported; write uncompressed or ASCII \
-                     (meshio: compression=None)",
-                    show(c)
-                ),
-            ));
-        }
-        let bytes = base64_decode(a.content).map_err(|e| self.array_err(a, None, e))?;
-        let (header, data) = match (bytes.get(..enc.header_bytes), bytes.get(enc.header_bytes..)) {
-            (Some(h), Some(d)) => (h, d),
-            _ => return Err(self.array_err(a, None, "binary data is shorter than its size header")),
-        };
-        let nbytes = uint_from(header, enc.little);
-        let data = usize::try_from(nbytes).ok().and_then(|n| data.get(..n)).ok_or_else(|| {
-            self.array_err(a, None, format!("size header says {nbytes} bytes, but only {} follow", data.len()))
-        })?;
+    /// Values from decoded (and decompressed) binary data.
+    fn decode_bytes(&self, a: &RawArray<'_>, ty: Scalar, enc: &Encoding, data: &[u8]) -> Result<Values> {
         let size = ty.size();
         if data.len() % size != 0 {
             return Err(self.array_err(a, None, format!("{} data bytes are not a multiple of {size}", data.len())));
@@ -1057,7 +1133,7 @@ impl<'a> Reader<'a> {
     }
 
     /// Decode an array that must hold integers (integral floats are accepted).
-    fn ints(&self, a: &RawArray<'_>, enc: &Encoding<'_>) -> Result<Vec<i64>> {
+    fn ints(&self, a: &RawArray<'_>, enc: &Encoding) -> Result<Vec<i64>> {
         match self.decode(a, enc)? {
             Values::Int(v) => Ok(v),
             Values::Float(v) => v
@@ -1074,7 +1150,7 @@ impl<'a> Reader<'a> {
         }
     }
 
-    fn floats(&self, a: &RawArray<'_>, enc: &Encoding<'_>) -> Result<Vec<f64>> {
+    fn floats(&self, a: &RawArray<'_>, enc: &Encoding) -> Result<Vec<f64>> {
         Ok(match self.decode(a, enc)? {
             Values::Float(v) => v,
             Values::Int(v) => v.into_iter().map(|x| x as f64).collect(),
@@ -1306,8 +1382,12 @@ mod tests {
         d
     }
 
+    fn parse(text: &str) -> Result<Mesh> {
+        parse_vtu(text.as_bytes(), p())
+    }
+
     fn err(text: &str) -> Error {
-        match parse_vtu(text, p()) {
+        match parse(text) {
             Ok(m) => panic!("expected an error, got {m:?} for:\n{text}"),
             Err(e) => e,
         }
@@ -1332,14 +1412,18 @@ mod tests {
         m
     }
 
+    const FORMATS: [VtuFormat; 3] = [VtuFormat::Ascii, VtuFormat::Binary, VtuFormat::Zlib];
+
     #[test]
     fn round_trip_box_hex8() {
         let dir = scratch("round_trip");
         let m = sample_mesh();
         let path = dir.join("box.vtu");
-        write_vtu(&path, &m, &[], &[]).unwrap();
-        let back = read_vtu(&path).unwrap();
-        assert_eq!(back, m);
+        for format in FORMATS {
+            write_vtu_as(&path, &m, &[], &[], format).unwrap();
+            let back = read_vtu(&path).unwrap();
+            assert_eq!(back, m, "{format:?}");
+        }
         if let Some(out) = std::env::var_os("TLED_VTU_OUT") {
             // For checking the writer with external tools (meshio, ParaView).
             let u: Vec<[f64; 3]> = m.nodes.iter().map(|x| [x[0], 2.0 * x[1], -x[2]]).collect();
@@ -1369,18 +1453,21 @@ mod tests {
         let u: Vec<[f64; 3]> = m.nodes.iter().map(|x| [x[0], x[1] * 2.0, f64::NAN]).collect();
         let flag: Vec<u8> = (0..m.num_nodes()).map(|i| (i % 3 == 0) as u8).collect();
         let quality: Vec<f64> = (0..m.num_cells()).map(|i| i as f64 / 7.0).collect();
-        write_vtu(
-            &path,
-            &m,
-            &[("displacement", Field::Vector(&u)), ("set_flagged", Field::Byte(&flag))],
-            &[("quality", Field::Scalar(&quality))],
-        )
-        .unwrap();
-        let back = read_vtu(&path).unwrap();
-        assert_eq!(back.nodes, m.nodes);
-        assert_eq!(back.blocks, m.blocks);
-        // The explicit set_flagged field is read back as a node set.
-        assert_eq!(back.node_sets["flagged"], (0..m.num_nodes()).filter(|i| i % 3 == 0).collect::<Vec<_>>());
+        for format in FORMATS {
+            write_vtu_as(
+                &path,
+                &m,
+                &[("displacement", Field::Vector(&u)), ("set_flagged", Field::Byte(&flag))],
+                &[("quality", Field::Scalar(&quality))],
+                format,
+            )
+            .unwrap();
+            let back = read_vtu(&path).unwrap();
+            assert_eq!(back.nodes, m.nodes);
+            assert_eq!(back.blocks, m.blocks);
+            // The explicit set_flagged field is read back as a node set.
+            assert_eq!(back.node_sets["flagged"], (0..m.num_nodes()).filter(|i| i % 3 == 0).collect::<Vec<_>>());
+        }
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("Name=\"displacement\" NumberOfComponents=\"3\""));
         assert!(text.contains("NaN"));
@@ -1450,7 +1537,7 @@ mod tests {
 
     #[test]
     fn parses_tolerant_ascii() {
-        let m = parse_vtu(ASCII, p()).unwrap();
+        let m = parse(ASCII).unwrap();
         assert_eq!(m.nodes.len(), 9);
         assert_eq!(m.nodes[8], [0.5, 0.5, 2.0]);
         assert_eq!(m.blocks.len(), 2);
@@ -1470,11 +1557,11 @@ mod tests {
             "<CellData>\r\n",
             "<CellData>\r\n<DataArray type='Int32' Name='gmsh:physical' format='ascii'>9 9 9 9</DataArray>\r\n",
         );
-        assert_eq!(parse_vtu(&text, p()).unwrap().blocks[0].tags, vec![9], "gmsh:physical before CellEntityIds");
+        assert_eq!(parse(&text).unwrap().blocks[0].tags, vec![9], "gmsh:physical before CellEntityIds");
         let text = text.replace("Name='gmsh:physical'", "Name='block'");
-        assert_eq!(parse_vtu(&text, p()).unwrap().blocks[0].tags, vec![9], "block before CellEntityIds");
+        assert_eq!(parse(&text).unwrap().blocks[0].tags, vec![9], "block before CellEntityIds");
         let text = ASCII.replace("Name='CellEntityIds'", "Name='something'");
-        assert_eq!(parse_vtu(&text, p()).unwrap().blocks[0].tags, vec![0], "no tag array: 0");
+        assert_eq!(parse(&text).unwrap().blocks[0].tags, vec![0], "no tag array: 0");
     }
 
     /// Minimal base64 encoder for building binary test files.
@@ -1544,7 +1631,7 @@ mod tests {
         for header64 in [false, true] {
             for big in [false, true] {
                 for split in [false, true] {
-                    let m = parse_vtu(&binary_file(header64, big, split), p())
+                    let m = parse(&binary_file(header64, big, split))
                         .unwrap_or_else(|e| panic!("{header64} {big} {split}: {e}"));
                     assert_eq!(m.nodes[3], [0.1, 0.2, 1.0 / 3.0]);
                     assert_eq!(m.blocks[0].conn, vec![0, 1, 2, 3]);
@@ -1559,14 +1646,17 @@ mod tests {
     fn base64() {
         for n in 0..20u8 {
             let data: Vec<u8> = (0..n).map(|i| i.wrapping_mul(37).wrapping_add(n)).collect();
-            assert_eq!(base64_decode(&b64(&data)).unwrap(), data);
+            assert_eq!(base64_decode(b64(&data).as_bytes()).unwrap(), data);
             let unpadded = b64(&data).trim_end_matches('=').to_string();
-            assert_eq!(base64_decode(&unpadded).unwrap(), data);
+            assert_eq!(base64_decode(unpadded.as_bytes()).unwrap(), data);
+            // Two separately padded streams, as VTK writes a size header and its data.
+            let two = format!("{}{}", b64(&data), b64(b"xy"));
+            assert_eq!(base64_decode(two.as_bytes()).unwrap(), [data.as_slice(), b"xy"].concat());
         }
-        assert!(base64_decode("QUJD\n RA==").unwrap() == b"ABCD");
-        assert!(base64_decode("QU=JD").is_err());
-        assert!(base64_decode("Q").is_err());
-        assert!(base64_decode("QUJ*").unwrap_err().contains("'*'"));
+        assert!(base64_decode(b"QUJD\n RA==").unwrap() == b"ABCD");
+        assert!(base64_decode(b"QU=JD").is_err());
+        assert!(base64_decode(b"Q").is_err());
+        assert!(base64_decode(b"QUJ*").unwrap_err().contains("'*'"));
     }
 
     #[test]
@@ -1616,7 +1706,7 @@ mod tests {
             (ASCII.replace("type='UInt8' Name='types'", "type='UInt8' Name='typez'"), vec!["Name='types'"]),
             (ASCII.replace("'Int32' Name='offsets'", "'Int33' Name='offsets'"), vec!["'Int33'", "line 27"]),
             (ASCII.replace("11 10 5 3", "11 10 5 300"), vec!["'300'", "range"]),
-            (ASCII.replace("format='ascii'>8 12", "format='appended' offset='0'>8 12"), vec!["appended", "line 27"]),
+            (ASCII.replace("format='ascii'>8 12", "format='appended' offset='0'>8 12"), vec!["no <AppendedData>", "line 27"]),
             (ASCII.replace("format='ascii'>8 12", "format='zip'>8 12"), vec!["'zip'"]),
             (ASCII.replace(" 4 5 6 7 </", " 4 5.5 6 7 </"), vec!["CellEntityIds", "5.5"]),
             (ASCII.replace("</Cells>", "</Cell>"), vec!["line 29", "</Cell>", "expected </Cells>"]),
@@ -1627,7 +1717,7 @@ mod tests {
                 vec!["more than one <Piece>"],
             ),
             (ASCII.replace("11 10 5 3", "9 5 5 3").replace("8 12 15 17", "4 7 10 12"), vec!["no volume cells"]),
-            (ASCII.replace("<Piece ", "<Piece x=1 "), vec!["line 7", "not quoted"]),
+            (ASCII.replace("<Piece ", "<Piece x=1 "), vec!["line 7", "malformed tag <Piece>"]),
             (ASCII.replace("Name='set_top'", "Name='set_top' NumberOfComponents='x'"), vec!["NumberOfComponents='x'"]),
             ("<PolyData/>".to_string(), vec!["line 1", "root element <PolyData>"]),
             (appended_file(), vec!["line 17", "appended", "Points"]),
@@ -1641,11 +1731,14 @@ mod tests {
                 assert!(e.mentions(n) && e.mentions("test.vtu"), "'{n}' not in: {e}");
             }
         }
-        // Binary: compressed data, truncated data, UInt64 header not matching the data.
+        // Binary: data that is not compressed read as compressed, truncated data, UInt64
+        // header not matching the data, an unknown compressor.
         let bin = binary_file(false, false, false);
         let e =
             err(&bin.replace("header_type=\"UInt32\"", "header_type=\"UInt32\" compressor=\"vtkZLibDataCompressor\""));
-        assert!(e.mentions("compressed") && e.mentions("vtkZLibDataCompressor") && e.mentions("line 5"), "{e}");
+        assert!(e.mentions("block") && e.mentions("line 5") && e.mentions("Points"), "{e}");
+        let e = err(&bin.replace("header_type=\"UInt32\"", "header_type=\"UInt32\" compressor=\"vtkBZip\""));
+        assert!(e.mentions("'vtkBZip'") && e.mentions("line 1"), "{e}");
         let e = err(&bin.replace("header_type=\"UInt32\"", "header_type=\"UInt64\""));
         assert!(e.mentions("size header says"), "{e}");
         let e = err(&bin.replace("header_type=\"UInt32\"", "header_type=\"UInt16\""));
@@ -1667,7 +1760,7 @@ mod tests {
         for text in [ASCII, bin.as_str()] {
             let bytes = text.as_bytes();
             for n in 0..bytes.len() {
-                let _ = parse_vtu(&String::from_utf8_lossy(&bytes[..n]), p());
+                let _ = parse_vtu(&bytes[..n], p());
             }
             let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
             let mut lcg = || {
@@ -1681,7 +1774,7 @@ mod tests {
                     let i = lcg() % b.len();
                     b[i] = if lcg() % 2 == 0 { NASTY[lcg() % NASTY.len()] } else { lcg() as u8 };
                 }
-                let _ = parse_vtu(&String::from_utf8_lossy(&b), p());
+                let _ = parse_vtu(&b, p());
             }
         }
     }
@@ -1702,7 +1795,7 @@ mod tests {
                 let i = lcg() % b.len();
                 b[i] = lcg() as u8;
             }
-            let _ = parse_vtu(&String::from_utf8_lossy(&b), p());
+            let _ = parse_vtu(&b, p());
         }
     }
 
