@@ -1,5 +1,8 @@
 //! STL reader for triangulated surfaces, ASCII and binary.
 //!
+//! Own code rather than `stl_io`: that crate keeps vertices as `f32`, which would round the
+//! coordinates of ASCII files, and its errors carry no line.
+//!
 //! Format detection: a file whose length is exactly `84 + 50 × n` bytes, `n` being the
 //! little-endian `u32` at offset 80, is binary (even if its header starts with `solid`, as
 //! some exporters write); otherwise a file starting with `solid` and free of NUL bytes is
