@@ -742,6 +742,13 @@ fn base64_decode(s: &[u8]) -> std::result::Result<Vec<u8>, String> {
             base64::DecodeError::InvalidByte(_, b) => format!("invalid base64 character {:?}", b as char),
             e => format!("invalid base64 data: {e}"),
         })?;
+        // Padding closes a segment only at a whole quad; the engine alone would accept "QU=".
+        if rest[..end].last() == Some(&b'=') && end % 4 != 0 {
+            return Err(format!(
+                "invalid base64 data: padding '=' at offset {} is not at the end of a 4-character group",
+                clean.len() - rest.len() + end - 1
+            ));
+        }
         rest = &rest[end..];
     }
     Ok(out)
@@ -1468,6 +1475,15 @@ mod tests {
             // The explicit set_flagged field is read back as a node set.
             assert_eq!(back.node_sets["flagged"], (0..m.num_nodes()).filter(|i| i % 3 == 0).collect::<Vec<_>>());
         }
+        // The last write above was binary; check the text of an ASCII one.
+        write_vtu_as(
+            &path,
+            &m,
+            &[("displacement", Field::Vector(&u)), ("set_flagged", Field::Byte(&flag))],
+            &[("quality", Field::Scalar(&quality))],
+            VtuFormat::Ascii,
+        )
+        .unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("Name=\"displacement\" NumberOfComponents=\"3\""));
         assert!(text.contains("NaN"));
