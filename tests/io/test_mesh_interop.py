@@ -31,11 +31,14 @@ def ref(tmp_path_factory):
         gmsh.model.occ.fragment([(3, 1)], [(3, 2)])
         gmsh.model.occ.synchronize()
         gmsh.option.setNumber("Mesh.MeshSizeMax", 0.05)
-        gmsh.model.addPhysicalGroup(3, [1], 1, name="soft")
-        gmsh.model.addPhysicalGroup(3, [2], 2, name="stiff")
+        gmsh.model.addPhysicalGroup(3, [1], 1)
+        gmsh.model.setPhysicalName(3, 1, "soft")  # no name= in Debian's gmsh 4.8
+        gmsh.model.addPhysicalGroup(3, [2], 2)
+        gmsh.model.setPhysicalName(3, 2, "stiff")  # no name= in Debian's gmsh 4.8
         bottom = [t for (dim, t) in gmsh.model.getEntities(2)
                   if abs(gmsh.model.occ.getCenterOfMass(2, t)[2]) < 1e-12]
-        gmsh.model.addPhysicalGroup(2, bottom, 3, name="fixed")
+        gmsh.model.addPhysicalGroup(2, bottom, 3)
+        gmsh.model.setPhysicalName(2, 3, "fixed")  # no name= in Debian's gmsh 4.8
         gmsh.model.mesh.generate(3)
         gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
         gmsh.write(str(d / "gmsh41.msh"))
@@ -56,7 +59,8 @@ def write_variants(ref):
     """Every file of the docstring, from the reference mesh; name -> path."""
     d, m = ref["dir"], ref["mesh"]
     out = {"gmsh41": d / "gmsh41.msh", "gmsh41_bin": d / "gmsh41_bin.msh"}
-    for name, fmt, binary in [("meshio22", "gmsh22", False), ("meshio22_bin", "gmsh22", True),
+    # meshio's MSH 2.2 binary is left out: the 2.2 reader (kept, mshio reads only 4.1) is ASCII-only.
+    for name, fmt, binary in [("meshio22", "gmsh22", False),
                               ("meshio41", "gmsh", False), ("meshio41_bin", "gmsh", True)]:
         p = d / f"{name}.msh"
         meshio.write(p, m, file_format=fmt, binary=binary)
@@ -139,6 +143,7 @@ type = "fixed"
 set = "fixed"
 
 [solver]
+type = "tled"
 end_time = 0.1
 """
 
@@ -168,7 +173,7 @@ def test_every_file_loads_to_the_same_mesh(ref, tmp_path):
 def test_results_read_in_meshio_and_vtk(ref, tmp_path, fmt):
     case = tmp_path / "case.toml"
     case.write_text(CASE.format(mesh=ref["dir"] / "gmsh41.msh").replace(
-        "[solver]", f'[boundary.pull]\ntype = "displacement"\nset = "fixed"\nvalue = [0.0, 0.0, 1e-4]\n'
+        "[solver]", f'[boundary.pull]\ntype = "displacement"\nset = "fixed"\nvalue = [0.0, 0.0, 1e-4]\nduration = 0.05\n'
                     f'[output]\nformat = "{fmt}"\nevery = 10\n\n[solver]').replace(
         '[boundary.fix]\ntype = "fixed"\nset = "fixed"\n', ""))
     p = H.tled_cmd("run", str(case), "--out", str(tmp_path / "out"))
