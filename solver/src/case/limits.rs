@@ -12,6 +12,9 @@ use crate::integrator::dr::{A0Mode, DrParams};
 use crate::integrator::tled::{TimeStep, TledParams};
 use crate::model::Model;
 
+/// Most files a TLED time series (`output.every`) may write: `result_NNNN.vtu` has four digits.
+pub const MAX_SERIES_FRAMES: usize = 9_999;
+
 /// Most element-steps (elements × steps) a TLED run may ask for: at 10 ns per element-step,
 /// about four months of one core. A larger figure is a unit error (a density in g/cm³, a
 /// modulus in Pa meant as kPa ...), not a plan.
@@ -90,7 +93,7 @@ pub fn check(model: &Model, spec: &CaseFile, tled: &TledParams, dr: &DrParams, f
         );
     }
     match spec.solver.kind {
-        SolverKind::Tled => check_tled(model, tled, file, &mut c),
+        SolverKind::Tled => check_tled(model, tled, spec.output.every, file, &mut c),
         SolverKind::Dr => check_dr(model, dr, file, &mut c),
     }
     c.finish()
@@ -127,7 +130,7 @@ pub fn initial_contact(case: &crate::case::Case) -> Result<()> {
     ))
 }
 
-fn check_tled(model: &Model, p: &TledParams, file: &Path, c: &mut Collector) {
+fn check_tled(model: &Model, p: &TledParams, every: usize, file: &Path, c: &mut Collector) {
     let (dt_cr, elem) = model.critical_dt();
     if !(dt_cr > 0.0 && dt_cr.is_finite()) {
         c.push(
@@ -161,6 +164,17 @@ fn check_tled(model: &Model, p: &TledParams, file: &Path, c: &mut Collector) {
                     .in_file(file)
                     .at(field)
                     .hint("check the units of end_time, dt, the density and the moduli"),
+                );
+            }
+            let frames = if every > 0 { (steps / every as f64).floor() } else { 0.0 };
+            if frames > MAX_SERIES_FRAMES as f64 {
+                c.push(
+                    Diagnostic::new(format!(
+                        "output.every = {every}: {steps:.0} steps would write {frames:.0} time-series files, more than {MAX_SERIES_FRAMES}"
+                    ))
+                    .in_file(file)
+                    .at("output.every")
+                    .hint(format!("take output.every ≥ {}", (steps / MAX_SERIES_FRAMES as f64).ceil())),
                 );
             }
         }
