@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs everything the main job and the tests need, idempotently, on a fresh Debian 12 machine
-# (as root): Debian packages (FEniCSx 0.5.2, gmsh, meshio, matplotlib, OpenBLAS, the Vulkan CPU
+# (as root): Debian packages (FEniCSx 0.5.2, gmsh, meshio, VTK, matplotlib, OpenBLAS, the Vulkan CPU
 # driver for the GPU tests), the oracle venv (.venv, with system site packages), the Rust build.
 # A second run is a fast no-op.
 set -euo pipefail

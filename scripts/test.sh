@@ -16,6 +16,7 @@ else
   cargo test --workspace --no-fail-fast
 fi
 echo "[test] Python tests (oracles, harness, case-vs-oracle checks)"
-# The oracle tests skip without dolfinx; CI must not pass by skipping them.
-.venv/bin/python -c "import dolfinx, meshio, matplotlib" || { echo "dolfinx/meshio/matplotlib not importable from .venv"; exit 1; }
+# The oracle tests skip without dolfinx, the mesh interoperability tests (tests/io) without gmsh or
+# VTK; CI must not pass by skipping them.
+.venv/bin/python -c "import dolfinx, meshio, matplotlib, gmsh, vtk" || { echo "dolfinx/meshio/matplotlib/gmsh/vtk not importable from .venv"; exit 1; }
 .venv/bin/python -m pytest -q tests

@@ -312,3 +312,40 @@ fn summary_keys_are_documented_and_versioned() {
         }
     }
 }
+
+// ---- output.format and output.every ----
+
+#[test]
+fn output_format_and_every_are_typed_and_validated() {
+    use tled::mesh::vtu::VtuFormat;
+    let c = load_str(BLOCK, &file(), None).unwrap();
+    assert_eq!((c.output.format, c.output.every), (VtuFormat::Binary, 0), "defaults: binary, no series");
+    for (v, f) in [("ascii", VtuFormat::Ascii), ("binary", VtuFormat::Binary), ("zlib", VtuFormat::Zlib)] {
+        let c = load_str_with(BLOCK, &file(), None, &[set(&format!("output.format={v}"))]).unwrap();
+        assert_eq!(c.output.format, f, "{v}");
+    }
+    let c = load_str_with(BLOCK, &file(), None, &[set("output.every=10")]).unwrap();
+    assert_eq!(c.output.every, 10);
+    // An unknown format names the field and the value.
+    let text = format!("{BLOCK}\n[output]\nformat = \"vtk\"\n");
+    let e = err_of(&text);
+    assert!(e.contains("output.format") && e.contains("vtk") && e.contains("ascii"), "{e}");
+    // A negative interval is not a step count.
+    let e = err_of(&format!("{BLOCK}\n[output]\nevery = -1\n"));
+    assert!(e.contains("output.every") && e.contains("-1"), "{e}");
+}
+
+#[test]
+fn a_time_series_is_refused_for_dr_and_capped_for_tled() {
+    let dr = BLOCK.replace("type = \"tled\"\nend_time = 1.0", "type = \"dr\"");
+    assert_ne!(dr, BLOCK);
+    load_str(&dr, &file(), None).unwrap();
+    let e = err_with(&dr, None, &[set("output.every=5")]);
+    assert!(e.contains("output.every = 5") && e.contains("solver.type = \"dr\""), "{e}");
+    // 1 s at Δt = 1e-5 s is 100 000 steps: every step a file is more than the cap.
+    let e = err_with(BLOCK, None, &[set("solver.dt=1e-5"), set("output.every=1")]);
+    assert!(e.contains("output.every = 1") && e.contains("time-series files"), "{e}");
+    assert!(e.contains(&tled::case::limits::MAX_SERIES_FRAMES.to_string()), "{e}");
+    let every = 100_000 / tled::case::limits::MAX_SERIES_FRAMES + 1;
+    load_str_with(BLOCK, &file(), None, &[set("solver.dt=1e-5"), set(&format!("output.every={every}"))]).unwrap();
+}

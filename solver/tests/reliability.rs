@@ -437,3 +437,110 @@ fn dr_history_is_grown_not_reserved_for_the_iteration_limit() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(out.join("summary.json").is_file());
 }
+
+// ============================================================== time series and formats
+
+/// The box case with an `[output]` table (`output` is its body).
+fn with_output(solver: &str, output: &str) -> String {
+    format!("{}\n[output]\n{output}\n", box_case(solver))
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// (timestep, file) of every `<DataSet>` in a `.pvd` collection.
+fn pvd_entries(p: &Path) -> Vec<(f64, String)> {
+    let text = std::fs::read_to_string(p).unwrap();
+    let attr = |line: &str, key: &str| -> String {
+        let start = line.find(&format!("{key}=\"")).unwrap() + key.len() + 2;
+        line[start..].split('"').next().unwrap().to_string()
+    };
+    text.lines()
+        .filter(|l| l.trim_start().starts_with("<DataSet"))
+        .map(|l| (attr(l, "timestep").parse().unwrap(), attr(l, "file")))
+        .collect()
+}
+
+/// The output directory's expected listing for a TLED run with `frames` series files.
+fn tled_set(frames: usize) -> Vec<String> {
+    let mut v: Vec<String> = (0..frames).map(|k| format!("result_{k:04}.vtu")).collect();
+    v.extend(["energy.csv", "summary.json", "result.vtu"].map(String::from));
+    if frames > 0 {
+        v.push("result.pvd".into());
+    }
+    v.sort();
+    v
+}
+
+#[test]
+fn a_time_series_is_written_with_the_set_and_replaced_by_the_next() {
+    let dir = temp_dir("series");
+    let out = dir.join("out");
+    let nodes = 3 * 3 * 5;
+    let mut frames_before = 0;
+    for every in [20, 50] {
+        let case = write_case(&dir, &with_output(QUICK, &format!("every = {every}")));
+        let o = run_into(&case, &out);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let s = summary(&out);
+        let (steps, dt) = (s["steps"].as_u64().unwrap() as usize, s["dt"].as_f64().unwrap());
+        let frames = steps / every;
+        assert!(frames >= 2, "{steps} steps: the case is too short for this test");
+        assert_ne!(frames, frames_before);
+        frames_before = frames;
+        // The previous run's extra frames are gone: exactly this run's set.
+        assert_eq!(files(&out), tled_set(frames));
+        let entries = pvd_entries(&out.join("result.pvd"));
+        assert_eq!(entries.len(), frames);
+        for (k, (t, name)) in entries.iter().enumerate() {
+            assert_eq!(name, &format!("result_{k:04}.vtu"));
+            let expected = ((k + 1) * every) as f64 * dt;
+            assert!((t - expected).abs() <= 1e-12 * expected, "frame {k}: t = {t}, expected {expected}");
+            let mesh = tled::mesh::vtu::read_vtu(&out.join(name)).unwrap();
+            assert_eq!(mesh.num_nodes(), nodes);
+        }
+    }
+    // Without output.every: no series, none left over.
+    let case = write_case(&dir, &box_case(QUICK));
+    let o = run_into(&case, &out);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(files(&out), tled_set(0));
+}
+
+/// A run that stops after it has written frames commits none of them: only `failure.json`,
+/// and the previous run's series is removed with the rest of its set.
+#[test]
+fn a_stopped_run_leaves_no_time_series() {
+    let dir = temp_dir("series-stop");
+    let out = dir.join("out");
+    let case = write_case(&dir, &with_output(QUICK, "every = 20"));
+    let o = run_into(&case, &out);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(files(&out).contains(&"result.pvd".to_string()));
+    // Δt far above Δt_cr, accepted: the run blows up after some steps, a frame every step.
+    let unstable = "type = \"tled\"\nend_time = 20.0\ndt = 0.1\nallow_unstable_dt = true\ncheck_every = 1";
+    let case = write_case(&dir, &with_output(unstable, "every = 1"));
+    let o = run_into(&case, &out);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert_eq!(files(&out), ["failure.json"]);
+}
+
+#[test]
+fn output_format_sets_the_encoding_of_every_vtu() {
+    let dir = temp_dir("format");
+    for (format, marker) in [("ascii", "format=\"ascii\""), ("binary", "format=\"appended\""), ("zlib", "vtkZLibDataCompressor")] {
+        let out = dir.join(format);
+        let case = write_case(&dir, &with_output(QUICK, &format!("format = \"{format}\"\nevery = 50")));
+        let o = run_into(&case, &out);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        for name in ["result.vtu", "result_0000.vtu"] {
+            let bytes = std::fs::read(out.join(name)).unwrap();
+            let text = String::from_utf8_lossy(&bytes);
+            assert!(text.contains(marker), "{format}: {name} lacks {marker}");
+            assert_eq!(text.contains("<AppendedData"), format != "ascii", "{format}: {name}");
+            let mesh = tled::mesh::vtu::read_vtu(&out.join(name)).unwrap();
+            assert_eq!((mesh.num_nodes(), mesh.num_cells()), (45, 16), "{format}: {name}");
+        }
+    }
+}

@@ -4,18 +4,23 @@ MSH 4.1 (ASCII and binary), meshio's VTU (zlib binary, its default; ASCII; LZMA)
 zlib). Each is loaded by `tled check` and exported again by `tled mesh`; the export must have the
 reference's nodes, the cells of each tagged volume in order, and the node set, where the reference
 is gmsh's mesh as meshio reads it. The solver's own results (binary, zlib, ASCII) read in meshio
-and VTK to the same arrays.
+and VTK to the same arrays. The VTK tests skip, saying why, only where python3-vtk9 is not installed
+(scripts/setup.sh installs it, and scripts/test.sh refuses to run without it).
 """
 import json
-import subprocess
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
 
 import harness as H
 
-gmsh = pytest.importorskip("gmsh")
-meshio = pytest.importorskip("meshio")
+gmsh = pytest.importorskip("gmsh", reason="gmsh's Python module (Debian python3-gmsh) is not installed")
+meshio = pytest.importorskip("meshio", reason="meshio (Debian python3-meshio) is not installed")
+
+
+def import_vtk():
+    return pytest.importorskip("vtk", reason="VTK's Python module (Debian python3-vtk9) is not installed")
 
 
 @pytest.fixture(scope="module")
@@ -65,27 +70,27 @@ def write_variants(ref):
         p = d / f"{name}.msh"
         meshio.write(p, m, file_format=fmt, binary=binary)
         out[name] = p
-    set_fixed = np.zeros(len(m.points), dtype=np.uint8)
-    set_fixed[ref["fixed"]] = 1
-    v = meshio.Mesh(m.points, m.cells, cell_data={"gmsh:physical": m.cell_data["gmsh:physical"]},
-                    point_data={"set_fixed": set_fixed})
+    v = vtk_input(ref)
     for name, kw in [("meshio_zlib", {}), ("meshio_ascii", {"binary": False}),
                      ("meshio_lzma", {"compression": "lzma"})]:
         p = d / f"{name}.vtu"
         meshio.write(p, v, **kw)
         out[name] = p
-    try:
-        import vtk  # noqa: F401
-
-        out["vtk_default"] = vtk_write(v, d / "vtk_default.vtu")
-    except ImportError:
-        pass
     return out
+
+
+def vtk_input(ref):
+    """The reference as written to VTU (cell tags, the node set as `set_fixed`)."""
+    m = ref["mesh"]
+    set_fixed = np.zeros(len(m.points), dtype=np.uint8)
+    set_fixed[ref["fixed"]] = 1
+    return meshio.Mesh(m.points, m.cells, cell_data={"gmsh:physical": m.cell_data["gmsh:physical"]},
+                       point_data={"set_fixed": set_fixed})
 
 
 def vtk_write(m, path):
     """`m` through vtkXMLUnstructuredGridWriter with its defaults (appended base64, zlib)."""
-    import vtk
+    vtk = import_vtk()
     from vtk.util import numpy_support as ns
 
     g = vtk.vtkUnstructuredGrid()
@@ -148,9 +153,8 @@ end_time = 0.1
 """
 
 
-def test_every_file_loads_to_the_same_mesh(ref, tmp_path):
-    files = write_variants(ref)
-    assert len(files) >= 9
+def check_loads_to_the_reference(ref, tmp_path, files):
+    """Each file through `tled check` and `tled mesh`: the export has the reference's mesh."""
     for name, path in files.items():
         case = tmp_path / f"{name}.toml"
         case.write_text(CASE.format(mesh=path))
@@ -169,8 +173,23 @@ def test_every_file_loads_to_the_same_mesh(ref, tmp_path):
         np.testing.assert_array_equal(np.flatnonzero(m.point_data["set_fixed"]), ref["fixed"], err_msg=name)
 
 
+def test_every_file_loads_to_the_same_mesh(ref, tmp_path):
+    files = write_variants(ref)
+    assert len(files) == 8
+    check_loads_to_the_reference(ref, tmp_path, files)
+
+
+def test_vtk_writer_defaults_load_to_the_same_mesh(ref, tmp_path):
+    import_vtk()
+    path = vtk_write(vtk_input(ref), tmp_path / "vtk_default.vtu")
+    head = path.read_bytes()[:4096]
+    assert b"appended" in head and b"vtkZLibDataCompressor" in head  # VTK's defaults, as the test means
+    check_loads_to_the_reference(ref, tmp_path, {"vtk_default": path})
+
+
 @pytest.mark.parametrize("fmt", ["binary", "zlib", "ascii"])
-def test_results_read_in_meshio_and_vtk(ref, tmp_path, fmt):
+def run_result(ref, tmp_path, fmt):
+    """A short TLED run of the reference mesh in `fmt`, a frame every 10 steps; its output dir."""
     case = tmp_path / "case.toml"
     case.write_text(CASE.format(mesh=ref["dir"] / "gmsh41.msh").replace(
         "[solver]", f'[boundary.pull]\ntype = "displacement"\nset = "fixed"\nvalue = [0.0, 0.0, 1e-4]\nduration = 0.05\n'
@@ -178,6 +197,12 @@ def test_results_read_in_meshio_and_vtk(ref, tmp_path, fmt):
         '[boundary.fix]\ntype = "fixed"\nset = "fixed"\n', ""))
     p = H.tled_cmd("run", str(case), "--out", str(tmp_path / "out"))
     assert p.returncode == 0, p.stderr
+    return tmp_path / "out"
+
+
+@pytest.mark.parametrize("fmt", ["binary", "zlib", "ascii"])
+def test_results_read_in_meshio(ref, tmp_path, fmt):
+    run_result(ref, tmp_path, fmt)
     res = meshio.read(tmp_path / "out" / "result.vtu")
     np.testing.assert_array_equal(res.points, ref["points"])
     u = res.point_data["displacement"]
@@ -186,23 +211,33 @@ def test_results_read_in_meshio_and_vtk(ref, tmp_path, fmt):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert np.max(np.abs(u), axis=0) == pytest.approx(summary["max_abs_displacement"], rel=1e-15)
     # The time series: one file per 10 steps, indexed with its time in result.pvd.
-    import xml.etree.ElementTree as ET
-
     sets = ET.parse(tmp_path / "out" / "result.pvd").getroot().find("Collection").findall("DataSet")
     assert len(sets) == summary["steps"] // 10
     times = [float(s.get("timestep")) for s in sets]
     np.testing.assert_allclose(times, [10 * (k + 1) * summary["dt"] for k in range(len(sets))], rtol=1e-12)
     for s in sets:
         assert meshio.read(tmp_path / "out" / s.get("file")).point_data["displacement"].shape == u.shape
-    try:
-        import vtk
-        from vtk.util import numpy_support as ns
-    except ImportError:
-        return
+
+
+@pytest.mark.parametrize("fmt", ["binary", "zlib", "ascii"])
+def test_results_read_in_vtk(ref, tmp_path, fmt):
+    vtk = import_vtk()
+    from vtk.util import numpy_support as ns
+
+    out = run_result(ref, tmp_path, fmt)
+    u = meshio.read(out / "result.vtu").point_data["displacement"]
     r = vtk.vtkXMLUnstructuredGridReader()
-    r.SetFileName(str(tmp_path / "out" / "result.vtu"))
+    r.SetFileName(str(out / "result.vtu"))
     r.Update()
     g = r.GetOutput()
     assert g.GetNumberOfPoints() == len(ref["points"])
     np.testing.assert_array_equal(ns.vtk_to_numpy(g.GetPointData().GetArray("displacement")), u)
     np.testing.assert_array_equal(ns.vtk_to_numpy(g.GetPoints().GetData()), ref["points"])
+    # ParaView's index of the series: VTK's collection reader finds every frame.
+    frames = [s.get("file") for s in ET.parse(out / "result.pvd").getroot().iter("DataSet")]
+    assert frames
+    for f in frames:
+        fr = vtk.vtkXMLUnstructuredGridReader()
+        fr.SetFileName(str(out / f))
+        fr.Update()
+        assert fr.GetOutput().GetNumberOfPoints() == len(ref["points"]), f
