@@ -76,7 +76,8 @@ fn main() {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let out: PathBuf = arg(&args, "--out", repo.join("reports"));
 
-    let case = tled::case::load_str(&case_text(n), Path::new("bench_io/case.toml"), None).expect("the bench case loads");
+    let case =
+        tled::case::load_str(&case_text(n), Path::new("bench_io/case.toml"), None).expect("the bench case loads");
     let model = &case.model;
     // A smooth, non-trivial displacement: stretch along z with a bend and a twist.
     let u: Vec<[f64; 3]> = model

@@ -174,8 +174,10 @@ impl Staging {
             .chain(series.iter().map(String::as_str))
             .collect();
         let old_series = series_in(&self.out)?;
-        let targets: Vec<&str> =
-            OUTPUTS.into_iter().chain(series.iter().map(String::as_str)).chain(old_series.iter().map(String::as_str)).collect();
+        // The fixed names, this set's series and the previous one's, each once (sorted).
+        let targets: std::collections::BTreeSet<&str> =
+            OUTPUTS.into_iter().chain(staged.iter().copied()).chain(old_series.iter().map(String::as_str)).collect();
+        let staged_set: std::collections::HashSet<&str> = staged.iter().copied().collect();
         // Every target must be a regular file or absent before anything is touched.
         for name in &targets {
             let p = self.out.join(name);
@@ -187,7 +189,7 @@ impl Staging {
         for name in staged.iter().filter(|&&n| n != marker) {
             std::fs::rename(self.path(name), self.out.join(name)).map_err(|e| io_err(&self.out.join(name), e))?;
         }
-        for name in targets.iter().filter(|n| !staged.contains(n)) {
+        for name in targets.iter().filter(|n| !staged_set.contains(*n)) {
             remove_output(&self.out.join(name))?;
         }
         let m = self.out.join(marker);
