@@ -518,11 +518,14 @@ fn a_stopped_run_leaves_no_time_series() {
     let o = run_into(&case, &out);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(files(&out).contains(&"result.pvd".to_string()));
-    // Δt far above Δt_cr, accepted: the run blows up after some steps, a frame every step.
-    let unstable = "type = \"tled\"\nend_time = 20.0\ndt = 0.1\nallow_unstable_dt = true\ncheck_every = 1";
+    // Δt about twice Δt_cr, accepted: the run blows up after some steps, a frame every step.
+    let unstable = "type = \"tled\"\nend_time = 20.0\ndt = 0.02\nallow_unstable_dt = true\ncheck_every = 1";
     let case = write_case(&dir, &with_output(unstable, "every = 1"));
     let o = run_into(&case, &out);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    let step: usize = err.split("run stopped at step ").nth(1).and_then(|r| r.split(' ').next()?.parse().ok()).unwrap();
+    assert!(step > 2, "stopped at step {step}: no frames were staged before the stop");
     assert_eq!(files(&out), ["failure.json"]);
 }
 
