@@ -16,29 +16,10 @@
 //! pointwise one, and the 10 % headroom of the re-check and the growth watchdog stand behind it.
 
 use crate::element::hex8_full::DXI;
-use crate::element::MaterialLaw;
+use crate::element::{Cells, MaterialLaw};
 use crate::material::Material;
 use crate::math::Mat3;
 use rayon::prelude::*;
-
-/// The cells of one block, by kind.
-#[derive(Debug, Clone, Copy)]
-pub enum Cells<'a> {
-    Hex8(&'a [[u32; 8]]),
-    Tet4(&'a [[u32; 4]]),
-}
-
-impl Cells<'_> {
-    pub fn len(&self) -> usize {
-        match self {
-            Cells::Hex8(c) => c.len(),
-            Cells::Tet4(c) => c.len(),
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
 
 /// Elements per parallel task.
 const CHUNK: usize = 256;

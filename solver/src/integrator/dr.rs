@@ -7,11 +7,11 @@
 //!
 //! **Fictitious mass (Am).** Only the end state matters, so M is chosen for convergence: each
 //! element gets the density ρ_e = k_e / Am, with k_e the element's eigenvalue bound coefficient
-//! ([`Block::eigenvalue_bound_coefficients`]: λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e). Then every element bound
+//! ([`ElementOps::eigenvalue_bound_coefficients`](crate::element::ElementOps::eigenvalue_bound_coefficients): λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e). Then every element bound
 //! equals Am, and Am bounds the assembled maximum (Irons: xᵀKx = Σ_e x_eᵀK_e x_e ≤
 //! Am Σ_e x_eᵀM_e x_e = Am xᵀMx; restricting to the free DOFs only lowers it). The reference
 //! bound is the larger of the Flanagan–Belytschko bound and the tangent bound at the initial state
-//! ([`Block::current_eigenvalue_bound_coefficients`]). Am itself is a free scale (α M⁻¹ is
+//! ([`ElementOps::current_eigenvalue_bound_coefficients`](crate::element::ElementOps::current_eigenvalue_bound_coefficients)). Am itself is a free scale (α M⁻¹ is
 //! invariant under M → sM, Am → Am/s); it is set to the smallest element bound at the physical
 //! density, so no element is lighter than its physical mass and A0, Am are in 1/s².
 //!
@@ -73,7 +73,7 @@ use std::time::Instant;
 
 use super::control::{Decision, DrControl, Quotient};
 use super::{Progress, Status};
-use crate::element::{Block, ElementCheck};
+use crate::element::ElementCheck;
 use crate::error::{Diagnostic, Error, Result};
 use crate::model::{Model, NODE_CHUNK};
 use rayon::prelude::*;
@@ -238,28 +238,16 @@ pub struct FictitiousMass {
     initial: Vec<Vec<f64>>,
 }
 
-/// The cells of a block, for the checks that need only the connectivity.
-pub(crate) fn block_cells(b: &Block) -> super::bound::Cells<'_> {
-    use super::bound::Cells;
-    match b {
-        Block::Hex8Ui(h) => Cells::Hex8(&h.conn),
-        Block::Hex8Full(h) => Cells::Hex8(&h.conn),
-        Block::Hex8Ps(h) => Cells::Hex8(&h.conn),
-        Block::Tet4(t) => Cells::Tet4(&t.conn),
-    }
-}
-
-/// The first hex8_full element (lowest global index) with a corner Jacobian ≤ 0 or not finite,
-/// as a failed element check; None if every corner is positive. Its Gauss points do not see a
+/// The first element (lowest global index) of a block with a corner check (hex8_full: see
+/// [`crate::element::Kernel::corner_jacobian`]) whose corner Jacobian is ≤ 0 or not finite,
+/// as a failed element check; None if every corner is positive. hex8_full's Gauss points do not see a
 /// hex folded at a corner ([`crate::element::inversion`]). hex8_ui is left out: its one-point
 /// kinematics has no corners, and the folds of its hourglass modes are the business of the
 /// hourglass-energy warnings ([`super::result_warnings`]; a coarse bending or bi-material mesh
 /// folds corners transiently and still converges to the right answer).
 pub fn corner_inversion(model: &Model, u: &[[f64; 3]]) -> Option<ElementCheck> {
     for b in &model.blocks {
-        if let Block::Hex8Full(h) = b {
-            let conn = &h.conn;
-            let (j, e) = crate::element::inversion::hex8_min_corner_jacobian_of(&model.nodes, u, conn);
+        if let Some((j, e)) = b.corner_jacobian(&model.nodes, u) {
             if !(j > 0.0) && e != usize::MAX {
                 return Some(ElementCheck { min_j: j, element: b.first_element() + e, finite: j.is_finite() });
             }
@@ -323,7 +311,7 @@ impl FictitiousMass {
                 b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
                 self.bound_factor
             } else {
-                super::bound::bound_growth(&b.material().law, &model.nodes, u, block_cells(b), &mut self.bounds[bi]);
+                super::bound::bound_growth(&b.material().law, &model.nodes, u, b.cells(), &mut self.bounds[bi]);
                 for (g, k0) in self.bounds[bi].iter_mut().zip(&self.initial[bi]) {
                     *g *= k0;
                 }
@@ -395,10 +383,7 @@ pub fn diagnose_at(
     let mut hourglass_off = false;
     if let Some((bi, _)) = model.locate_element(check.element) {
         msg.push_str(&format!(" (block '{}')", model.blocks[bi].name()));
-        #[allow(irrefutable_let_patterns)]
-        if let Block::Hex8Ui(b) = &model.blocks[bi] {
-            hourglass_off = b.kappa_hg == 0.0;
-        }
+        hourglass_off = model.blocks[bi].hourglass_control_off();
     }
     let (cause, fix) = if hourglass_off {
         (
