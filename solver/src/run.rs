@@ -1,5 +1,6 @@
-//! Running a case and writing its outputs: TLED (`result.vtu`, `summary.json`, `energy.csv`) or
-//! DR (`result.vtu`, `summary.json`, `dr_history.csv`). The set is written into a staging
+//! Running a case and writing its outputs: TLED (`result.vtu`, `summary.json`, `energy.csv`; with
+//! `output.every`, the time series `result_NNNN.vtu` and its index `result.pvd`) or DR
+//! (`result.vtu`, `summary.json`, `dr_history.csv`), the `.vtu` files in `output.format`. The set is written into a staging
 //! directory while the output directory is locked, and swapped in when complete ([`Staging`]): a
 //! run that cannot write an output leaves the previous results untouched (exit status 4); a
 //! stopped run's set is `failure.json` alone (status "failed", with the diagnosis), which
@@ -16,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::integrator::dr::{self, DrResult};
 use crate::integrator::tled::{self, TledResult};
 use crate::io::{atomic_write, write_json};
-use crate::mesh::vtu::{write_vtu, Field};
+use crate::mesh::vtu::{write_vtu_as, Field, VtuFormat};
 
 /// Machine description for provenance in outputs.
 pub fn machine() -> serde_json::Value {
@@ -70,7 +71,9 @@ pub fn write_mesh(case: &Case, vtu_path: &Path) -> Result<()> {
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
     let ids: Vec<i32> = (0..mesh.num_nodes() as i32).collect();
-    write_vtu(vtu_path, &mesh, &[("node_id", Field::Int(&ids))], &[("block", Field::Int(&blocks))])
+    // ASCII: the oracles' readers and a reader's eye take it as it is; meshes are small.
+    let point = [("node_id", Field::Int(&ids))];
+    write_vtu_as(vtu_path, &mesh, &point, &[("block", Field::Int(&blocks))], VtuFormat::Ascii)
         .map_err(|e| io_err(vtu_path, e))?;
     let json_path = vtu_path.with_extension("json");
     let name = vtu_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -78,9 +81,41 @@ pub fn write_mesh(case: &Case, vtu_path: &Path) -> Result<()> {
         .map_err(|e| io_err(&json_path, e))
 }
 
-/// Every output either solver writes: a run's set replaces all of them, so nothing stale remains.
-const OUTPUTS: [&str; 6] =
-    ["result.vtu", "summary.json", "energy.csv", "failure.json", "dr_history.csv", "not_converged.vtu"];
+/// Every output either solver writes under a fixed name (besides the time series, see
+/// [`is_series`]): a run's set replaces all of them, so nothing stale remains.
+const OUTPUTS: [&str; 7] = [
+    "result.vtu",
+    "summary.json",
+    "energy.csv",
+    "failure.json",
+    "dr_history.csv",
+    "not_converged.vtu",
+    "result.pvd",
+];
+
+/// Name of time-series file `k` (`output.every`).
+fn series_name(k: usize) -> String {
+    format!("result_{k:04}.vtu")
+}
+
+/// Whether `name` is a time-series file (`result_` digits `.vtu`).
+fn is_series(name: &str) -> bool {
+    name.strip_prefix("result_")
+        .and_then(|r| r.strip_suffix(".vtu"))
+        .is_some_and(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The time-series files a previous run left in `dir`.
+fn series_in(dir: &Path) -> Result<Vec<String>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| io_err(dir, e))?;
+    let mut names: Vec<String> = entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().map(str::to_string))
+        .filter(|n| is_series(n))
+        .collect();
+    names.sort();
+    Ok(names)
+}
 
 fn io_err(p: &Path, e: std::io::Error) -> Error {
     Error::unwritable(p, e)
@@ -127,12 +162,24 @@ impl Staging {
 
     /// Swap the staged set in: the previous set's marker (`summary.json` / `failure.json`) goes
     /// first, so a reader never sees an old marker beside new files; then the staged files, the
-    /// previous outputs that are not in this set are removed, and this set's marker (`marker`)
-    /// comes last. Renames within one directory tree: nothing here can run out of space.
-    fn commit(self, marker: &str) -> Result<()> {
-        let staged: Vec<&str> = OUTPUTS.into_iter().filter(|n| self.path(n).is_file()).collect();
+    /// previous outputs that are not in this set are removed (the fixed names and any time
+    /// series), and this set's marker (`marker`) comes last. `series` names the staged
+    /// time-series files that belong to the set (a failed run passes none: frames staged before
+    /// the failure are dropped with the staging directory). Renames within one directory tree:
+    /// nothing here can run out of space.
+    fn commit(self, marker: &str, series: &[String]) -> Result<()> {
+        let staged: Vec<&str> = OUTPUTS
+            .into_iter()
+            .filter(|n| self.path(n).is_file())
+            .chain(series.iter().map(String::as_str))
+            .collect();
+        let old_series = series_in(&self.out)?;
+        // The fixed names, this set's series and the previous one's, each once (sorted).
+        let targets: std::collections::BTreeSet<&str> =
+            OUTPUTS.into_iter().chain(staged.iter().copied()).chain(old_series.iter().map(String::as_str)).collect();
+        let staged_set: std::collections::HashSet<&str> = staged.iter().copied().collect();
         // Every target must be a regular file or absent before anything is touched.
-        for name in OUTPUTS {
+        for name in &targets {
             let p = self.out.join(name);
             crate::io::check_file_target(&p).map_err(|e| io_err(&p, e))?;
         }
@@ -142,7 +189,7 @@ impl Staging {
         for name in staged.iter().filter(|&&n| n != marker) {
             std::fs::rename(self.path(name), self.out.join(name)).map_err(|e| io_err(&self.out.join(name), e))?;
         }
-        for name in OUTPUTS.iter().filter(|n| !staged.contains(n)) {
+        for name in targets.iter().filter(|n| !staged_set.contains(*n)) {
             remove_output(&self.out.join(name))?;
         }
         let m = self.out.join(marker);
@@ -185,7 +232,7 @@ fn write_failure(case: &Case, stage: Staging, solver: &str, mut e: Error) -> Err
     });
     let p = stage.path("failure.json");
     let written =
-        write_json(&p, &failure).map_err(|w| io_err(&stage.out.join("failure.json"), w)).and_then(|()| stage.commit("failure.json"));
+        write_json(&p, &failure).map_err(|w| io_err(&stage.out.join("failure.json"), w)).and_then(|()| stage.commit("failure.json", &[]));
     if let Err(w) = written {
         e.diagnostics.extend(w.diagnostics);
     }
@@ -209,22 +256,46 @@ fn with_contact_note(case: &Case, mut e: Error) -> Error {
 }
 
 /// The reference mesh with the nodal displacement and internal force, per-element J, von Mises
-/// stress and element-set index.
+/// stress and element-set index, in the case's `output.format`.
 /// With contact, also `contact` (1 at the slave nodes corrected in the last step).
 fn write_fields(case: &Case, path: &Path, u: &[[f64; 3]], f_int: &[[f64; 3]], contact: Option<&[u8]>) -> Result<()> {
+    write_state(case, path, u, Some(f_int), contact)
+}
+
+/// [`write_fields`] with the internal force optional (time-series frames have none).
+fn write_state(
+    case: &Case,
+    path: &Path,
+    u: &[[f64; 3]],
+    f_int: Option<&[[f64; 3]]>,
+    contact: Option<&[u8]>,
+) -> Result<()> {
     let (j, vm) = case.model.element_fields(u);
     let mesh = case.model_mesh();
     let blocks: Vec<i32> = mesh.blocks.iter().flat_map(|b| b.tags.iter().copied()).collect();
-    let mut point = vec![("displacement", Field::Vector(u)), ("internal_force", Field::Vector(f_int))];
+    let mut point = vec![("displacement", Field::Vector(u))];
+    if let Some(f) = f_int {
+        point.push(("internal_force", Field::Vector(f)));
+    }
     if let Some(flags) = contact {
         point.push(("contact", Field::Byte(flags)));
     }
-    write_vtu(
-        path,
-        &mesh,
-        &point,
-        &[("J", Field::Scalar(&j)), ("von_mises", Field::Scalar(&vm)), ("block", Field::Int(&blocks))],
-    )
+    let cell = [("J", Field::Scalar(&j)), ("von_mises", Field::Scalar(&vm)), ("block", Field::Int(&blocks))];
+    write_vtu_as(path, &mesh, &point, &cell, case.output.format).map_err(|e| io_err(path, e))
+}
+
+/// The ParaView collection `result.pvd` indexing the time series: (time, file) in order.
+fn write_pvd(path: &Path, series: &[(f64, String)]) -> Result<()> {
+    atomic_write(path, |w| {
+        writeln!(w, "<?xml version=\"1.0\"?>")?;
+        writeln!(w, "<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">")?;
+        writeln!(w, "  <Collection>")?;
+        for (t, file) in series {
+            writeln!(w, "    <DataSet timestep=\"{t:e}\" group=\"\" part=\"0\" file=\"{file}\"/>")?;
+        }
+        writeln!(w, "  </Collection>")?;
+        writeln!(w, "</VTKFile>")
+    })
     .map_err(|e| io_err(path, e))
 }
 
@@ -267,23 +338,45 @@ pub fn run_case(
     out_dir: &Path,
     progress: Option<crate::integrator::Progress>,
 ) -> Result<(TledResult, serde_json::Value)> {
-    run_case_with(case, out_dir, || tled::run(&case.model, &case.tled, progress), backend_json(None))
+    run_case_with(
+        case,
+        out_dir,
+        |snapshots| tled::run_with_snapshots(&case.model, &case.tled, progress, snapshots),
+        backend_json(None),
+    )
 }
 
 /// [`run_case`] with the solve supplied (CPU or GPU backend); `backend` is merged into the summary.
+/// With `output.every = N`, the solve is given a snapshot callback that writes the state every N
+/// steps as `result_NNNN.vtu` into the staging directory; `result.pvd` indexes them once the run
+/// has completed, and they are swapped in with the rest of the set (a failed run leaves no series).
 fn run_case_with(
     case: &Case,
     out_dir: &Path,
-    solve: impl FnOnce() -> Result<TledResult>,
+    solve: impl FnOnce(Option<tled::Snapshots<'_>>) -> Result<TledResult>,
     backend: serde_json::Value,
 ) -> Result<(TledResult, serde_json::Value)> {
     crate::case::limits::initial_contact(case)?;
     let stage = Staging::begin(out_dir)?;
     let t0 = Instant::now();
-    let result = match solve() {
+    let every = case.output.every;
+    let mut series: Vec<(f64, String)> = Vec::new();
+    let mut take = |_step: usize, t: f64, u: &[[f64; 3]]| -> Result<()> {
+        let name = series_name(series.len());
+        write_state(case, &stage.path(&name), u, None, None)?;
+        series.push((t, name));
+        Ok(())
+    };
+    let snapshots = (every > 0).then(|| tled::Snapshots { every, take: &mut take });
+    let solved = solve(snapshots);
+    let result = match solved {
         Ok(r) => r,
         Err(e) => return Err(write_failure(case, stage, "tled", with_contact_note(case, e))),
     };
+    if every > 0 {
+        write_pvd(&stage.path("result.pvd"), &series)?;
+    }
+    let series: Vec<String> = series.into_iter().map(|(_, name)| name).collect();
     let total = t0.elapsed().as_secs_f64();
     let summary = merged_value(summary_json(case, &result, total), backend);
     let flags = result.contact.as_ref().map(|c| &c.flags[..]);
@@ -299,7 +392,7 @@ fn run_case_with(
         }),
     )?;
     write_summary(&stage.path("summary.json"), &summary)?;
-    stage.commit("summary.json")?;
+    stage.commit("summary.json", &series)?;
     Ok((result, summary))
 }
 
@@ -423,7 +516,7 @@ fn run_dr_case_with(
         }),
     )?;
     write_summary(&stage.path("summary.json"), &summary)?;
-    stage.commit("summary.json")?;
+    stage.commit("summary.json", &[])?;
     Ok((result, summary))
 }
 
@@ -556,6 +649,17 @@ pub fn open_backend(backend: Backend, case: &Case) -> Result<Option<GpuHandle>> 
         Backend::Cpu => Ok(None),
         #[cfg(feature = "gpu")]
         Backend::Gpu => {
+            if case.output.every > 0 {
+                return Err(Error::one(
+                    crate::error::Diagnostic::new(format!(
+                        "--backend gpu cannot run this case: output.every = {} (a time series) is written by the CPU backend only",
+                        case.output.every
+                    ))
+                    .in_file(&case.path)
+                    .at("output.every")
+                    .hint("run it with --backend cpu, or without output.every"),
+                ));
+            }
             if let Some(why) = crate::gpu::unsupported(&case.model) {
                 return Err(Error::one(
                     crate::error::Diagnostic::new(format!("--backend gpu cannot run this case: {why}"))
@@ -587,7 +691,8 @@ pub fn run_case_backend(
         Some(g) => run_case_with(
             case,
             out_dir,
-            || crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, progress),
+            // open_backend refuses output.every on the GPU: no snapshots are asked for here.
+            |_snapshots| crate::gpu::tled_run(&g.gpu, &case.model, &case.tled, progress),
             backend_json(gpu),
         ),
         #[cfg(not(feature = "gpu"))]

@@ -27,6 +27,7 @@ pub use schema::{CurveKind, MaterialModel, SolverKind};
 pub use boundary::open_rigid_modes;
 pub use contact::contact_json;
 pub use hints::did_you_mean;
+pub use output::OutputSettings;
 
 // Shared by the section validators (they `use super::*`).
 use contact::build_contact;
@@ -93,6 +94,8 @@ pub struct Case {
     pub tled: TledParams,
     /// Dynamic-relaxation parameters (defaults unless `solver.type = "dr"`).
     pub dr: DrParams,
+    /// Encoding of the result files and the TLED time series (`[output]`).
+    pub output: OutputSettings,
     /// What validation found suspicious but not wrong (printed by `tled check` and `tled run`).
     pub warnings: Vec<String>,
     /// The overrides applied (`key=value`, as given), for the summary.
@@ -218,6 +221,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     let node_sets = node_sets::validate(&spec, &mesh, file, &mut c);
     let (constraints, owner, bc_sets) = boundary::validate(&spec, &node_sets, file, &mut c);
     let loaded_sets = output::reactions(&spec, &node_sets, &bc_sets, file, &mut c);
+    let output = output::settings(&spec, file, &mut c);
     let boundary = boundary::resolved(&spec);
     let warnings = boundary::warnings(&spec, &mesh, &owner, file, c.is_empty());
     // Contact.
@@ -280,6 +284,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         model,
         tled,
         dr,
+        output,
         warnings,
         overrides: Vec::new(),
     })
