@@ -15,14 +15,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
 
 BASELINES = H.ROOT / "tests" / "baselines"
 SCHEMA = 1
@@ -137,11 +135,11 @@ def compare(base: dict, cur: dict) -> tuple[list[str], list[str]]:
     each a sentence naming the case, the quantity, both values and the tolerance."""
     n = base["name"]
     fail, note = [], []
-    rerun = "rerun `python scripts/make_baselines.py " + n + "` if the change is intended"
+    rerun = "rerun `.venv/bin/python -m scripts.make_baselines " + n + "` if the change is intended"
     if cur["oracle"]["input_hash"] != base["oracle"]["input_hash"]:
         fail.append(f"{n}: the oracle's inputs changed (hash {cur['oracle']['input_hash']} ≠ stored "
                     f"{base['oracle']['input_hash']}: mesh, physics or oracle code): the stored oracle result is "
-                    f"stale; rerun `python scripts/make_baselines.py {n}` to re-solve it")
+                    f"stale; rerun `.venv/bin/python -m scripts.make_baselines {n}` to re-solve it")
         return fail, note
     if cur["oracle"].get("source") == "solved" and "u" in base["oracle"]:
         ch = _rel_change(cur["oracle"]["u"], base["oracle"]["u"])
@@ -191,7 +189,7 @@ def compare(base: dict, cur: dict) -> tuple[list[str], list[str]]:
 def load(name: str) -> dict:
     p = BASELINES / f"{name}.json"
     if not p.exists():
-        raise FileNotFoundError(f"{p} is missing: run `python scripts/make_baselines.py {name}`")
+        raise FileNotFoundError(f"{p} is missing: run `.venv/bin/python -m scripts.make_baselines {name}`")
     return json.loads(p.read_text())
 
 

@@ -2,7 +2,7 @@
 in-process through the Python bindings against `tled run` in a subprocess (which also parses
 result.vtu back). Interleaved repeats, medians; writes reports/bindings_overhead.{md,json}.
 
-    .venv/bin/python scripts/bench_bindings.py [--repeats 5] [--threads 2]
+    .venv/bin/python -m scripts.bench_bindings [--repeats 5] [--threads 2]
 """
 from __future__ import annotations
 
@@ -13,8 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 

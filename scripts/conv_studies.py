@@ -43,16 +43,14 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
-import meshinterp as MI  # noqa: E402
-import orders as O  # noqa: E402
-import study as S  # noqa: E402
+from scripts import harness as H
+from scripts import meshinterp as MI
+from scripts import orders as O
+from scripts import study as S
 
 THREADS = 1
 EPS = [1e-4, 1e-5, 1e-6, 1e-7]
@@ -136,7 +134,7 @@ CYL_FORMS = {"hexa": "hex8_full", "tet4": "tet4", "anp": "tet4_anp", "ianp": "te
 
 
 def cylinder_mesh(kind: str, level: str) -> Path:
-    import make_cylinder_meshes as M
+    from scripts import make_cylinder_meshes as M
 
     p = S.STUDY_RUNS / "meshes" / f"cyl_{kind}_{level}.vtu"
     if not p.exists():

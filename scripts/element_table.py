@@ -22,7 +22,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-import harness as H
+from scripts import harness as H
 
 HEX = ["hex8_ui", "hex8_ps", "hex8_full"]
 TETS = ["tet4", "tet4_anp", "tet4_ianp", "tet4_vanp"]

@@ -5,4 +5,4 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
-.venv/bin/python scripts/run_reports.py "$@"
+.venv/bin/python -m scripts.run_reports "$@"

@@ -1,7 +1,7 @@
 """Generate the CI regression baselines tests/baselines/<name>.json (the only way they change).
 
-    .venv/bin/python scripts/make_baselines.py            # every case in baselines.CASES
-    .venv/bin/python scripts/make_baselines.py column_tension ellipsoid_coarse
+    .venv/bin/python -m scripts.make_baselines            # every case in baselines.CASES
+    .venv/bin/python -m scripts.make_baselines column_tension ellipsoid_coarse
 
 Each case is run at its coarse resolution, its oracle solved (through the harness' cache keyed by
 the oracle's input hash), and the figures, the error against the oracle, the oracle's input hash
@@ -10,11 +10,9 @@ and its solution written. tests/test_baselines.py compares fresh runs with these
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import baselines as B  # noqa: E402
-import harness as H  # noqa: E402
+from scripts import baselines as B
+from scripts import harness as H
 
 
 def main(names: list[str]) -> None:

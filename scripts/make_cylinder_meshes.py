@@ -16,7 +16,7 @@ Written as ASCII VTU (VTK node order, positive Jacobians, Int32 cell data `tag`)
 cases/cylinder/meshes/. The case file selects the node sets geometrically (planes and boxes).
 
 Deterministic: the same script, numpy and gmsh version write byte-identical files.
-Usage: python3 scripts/make_cylinder_meshes.py [--only NAME ...] [--missing] [--list]
+Usage (from the repository root): .venv/bin/python -m scripts.make_cylinder_meshes [--only NAME ...] [--missing] [--list]
 """
 from __future__ import annotations
 

@@ -7,15 +7,13 @@ Writes reports/column.md, reports/column.json and reports/column.png.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import element_table as ET  # noqa: E402
-import harness as H  # noqa: E402
+from scripts import element_table as ET
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 SCENES = ["tension", "tension_nohg", "compression", "compression_nohg", "tled"]

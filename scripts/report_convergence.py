@@ -8,16 +8,14 @@ runs.
 """
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import conv_studies as CS  # noqa: E402
-import harness as H  # noqa: E402
-import orders as O  # noqa: E402
+from scripts import conv_studies as CS
+from scripts import harness as H
+from scripts import orders as O
 
 LABEL = {"hex8_ui": "TLED hex8_ui (κ_HG 0.075)", "hex8_full": "TLED Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
          "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "TLED Hexa (hex8_full)", "tet4": "TLED Tet4",

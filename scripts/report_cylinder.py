@@ -18,16 +18,14 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import element_table as ET  # noqa: E402
-import harness as H  # noqa: E402
-import meshinterp as MI  # noqa: E402
+from scripts import element_table as ET
+from scripts import harness as H
+from scripts import meshinterp as MI
 
 CASE = H.ROOT / "cases" / "cylinder" / "case.toml"
 LEVELS = {

@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import element_table as ET  # noqa: E402
-import harness as H  # noqa: E402
+from scripts import element_table as ET
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
 REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # docs/algorithms.md §7 case 3, against a hybrid-element static solution

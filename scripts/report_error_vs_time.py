@@ -15,16 +15,14 @@ the other jobs' load; the CPU time is the cost of the run on one core. The solve
 """
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import conv_studies as CS  # noqa: E402
-import harness as H  # noqa: E402
-from report_convergence import LABEL  # noqa: E402
+from scripts import conv_studies as CS
+from scripts import harness as H
+from scripts.report_convergence import LABEL
 
 METRIC = "rms_m"
 
@@ -39,7 +37,7 @@ def config_name(r: dict) -> str:
 def points(study: dict) -> list[dict]:
     """Every run but the reference, and but the runs on the reference's own mesh or finer (their error
     against the reference is a same-mesh difference, not comparable: listed apart)."""
-    from report_convergence import ref_nodal_spacing
+    from scripts.report_convergence import ref_nodal_spacing
 
     hr = ref_nodal_spacing(study)
     out = []
@@ -165,7 +163,7 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
     for c, pts in P.items():
         st = data[c]
         L.append(f"## {c}\n")
-        from report_convergence import ref_nodal_spacing
+        from scripts.report_convergence import ref_nodal_spacing
 
         apart = [r for r in st["rows"] if not r["reference"] and r["h_m"] <= ref_nodal_spacing(st) * 1.0001]
         L.append(f"Reference: {st['reference_note']}."

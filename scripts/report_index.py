@@ -12,8 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
 
 REPORTS = H.ROOT / "reports"
 KEY_CRATES = ["nalgebra", "rayon", "serde", "serde_json", "toml", "clap", "pyo3", "numpy"]

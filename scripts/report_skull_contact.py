@@ -25,15 +25,13 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import element_table as ET  # noqa: E402
-import harness as H  # noqa: E402
+from scripts import element_table as ET
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 REFERENCE = {"mean_mm": 0.12}   # docs/algorithms.md §7 case 4: average nodal difference vs an explicit commercial code

@@ -22,14 +22,12 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
 
 EXTREME = H.ROOT / "cases" / "extreme" / "case.toml"
 STIFF = H.ROOT / "cases" / "stiff" / "case.toml"

@@ -1,6 +1,6 @@
 """Main job: every benchmark case against its oracles, writing reports/.
 
-    python scripts/run_reports.py [REPORT ...] [--parallel N]
+    .venv/bin/python -m scripts.run_reports [REPORT ...] [--parallel N]    (from the repository root)
 
 Without names, every report in REPORTS; reports/index.md is written last in any case.
 --parallel N (or $TLED_REPORT_PARALLEL) runs up to N reports side by side, each in its own process
@@ -17,18 +17,10 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import report_column  # noqa: E402
-import report_ellipsoid  # noqa: E402
-import report_cylinder  # noqa: E402
-import report_stability  # noqa: E402
-import report_convergence  # noqa: E402
-import report_error_vs_time  # noqa: E402
-import report_skull_contact  # noqa: E402
-import report_index  # noqa: E402
+from scripts import (report_column, report_convergence, report_cylinder, report_ellipsoid, report_error_vs_time, report_index,
+                     report_skull_contact, report_stability)
+from scripts.harness import ROOT
 
 REPORTS = {"column": report_column.main, "ellipsoid": report_ellipsoid.main, "cylinder": report_cylinder.main,
            "skull_contact": report_skull_contact.main, "stability": report_stability.main}
@@ -41,7 +33,7 @@ CHAINS = [["convergence", "error_vs_time"], ["stability"], ["cylinder"], ["skull
 def run_chain(names: list[str]) -> tuple[list[str], int, float]:
     t0 = time.perf_counter()
     print(f"[main job] start: {', '.join(names)}", flush=True)
-    rc = subprocess.call([sys.executable, __file__, *names, "--no-index"])
+    rc = subprocess.call([sys.executable, "-m", "scripts.run_reports", *names, "--no-index"], cwd=ROOT)
     dt = time.perf_counter() - t0
     print(f"[main job] {'done' if rc == 0 else f'FAILED (exit {rc})'}: {', '.join(names)} in {dt / 60:.1f} min", flush=True)
     return names, rc, dt

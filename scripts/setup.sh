@@ -10,7 +10,7 @@ cd "$root"
 bash scripts/setup_oracle_env.sh
 
 # Case meshes too large to commit (git-ignored) are generated when missing (gmsh, reproducible).
-.venv/bin/python scripts/make_cylinder_meshes.py --missing
+.venv/bin/python -m scripts.make_cylinder_meshes --missing
 
 echo "[setup] building the solver (release)"
 cargo build --release --locked -q -p tled 2>&1 || cargo build --release -q -p tled

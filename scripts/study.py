@@ -34,7 +34,7 @@ processes of one thread each (default ``$TLEDBENCH_STUDY_WORKERS`` or the number
 Timing studies pass n_workers=1 so that runs never overlap and each wall time is one run alone
 (on a 2-core machine two concurrent runs would share the cores and inflate each other's times).
 
-CLI (a smoke test of the engine): ``python scripts/study.py --workers 2 column:n2:q1p0 ...``
+CLI (a smoke test of the engine), from the repository root: ``.venv/bin/python -m scripts.study --workers 2 column:n2:q1p0 ...``
 """
 from __future__ import annotations
 
@@ -48,8 +48,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
 
 STUDY_RUNS = H.RUNS / "study"
 SOLVER_CACHE = H.RUNS / "study_cache"
@@ -216,8 +215,8 @@ def client(n_workers: int | None = None):
         H.log(f"study: connecting to the Dask scheduler at {address}")
         return Client(address)
     n = n_workers or int(os.environ.get(WORKERS_ENV, 0)) or os.cpu_count() or 1
-    # workers import this module: put scripts/ on their path
-    os.environ["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent), *filter(None, [os.environ.get("PYTHONPATH")])])
+    # workers import this module (scripts.study): put the repository root on their path
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(H.ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
     H.log(f"study: LocalCluster with {n} worker process(es), 1 thread each")
     return Client(cluster)

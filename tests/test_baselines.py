@@ -9,8 +9,8 @@ import copy
 import numpy as np
 import pytest
 
-import baselines as B
-import harness as H
+from scripts import baselines as B
+from scripts import harness as H
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +82,7 @@ def test_injected_regressions_fail(work):
     bad = copy.deepcopy(bad)
     bad["oracle"]["input_hash"] = "0" * 16
     fail, _ = B.compare(base, bad)
-    assert len(fail) == 1 and "stale" in fail[0] and "rerun `python scripts/make_baselines.py column_tension`" in fail[0]
+    assert len(fail) == 1 and "stale" in fail[0] and "rerun `.venv/bin/python -m scripts.make_baselines column_tension`" in fail[0]
 
 
 def test_stale_stored_oracle_is_detected(work):

@@ -4,7 +4,7 @@ import json
 import meshio
 import numpy as np
 
-import harness as H
+from scripts import harness as H
 
 
 def _problem(tmp_path, name, mesh, **write):

@@ -3,9 +3,9 @@ functions that use it: targets as met / missed by the measured distance, orderin
 of a failed DR run, the tables; no solver or oracle run."""
 import numpy as np
 
-import element_table as ET
-import report_column as RC
-import report_cylinder as RY
+from scripts import element_table as ET
+from scripts import report_column as RC
+from scripts import report_cylinder as RY
 
 
 def test_verdict_met_missed_and_not_measured():

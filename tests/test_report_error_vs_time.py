@@ -1,5 +1,5 @@
 """scripts/report_error_vs_time.py: the speed-up at equal error on a small synthetic table."""
-import report_error_vs_time as R
+from scripts import report_error_vs_time as R
 
 
 def pt(config, oracle, err, sec, level=0):

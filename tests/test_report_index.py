@@ -1,5 +1,5 @@
 """scripts/report_index.py links every report and plot it finds (glob) and lists the versions."""
-import report_index as RI
+from scripts import report_index as RI
 
 
 def test_index_links_every_report_and_plot(tmp_path, monkeypatch):

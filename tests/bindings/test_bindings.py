@@ -15,7 +15,7 @@ import pytest
 
 tled = pytest.importorskip("tled", reason="Python bindings not installed: run scripts/setup.sh")
 
-import harness as H  # noqa: E402
+from scripts import harness as H  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 COLUMN = ROOT / "cases" / "column" / "case.toml"

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import harness as H
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 

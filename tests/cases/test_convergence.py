@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-import orders as O
+from scripts import orders as O
 
 
 def test_fit_recovers_second_order_exactly():
@@ -71,7 +71,7 @@ def test_tet_interpolation_is_exact_for_linear_fields():
 
 
 def test_study_runner_dispatches_through_a_local_cluster():
-    import study as S
+    from scripts import study as S
 
     jobs = [{"kind": "noop", "case": "-", "variant": f"j{i}", "values": [i, 10]} for i in range(3)]
     out = S.run_jobs(jobs, n_workers=2)
@@ -83,7 +83,7 @@ def test_study_runner_dispatches_through_a_local_cluster():
 
 
 def test_study_runner_names_a_failing_job():
-    import study as S
+    from scripts import study as S
 
     with pytest.raises(RuntimeError, match="study job -/bad"):
         S.run_jobs([{"kind": "nonsense", "case": "-", "variant": "bad"}], n_workers=1)
@@ -93,7 +93,7 @@ def test_study_timing_counts_an_in_process_solver_run(tmp_path, monkeypatch):
     """A timed solver job records the CPU time of the run whether the solver ran in a child process
     (CLI) or in the worker itself (bindings): the children's clock alone read 0 s for every
     in-process run, which put every solver run at zero cost in reports/error_vs_time.md."""
-    import study as S
+    from scripts import study as S
 
     monkeypatch.setattr(S, "SOLVER_CACHE", tmp_path / "cache")
     monkeypatch.setattr(S, "STUDY_RUNS", tmp_path / "study")

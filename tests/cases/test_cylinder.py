@@ -22,8 +22,8 @@ Figures at this level are in reports/cylinder.md (level "coarse").
 import numpy as np
 import pytest
 
-import harness as H
-import meshinterp as MI
+from scripts import harness as H
+from scripts import meshinterp as MI
 
 CASE = H.ROOT / "cases" / "cylinder" / "case.toml"
 SCENES = {"hexa": "hexa_coarse", "tet4": "tet4_coarse", "anp": "anp_coarse", "ianp": "ianp_coarse"}

@@ -9,7 +9,7 @@ Thresholds are the measured figures (reports/ellipsoid.md, coarse mesh) plus abo
 import numpy as np
 import pytest
 
-import harness as H
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
 

@@ -18,7 +18,7 @@ import json
 import numpy as np
 import pytest
 
-import harness as H
+from scripts import harness as H
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 
@@ -31,7 +31,7 @@ LIMITS = {"case": (11.0, 2.5), "soft": (2.4, 0.23)}   # max, mean [mm]
 def coarse(tmp_path_factory):
     d = tmp_path_factory.mktemp("skull_coarse")
     H.export_mesh(CASE, "coarse", d)
-    from report_skull_contact import oracle as contact_oracle   # the report's settings (k = 1e7 Pa/m, AL), same cache entry
+    from scripts.report_skull_contact import oracle as contact_oracle   # the report's settings (k = 1e7 Pa/m, AL), same cache entry
     oracle = contact_oracle(d)
     runs = {}
     for name, overrides in (("case", None), ("soft", {"solver.hourglass_kappa": 0.005})):
@@ -78,7 +78,7 @@ def test_tled_nodes_stay_inside_the_analytic_skull(coarse):
     within the chord error of the analytic surface (measured 0.0002-0.0085 mm; chord error 0.012)."""
     d, _, runs = coarse
     import meshio
-    from report_skull_contact import gap
+    from scripts.report_skull_contact import gap
     prob = json.loads((d / "mesh.json").read_text())
     X = meshio.read(d / "mesh.vtu").points
     slave = np.array(prob["node_sets"][prob["contact"]["slave_set"]])

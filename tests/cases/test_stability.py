@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-import harness as H
-import report_stability as R
+from scripts import harness as H
+from scripts import report_stability as R
 
 CASE = H.ROOT / "cases" / "extreme" / "case.toml"
 

@@ -1,12 +1,8 @@
 """Shared helpers of the oracle tests (run with `.venv/bin/python -m pytest tests/oracle`)."""
 import os
-import sys
 
 import numpy as np
 import pytest
-
-ORACLES = os.path.join(os.path.dirname(__file__), "..", "..", "oracles")
-sys.path.insert(0, os.path.abspath(ORACLES))
 
 dolfinx = pytest.importorskip(
     "dolfinx", reason="dolfinx 0.5.2 not importable: run scripts/setup_oracle_env.sh and use .venv/bin/python")

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-import harness as H
+from scripts import harness as H
 from test_bc_mapping import small_column
 
 pytestmark = pytest.mark.filterwarnings("ignore:Number of integration points per cell")
