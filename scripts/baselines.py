@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from scripts import harness as H
+from scripts import report_common as R
 
 BASELINES = H.ROOT / "tests" / "baselines"
 SCHEMA = 1
@@ -195,7 +196,7 @@ def load(name: str) -> dict:
 
 def provenance() -> dict:
     return {"generated_by": "scripts/make_baselines.py", "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "git_commit": git_commit(), "machine": H.machine(),
+            "git_commit": git_commit(), "machine": R.machine(),
             "tolerances": {"error_growth": ERROR_GROWTH, "tled_figure_rel": TLED_FIGURE_REL,
                            "dr_figure_rel": DR_FIGURE_REL, "dr_iterations_rel": DR_ITERATIONS_REL,
                            "oracle_rel": ORACLE_REL}}

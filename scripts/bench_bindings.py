@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from scripts import harness as H
+from scripts import report_common as R
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 
@@ -38,7 +39,7 @@ def main() -> None:
                 res = H.run_solver(CASE, "tension", Path(tmp) / f"{i}-{cli}", threads=a.threads, cli=cli)
                 rows[label].append(time.perf_counter() - t0)
                 solve[label].append(res["summary"]["wall_seconds"])
-    m = H.machine()
+    m = R.machine()
     out = {"case": "column/tension", "threads": a.threads, "repeats": a.repeats, "machine": m,
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "rows": {k: {"median_total_s": statistics.median(v), "median_solver_wall_s": statistics.median(solve[k]),
@@ -48,12 +49,11 @@ def main() -> None:
          f"{out['date']}, {m['hostname']} ({m['cpu']}, {m['logical_cpus']} logical CPUs), {a.threads} solver threads, "
          f"median of {a.repeats} interleaved repeats (`scripts/bench_bindings.py`). Overhead = total − the solver's own "
          "wall time (summary `wall_seconds`): case loading, output writing, process start, VTU parsing.", "",
-         "| path | total [s] | solver [s] | overhead [s] |", "|---|---|---|---|"]
+         *R.table_head("| path | total [s] | solver [s] | overhead [s] |")]
     for k, r in out["rows"].items():
         L.append(f"| {k} | {r['median_total_s']:.3f} | {r['median_solver_wall_s']:.3f} | {r['median_overhead_s']:.3f} |")
     L.append("")
-    H.write_json_atomic(H.ROOT / "reports" / "bindings_overhead.json", out)
-    H.write_text_atomic(H.ROOT / "reports" / "bindings_overhead.md", "\n".join(L))
+    R.write_report("bindings_overhead", out, "\n".join(L))
     print("\n".join(L))
 
 

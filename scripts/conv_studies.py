@@ -304,7 +304,3 @@ def sequences(study: dict, eps: float | None = None) -> dict:
     for f in seq:
         seq[f].sort(key=lambda r: -r["h_m"])
     return seq
-
-
-def dump(obj, path: Path) -> None:
-    H.write_json_atomic(path, json.loads(json.dumps(obj, default=float)))

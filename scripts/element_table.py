@@ -23,6 +23,7 @@ import tempfile
 from pathlib import Path
 
 from scripts import harness as H
+from scripts import report_common as R
 
 HEX = ["hex8_ui", "hex8_ps", "hex8_full"]
 TETS = ["tet4", "tet4_anp", "tet4_ianp", "tet4_vanp"]
@@ -155,11 +156,10 @@ def bench_markdown(bench: dict, target_of: str | None = None, target: float = CO
     L = [f"Cost side by side: `tled bench --cells {bench['cells']} --threads 1` ({bench['cells']}³ block, median of "
          f"{bench['repeats']} × {bench['steps']} steps, one process, the formulations interleaved; 1-min load average "
          f"{la.get('before', '—')} before, {la.get('after', '—')} after: the machine is shared, so compare the ratios).\n",
-         f"| element | TLED step [ns/element-step] | × {LABEL.get(bench['base'], bench['base'])} | DR iteration [ns/element-iteration] | × |",
-         "|---|---|---|---|---|"]
+         *R.table_head(f"| element | TLED step [ns/element-step] | × {LABEL.get(bench['base'], bench['base'])} | DR iteration [ns/element-iteration] | × |")]
     for f, r in bench["rows"].items():
-        L.append(f"| {LABEL.get(f, f)} | {fmt(r['tled_step_ns'], '{:.0f}')} | {fmt(r['tled_step_ratio'], '{:.2f}')} | "
-                 f"{fmt(r['dr_iteration_ns'], '{:.0f}')} | {fmt(r['dr_iteration_ratio'], '{:.2f}')} |")
+        L.append(f"| {LABEL.get(f, f)} | {R.fmt(r['tled_step_ns'], '{:.0f}')} | {R.fmt(r['tled_step_ratio'], '{:.2f}')} | "
+                 f"{R.fmt(r['dr_iteration_ns'], '{:.0f}')} | {R.fmt(r['dr_iteration_ratio'], '{:.2f}')} |")
     if target_of and target_of in bench["rows"]:
         r = bench["rows"][target_of]
         worst = max((v for v in (r["tled_step_ratio"], r["dr_iteration_ratio"]) if v is not None), default=None)
@@ -195,25 +195,20 @@ def mm_markdown(table: dict, targets: dict, oracle_name: str = "Q1/P0") -> list[
     """The table of :func:`mm_row` rows."""
     names = {"max_mm": "max", "mean_mm": "mean"}
     tcols = [f"target {names[k]} ≤ {t:g} mm" for k, t in targets.items()]
-    L = [f"| element | status | vs {oracle_name} max [mm] | mean [mm] | " + " | ".join(tcols) + " | iterations | wall [s] | "
-         "ns/element-iteration | × hex8_ui | note |",
-         "|" + "---|" * (9 + len(tcols))]
+    L = R.table_head(f"| element | status | vs {oracle_name} max [mm] | mean [mm] | " + " | ".join(tcols) + " | iterations | wall [s] | "
+                     "ns/element-iteration | × hex8_ui | note |")
     base = (table.get("hex8_ui") or {}).get("ns_per_element_step")
     for f, e in table.items():
         v = e.get("vs_q1p0")
         ns = e.get("ns_per_element_step")
         ratio = ns / base if ns and base else None
         note = "; ".join(x for x in (first_attempt_note(e), e.get("diagnosis", "")) if x)
-        L.append(f"| {LABEL[f]} | {e['status']} | {fmt(v and v['max_mm'], '{:.3f}')} | {fmt(v and v['mean_mm'], '{:.4f}')} | "
-                 + " | ".join(e["targets"][k]["text"] for k in targets) + f" | {fmt(e['steps'], '{}')} | "
-                 f"{fmt(e['wall_seconds'], '{:.2f}')} | {fmt(ns, '{:.0f}')} | {fmt(ratio, '{:.2f}')} | {note} |")
+        L.append(f"| {LABEL[f]} | {e['status']} | {R.fmt(v and v['max_mm'], '{:.3f}')} | {R.fmt(v and v['mean_mm'], '{:.4f}')} | "
+                 + " | ".join(e["targets"][k]["text"] for k in targets) + f" | {R.fmt(e['steps'], '{}')} | "
+                 f"{R.fmt(e['wall_seconds'], '{:.2f}')} | {R.fmt(ns, '{:.0f}')} | {R.fmt(ratio, '{:.2f}')} | {note} |")
     L.append("\n× hex8_ui: the runs' own ns per element-iteration (one after the other on a shared machine); the benchmark "
              "side by side is in `reports/column.md`.\n")
     return L
-
-
-def fmt(v, f: str = "{:.3g}") -> str:
-    return "—" if v is None else f.format(v)
 
 
 def first_attempt_note(run: dict) -> str:

@@ -15,7 +15,6 @@ import fcntl
 import hashlib
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -271,23 +270,3 @@ def nodal_errors(u: np.ndarray, u_ref: np.ndarray, scale: float) -> dict:
         "max_rel": float(d.max() / scale), "mean_rel": float(d.mean() / scale), "rms_rel": float(np.sqrt((d**2).mean()) / scale),
         "argmax_node": i,
     }
-
-
-def machine() -> dict:
-    cpu = ""
-    try:
-        cpu = next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"hostname": platform.node(), "cpu": cpu, "logical_cpus": os.cpu_count(), "python": platform.python_version(),
-            "os": platform.platform()}
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    write_text_atomic(path, json.dumps(obj, indent=2, default=float) + "\n")

@@ -13,6 +13,7 @@ import sys
 
 from scripts import baselines as B
 from scripts import harness as H
+from scripts import report_common as R
 
 
 def main(names: list[str]) -> None:
@@ -25,7 +26,7 @@ def main(names: list[str]) -> None:
         rec = B.measure(n, H.RUNS / "baselines", resolve=True)
         rec = {k: v for k, v in rec.items() if not k.startswith("_")}
         rec.update(B.provenance())
-        H.write_json_atomic(B.BASELINES / f"{n}.json", rec)
+        R.write_json_atomic(B.BASELINES / f"{n}.json", rec)
         e = rec["error"]
         H.log(f"wrote tests/baselines/{n}.json: max error {e['max_m']:.4e} m vs {rec['oracle']['element']}, "
               f"oracle hash {rec['oracle']['input_hash']}")

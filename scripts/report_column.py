@@ -14,6 +14,7 @@ import numpy as np
 
 from scripts import element_table as ET
 from scripts import harness as H
+from scripts import report_common as R
 
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 SCENES = ["tension", "tension_nohg", "compression", "compression_nohg", "tled"]
@@ -103,8 +104,8 @@ def element_markdown(table: dict, bench: dict | None) -> list[str]:
         if "vs_q1p0" in e:
             a = e["vs_q1p0"]
             L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {solver} {e['status']} | {a['max_rel'] * 100:.2f} % | "
-                     f"{a['mean_rel'] * 100:.2f} % | {e['target']['text']} | {e['out_of_plane_m']:.1e} | {ET.fmt(e['steps'], '{}')} | "
-                     f"{ET.fmt(e['wall_seconds'], '{:.2f}')} | {ET.fmt(e['ns_per_element_step'], '{:.0f}')} | {note} |")
+                     f"{a['mean_rel'] * 100:.2f} % | {e['target']['text']} | {e['out_of_plane_m']:.1e} | {R.fmt(e['steps'], '{}')} | "
+                     f"{R.fmt(e['wall_seconds'], '{:.2f}')} | {R.fmt(e['ns_per_element_step'], '{:.0f}')} | {note} |")
         else:
             L.append(f"| {e['loading']} | {ET.LABEL[e['formulation']]} | {solver} {e['status']} | — | — | {e['target']['text']} | — | — | — | — | "
                      f"{note} |")
@@ -186,10 +187,7 @@ def figures(res: dict) -> dict:
 
 
 def plot(res: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     fig, axes = plt.subplots(1, 4, figsize=(16, 6.5), sharey=False)
     for col, (base, label) in enumerate([("tension", "tension, z = +0.3 m"), ("compression", "compression, z = −0.3 m")]):
@@ -220,17 +218,11 @@ def plot(res: dict, path: Path) -> None:
         ax_err.set_ylabel("reference height Z [m]")
         ax_err.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    R.save_figure(fig, path, dpi=110)
 
 
 def fmt_f(v, unit="") -> str:
     return "—" if v is None else f"{v:.4g}{unit}"
-
-
-def fmt_vec(v) -> str:
-    return "—" if v is None else "(" + ", ".join(f"{c:+.4f}" for c in v) + ")"
 
 
 def markdown(rows: dict, meta: dict, elements: dict | None = None, bench: dict | None = None) -> str:
@@ -249,8 +241,7 @@ def markdown(rows: dict, meta: dict, elements: dict | None = None, bench: dict |
              "displacement magnitude |(0.5, 0, 0.3)| = 0.583 m. The reference reports 1.4 % max relative error "
              "(hourglass control on) against a hybrid u–p element.\n")
     L.append("## Error against the oracles\n")
-    L.append("| scene | solver | vs Q1/P0 max | mean | RMS | vs Q2/Q1 max | mean | RMS | branch: max abs(u_y) [m] |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| scene | solver | vs Q1/P0 max | mean | RMS | vs Q2/Q1 max | mean | RMS | branch: max abs(u_y) [m] |")
     for scene, r in rows.items():
         t = r["tled"]
         if "failure" in t:
@@ -268,15 +259,13 @@ def markdown(rows: dict, meta: dict, elements: dict | None = None, bench: dict |
     if elements:
         L.extend(element_markdown(elements, bench))
     L.append("## Reaction force on the top face [N]\n")
-    L.append("| scene | solver | FEniCSx Q1/P0 | FEniCSx Q2/Q1 |")
-    L.append("|---|---|---|---|")
+    L += R.table_head("| scene | solver | FEniCSx Q1/P0 | FEniCSx Q2/Q1 |")
     for scene, r in rows.items():
         t = r["tled"]
-        L.append(f"| {scene} | {fmt_vec(t.get('reaction_top_N'))} | {fmt_vec(r['oracle_q1p0']['reaction_top_N'])} | "
-                 f"{fmt_vec(r['oracle_q2q1']['reaction_top_N'])} |")
+        L.append(f"| {scene} | {R.vec(t.get('reaction_top_N'))} | {R.vec(r['oracle_q1p0']['reaction_top_N'])} | "
+                 f"{R.vec(r['oracle_q2q1']['reaction_top_N'])} |")
     L.append("\n## Run time\n")
-    L.append("| scene | solver | steps / iterations | Δt [s] | Δt_cr [s] | solver wall [s] | ns/element-step | Q1/P0 solve [s] | Q2/Q1 solve [s] | final KE/SE (TLED) or error estimate [m] (DR) | hourglass energy share |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| scene | solver | steps / iterations | Δt [s] | Δt_cr [s] | solver wall [s] | ns/element-step | Q1/P0 solve [s] | Q2/Q1 solve [s] | final KE/SE (TLED) or error estimate [m] (DR) | hourglass energy share |")
     for scene, r in rows.items():
         t = r["tled"]
         if "failure" in t:
@@ -297,8 +286,7 @@ def markdown(rows: dict, meta: dict, elements: dict | None = None, bench: dict |
              "the mirror-asymmetric part of u_y, max abs(u_y(x, y, z) + u_y(x, 0.1 − y, z)) / 2 (zero on the symmetric "
              "branch; the Poisson bulge is symmetric). Stability of the oracle's solution: the smallest eigenvalues of "
              "the tangent at the solution, pressure condensed, constrained DOFs removed.\n")
-    L.append("| scene | solver out-of-plane [m] | solver max abs(u_y) [m] | oracle Q1/P0 out-of-plane [m] | oracle tangent: min eigenvalue | negative eigenvalues | oracle branch |")
-    L.append("|---|---|---|---|---|---|---|")
+    L += R.table_head("| scene | solver out-of-plane [m] | solver max abs(u_y) [m] | oracle Q1/P0 out-of-plane [m] | oracle tangent: min eigenvalue | negative eigenvalues | oracle branch |")
     for scene, r in rows.items():
         t = r["tled"]
         st = r["oracle_q1p0"].get("stability") or {}
@@ -323,20 +311,12 @@ def main() -> dict:
     bench = ET.kernel_bench(ET.HEX)
     any_oracle = next(iter(res.values()))["oracles"]["q1p0"]
     tled_sum = next((r["run"]["summary"] for r in res.values() if r["run"]["ok"]), {})
-    meta = {
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "machine": H.machine(),
-        "tled_version": tled_sum.get("tled_version"),
-        "oracle_versions": any_oracle.get("versions", any_oracle.get("provenance", {})),
-        "reference_max_rel": REFERENCE_MAX_REL,
-        "report_seconds": time.time() - t0,
-    }
+    meta = R.meta(t0, tled_version=tled_sum.get("tled_version"),
+                  oracle_versions=any_oracle.get("versions", any_oracle.get("provenance", {})),
+                  reference_max_rel=REFERENCE_MAX_REL)
     out = {"case": "column", "meta": meta, "scenes": rows, "elements": elements, "element_bench": bench}
-    reports = H.ROOT / "reports"
-    reports.mkdir(exist_ok=True)
-    H.write_json_atomic(reports / "column.json", out)
-    H.write_text_atomic(reports / "column.md", markdown(rows, meta, elements, bench))
-    plot(res, reports / "column.png")
+    R.write_report("column", out, markdown(rows, meta, elements, bench))
+    plot(res, R.REPORTS / "column.png")
     H.log("wrote reports/column.md, column.json, column.png")
     return out
 

@@ -16,6 +16,7 @@ import numpy as np
 from scripts import conv_studies as CS
 from scripts import harness as H
 from scripts import orders as O
+from scripts import report_common as R
 
 LABEL = {"hex8_ui": "TLED hex8_ui (κ_HG 0.075)", "hex8_full": "TLED Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
          "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "TLED Hexa (hex8_full)", "tet4": "TLED Tet4",
@@ -60,10 +61,7 @@ def fits(study: dict) -> dict:
 
 
 def plot(data: dict, F: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     cases = list(data)
     fig, axes = plt.subplots(2, len(cases), figsize=(5.6 * len(cases), 9.5), squeeze=False)
@@ -100,13 +98,7 @@ def plot(data: dict, F: dict, path: Path) -> None:
         axq.set_xlim(left=-0.002)
         axq.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=95)
-    tmp.replace(path)
-
-
-def g(v, f="{:.3g}") -> str:
-    return "—" if v is None else f.format(v)
+    R.save_figure(fig, path, dpi=95)
 
 
 def markdown(data: dict, F: dict, meta: dict) -> str:
@@ -131,28 +123,25 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
     for c, st in data.items():
         ref = st["reference"]
         L.append(f"## {c}\n")
-        L.append(f"Reference: {st['reference_note']} ({ref['nodes']} nodes, h = {ref['h_m']:.4g} m; solve {g(ref['solve_seconds'], '{:.0f}')} s). "
+        L.append(f"Reference: {st['reference_note']} ({ref['nodes']} nodes, h = {ref['h_m']:.4g} m; solve {R.fmt(ref['solve_seconds'], '{:.0f}')} s). "
                  f"h: {st['h_note']}. Quantities of interest: ‖F‖, the magnitude of the reaction resultant on `{st['loaded_set']}` "
                  f"(reference {np.linalg.norm(ref['reaction_N']):.5g} N), and {st['point_name']} (reference {ref['point_value_m'] * 1e3:.5g} mm).\n")
-        L.append("| formulation | level | nodes | h [m] | RMS vs ref [m] | max vs ref [m] | RMS vs same-mesh oracle [m] | max [m] | ‖F‖ [N] | point value [mm] |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|")
+        L += R.table_head("| formulation | level | nodes | h [m] | RMS vs ref [m] | max vs ref [m] | RMS vs same-mesh oracle [m] | max [m] | ‖F‖ [N] | point value [mm] |")
         for f, rows in CS.sequences(st).items():
             for r in rows:
                 s = r.get("vs_same_mesh_oracle") or {}
                 L.append(f"| {LABEL.get(f, f)} | {r['level']} | {r['nodes']} | {r['h_m']:.4g} | {r['vs_reference']['rms_m']:.3e} | "
-                         f"{r['vs_reference']['max_m']:.3e} | {g(s.get('rms_m'), '{:.3e}')} | {g(s.get('max_m'), '{:.3e}')} | "
+                         f"{r['vs_reference']['max_m']:.3e} | {R.fmt(s.get('rms_m'), '{:.3e}')} | {R.fmt(s.get('max_m'), '{:.3e}')} | "
                          f"{np.linalg.norm(r['reaction_N']):.5g} | {r['point_value_m'] * 1e3:.5g} |")
         L.append("\n**Observed orders** (slope of log error against log h):\n")
-        L.append("| formulation | fit levels | p (RMS vs ref) | pairwise | p (max vs ref) | p (RMS vs same-mesh oracle) | pairwise |")
-        L.append("|---|---|---|---|---|---|---|")
+        L += R.table_head("| formulation | fit levels | p (RMS vs ref) | pairwise | p (max vs ref) | p (RMS vs same-mesh oracle) | pairwise |")
         for f, e in F[c].items():
             a, b, s = e.get("vs_reference_rms_m"), e.get("vs_reference_max_m"), e.get("vs_same_mesh_rms_m")
-            L.append(f"| {LABEL.get(f, f)} | {', '.join(e['fit_levels'])} | {g(a and a['order'], '{:.2f}')} | "
-                     f"{', '.join(f'{p:.2f}' for p in a['pairwise']) if a else '—'} | {g(b and b['order'], '{:.2f}')} | "
-                     f"{g(s and s['order'], '{:.2f}')} | {', '.join(f'{p:.2f}' for p in s['pairwise']) if s else '—'} |")
+            L.append(f"| {LABEL.get(f, f)} | {', '.join(e['fit_levels'])} | {R.fmt(a and a['order'], '{:.2f}')} | "
+                     f"{', '.join(f'{p:.2f}' for p in a['pairwise']) if a else '—'} | {R.fmt(b and b['order'], '{:.2f}')} | "
+                     f"{R.fmt(s and s['order'], '{:.2f}')} | {', '.join(f'{p:.2f}' for p in s['pairwise']) if s else '—'} |")
         L.append("\n**Richardson extrapolation** (three finest levels of each sequence):\n")
-        L.append("| formulation | quantity | finest value | p observed | extrapolated | GCI (est. error of finest) | reference oracle | note |")
-        L.append("|---|---|---|---|---|---|---|---|")
+        L += R.table_head("| formulation | quantity | finest value | p observed | extrapolated | GCI (est. error of finest) | reference oracle | note |")
         for f, e in F[c].items():
             for q, unit, scale, refv in [("reaction_magnitude_N", "N", 1.0, float(np.linalg.norm(ref["reaction_N"]))),
                                          ("point_value_m", "mm", 1e3, ref["point_value_m"])]:
@@ -165,9 +154,9 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
                     " p < 0.5: not in the asymptotic range" if p < 0.5 else
                     (" p > 4, far above the elements' order: the levels' differences are not asymptotic, the estimate is unreliable"
                      if p > 4 else ("" if r.get("order_iteration_converged", True) else " p iteration not converged")))
-                L.append(f"| {LABEL.get(f, f)} | {name} | {r['f'][0] * scale:.5g} | {g(r.get('order'), '{:.2f}')} | "
-                         f"{r['extrapolated'] * scale:.5g} | {g(r.get('gci_abs') and r['gci_abs'] * scale, '{:.2g}')} "
-                         f"({g(r.get('gci_rel') and r['gci_rel'] * 100, '{:.2g}')} %) | {refv * scale:.5g} | {note} |")
+                L.append(f"| {LABEL.get(f, f)} | {name} | {r['f'][0] * scale:.5g} | {R.fmt(r.get('order'), '{:.2f}')} | "
+                         f"{r['extrapolated'] * scale:.5g} | {R.fmt(r.get('gci_abs') and r['gci_abs'] * scale, '{:.2g}')} "
+                         f"({R.fmt(r.get('gci_rel') and r['gci_rel'] * 100, '{:.2g}')} %) | {refv * scale:.5g} | {note} |")
         L.append("")
     L.append("![convergence](convergence.png)\n")
     L.append("Top: RMS nodal error against the reference vs h (log–log; grey: slopes 1 and 2). Bottom: the point quantity "
@@ -227,15 +216,11 @@ def main() -> dict:
     data = CS.collect()
     F = {c: fits(st) for c, st in data.items()}
     levels = "; ".join(f"{c}: " + ", ".join(dict.fromkeys(r["level"] for r in st["rows"])) for c, st in data.items())
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "levels": levels,
-            "report_seconds": time.time() - t0}
+    meta = R.meta(t0, levels=levels)
     meta["notes"] = notes(data, F)
     out = {"meta": meta, "studies": data, "fits": F}
-    reports = H.ROOT / "reports"
-    reports.mkdir(exist_ok=True)
-    CS.dump(out, reports / "convergence.json")
-    H.write_text_atomic(reports / "convergence.md", markdown(data, F, meta))
-    plot(data, F, reports / "convergence.png")
+    R.write_report("convergence", out, markdown(data, F, meta))
+    plot(data, F, R.REPORTS / "convergence.png")
     H.log("wrote reports/convergence.md, convergence.json, convergence.png")
     return out
 

@@ -26,6 +26,7 @@ import numpy as np
 from scripts import element_table as ET
 from scripts import harness as H
 from scripts import meshinterp as MI
+from scripts import report_common as R
 
 CASE = H.ROOT / "cases" / "cylinder" / "case.toml"
 LEVELS = {
@@ -210,10 +211,7 @@ def figures(res: dict) -> dict:
 
 
 def plot(rows: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     levels = list(rows)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
@@ -245,9 +243,7 @@ def plot(rows: dict, path: Path) -> None:
     axes[2].set_title("Reaction force, z")
     axes[2].legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    tmp.replace(path)
+    R.save_figure(fig, path, dpi=100)
 
 
 def element_targets(r: dict, level: str) -> dict:
@@ -303,10 +299,6 @@ def element_markdown(rows: dict, bench: dict | None) -> list[str]:
     return L
 
 
-def vec(v) -> str:
-    return "—" if v is None else "(" + ", ".join(f"{c:+.4f}" for c in v) + ")"
-
-
 def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
     m = meta["machine"]
     L = ["# Bi-material cylinder: Tet4, ANP, IANP against Hexa and the FEniCSx u–p oracles\n",
@@ -328,8 +320,7 @@ def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
          + ", ".join(f"{lv} (hex {r['meshes']['hex']['nodes']} nodes / {r['meshes']['hex']['cells']} cells, tet "
                      f"{r['meshes']['tet']['nodes']} / {r['meshes']['tet']['cells']})" for lv, r in rows.items()) + ".\n"]
     L.append("## Surface-node difference [mm]\n")
-    L.append("| level | element | vs Hexa max | mean | reference (vs Hexa, max) | vs Q1/P0 max | mean | vs P2/P1 max | mean |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| level | element | vs Hexa max | mean | reference (vs Hexa, max) | vs Q1/P0 max | mean | vs P2/P1 max | mean |")
 
     def mm(e, key):
         v = e.get(key) if e else None
@@ -348,8 +339,7 @@ def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
     L.append("\n### Near the material interfaces\n")
     L.append(f"Surface nodes within {BAND * 1e3:.1f} mm of a section plane z = 0.05, 0.10, 0.15 m (where ANP and IANP differ: "
              "away from the interfaces both average over one material and coincide).\n")
-    L.append("| level | element | nodes | vs Hexa max | mean | vs Q1/P0 max | mean |")
-    L.append("|---|---|---|---|---|---|---|")
+    L += R.table_head("| level | element | nodes | vs Hexa max | mean | vs Q1/P0 max | mean |")
     for lv, r in rows.items():
         for el in TETS:
             e = r["elements"].get(el)
@@ -369,12 +359,11 @@ def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
              "nodes of max|ξ| − 1): " + ", ".join(f"{lv} {r['interpolation_outside_max']:.2f}" for lv, r in rows.items()) + ".\n")
     L.extend(element_markdown(rows, bench))
     L.append("## Reaction force on the displaced half face [N] (Fx, Fy, Fz)\n")
-    L.append("| level | " + " | ".join(LABEL[el] for el in ["hexa", *TETS]) + " | Q1/P0 (hex mesh) | P2/P1 (tet mesh) |")
-    L.append("|" + "---|" * (len(TETS) + 4))
+    L += R.table_head("| level | " + " | ".join(LABEL[el] for el in ["hexa", *TETS]) + " | Q1/P0 (hex mesh) | P2/P1 (tet mesh) |")
     for lv, r in rows.items():
         E, O = r["elements"], r["oracles"]
-        L.append(f"| {lv} | " + " | ".join(vec(E[el]["reaction_N"]) if el in E else "not run" for el in ["hexa", *TETS]) + " | "
-                 f"{vec(O.get('q1p0', {}).get('reaction_N'))} | {vec(O.get('p2p1', {}).get('reaction_N'))} |")
+        L.append(f"| {lv} | " + " | ".join(R.vec(E[el]["reaction_N"]) if el in E else "not run" for el in ["hexa", *TETS]) + " | "
+                 f"{R.vec(O.get('q1p0', {}).get('reaction_N'))} | {R.vec(O.get('p2p1', {}).get('reaction_N'))} |")
     rel = []
     for lv, r in rows.items():
         E = r["elements"]
@@ -383,8 +372,7 @@ def markdown(rows: dict, meta: dict, bench: dict | None = None) -> str:
                                          for el in TETS if el in E))
     L.append("\nRelative to Hexa, |F − F_Hexa| / |F_Hexa|: " + "; ".join(rel) + ". The reference found IANP's reactions closest to Hexa.\n")
     L.append("## Run time\n")
-    L.append("| level | element | solver | steps / iterations | Δt [s] | wall [s] | ns/element-step | final KE/SE (TLED) or error estimate [m] (DR) |")
-    L.append("|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| level | element | solver | steps / iterations | Δt [s] | wall [s] | ns/element-step | final KE/SE (TLED) or error estimate [m] (DR) |")
     for lv, r in rows.items():
         runs = [(LABEL[el], r["elements"].get(el)) for el in ["hexa", *TETS]]
         if "tled_hexa" in r:
@@ -454,18 +442,13 @@ def main() -> dict:
         rows[lv] = figures(res)
         any_oracle = any_oracle or res["hexa"].get("oracle")
         tled_version = tled_version or res["hexa"]["run"]["summary"].get("tled_version")
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "tled_version": tled_version,
-            "oracle_versions": any_oracle.get("versions", {}) if any_oracle else {},
-            "reference_max_mm_vs_hexa": REFERENCE_MAX_MM, "levels": levels, "p2p1_levels": p2p1_levels, "partial_levels": partial_levels,
-            "report_seconds": time.time() - t0}
+    meta = R.meta(t0, tled_version=tled_version, oracle_versions=any_oracle.get("versions", {}) if any_oracle else {},
+                  reference_max_mm_vs_hexa=REFERENCE_MAX_MM, levels=levels, p2p1_levels=p2p1_levels, partial_levels=partial_levels)
     bench = ET.kernel_bench(ET.TETS)
     text = markdown(rows, meta, bench)  # adds each level's element_targets
     out = {"case": "cylinder", "meta": meta, "levels": rows, "element_bench": bench}
-    reports = H.ROOT / "reports"
-    reports.mkdir(exist_ok=True)
-    H.write_json_atomic(reports / "cylinder.json", out)
-    H.write_text_atomic(reports / "cylinder.md", text)
-    plot(rows, reports / "cylinder.png")
+    R.write_report("cylinder", out, text)
+    plot(rows, R.REPORTS / "cylinder.png")
     H.log("wrote reports/cylinder.md, cylinder.json, cylinder.png")
     return out
 

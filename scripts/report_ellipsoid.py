@@ -19,6 +19,7 @@ import numpy as np
 
 from scripts import element_table as ET
 from scripts import harness as H
+from scripts import report_common as R
 
 CASE = H.ROOT / "cases" / "ellipsoid" / "case.toml"
 REFERENCE = {"max_mm": 0.6, "mean_mm": 0.025}  # docs/algorithms.md §7 case 3, against a hybrid-element static solution
@@ -122,9 +123,7 @@ def main() -> dict:
     tled_final = tled_runs[-1]
     out = {
         "case": "ellipsoid",
-        "meta": {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(),
-                 "tled_version": runs["reference"]["summary"].get("tled_version"), "oracle_versions": q1.get("versions"),
-                 "report_seconds": time.time() - t0},
+        "meta": R.meta(t0, tled_version=runs["reference"]["summary"].get("tled_version"), oracle_versions=q1.get("versions")),
         "mesh": {"nodes": runs["reference"]["summary"]["nodes"], "elements": runs["reference"]["summary"]["elements"],
                  "coarse_elements": runs["coarse"]["summary"]["elements"]},
         "reference_figures": REFERENCE,
@@ -140,19 +139,14 @@ def main() -> dict:
                                    "quadrature_degree": q2c["quadrature_degree"]}},
         "history": {s: h["points"] for s, h in hist.items()},
     }
-    reports = H.ROOT / "reports"
-    H.write_json_atomic(reports / "ellipsoid.json", out)
-    H.write_text_atomic(reports / "ellipsoid.md", markdown(out, tled_final))
-    plot(hist, eps, reports / "ellipsoid.png")
+    R.write_report("ellipsoid", out, markdown(out, tled_final))
+    plot(hist, eps, R.REPORTS / "ellipsoid.png")
     H.log("wrote reports/ellipsoid.md, ellipsoid.json, ellipsoid.png")
     return out
 
 
 def plot(hist: dict, eps: float, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     fig, ax = plt.subplots(1, 1, figsize=(8, 5.5))
     for (scene, label), c in zip([("reference", "adaptive DR"), ("fixed_a0", "fixed-parameter DR (A0 = 10× adaptive)")], ["C0", "C3"]):
@@ -168,9 +162,7 @@ def plot(hist: dict, eps: float, path: Path) -> None:
     ax.set_title("Ellipsoid indentation: DR convergence (u_∞: the ε = 1e-7 m run)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    R.save_figure(fig, path, dpi=110)
 
 
 def markdown(o: dict, tled_final: dict) -> str:
@@ -185,8 +177,7 @@ def markdown(o: dict, tled_final: dict) -> str:
          "over the first 500 iterations; under-integrated hex8 with hourglass control; adaptive DR to ε = 1e-5 m. Oracle: "
          "static Newton, mixed u–p Q1/P0 on the same mesh.\n",
          "## Accuracy against the Q1/P0 oracle (same mesh)\n",
-         "| hourglass κ_HG | max nodal difference [mm] | mean [mm] | where the max is (X, distance to the displaced patch) | top reaction z [N] | hourglass energy share |",
-         "|---|---|---|---|---|---|"]
+         *R.table_head("| hourglass κ_HG | max nodal difference [mm] | mean [mm] | where the max is (X, distance to the displaced patch) | top reaction z [N] | hourglass energy share |")]
     q1r = o["oracle"]["q1p0"]["reaction_top_N"][2]
     for scene, a in o["accuracy_vs_q1p0"].items():
         v = a["vs_q1p0"]
@@ -214,8 +205,7 @@ def markdown(o: dict, tled_final: dict) -> str:
              f"{c['q1p0_vs_q2q1_coarse']['mean_mm']:.4f} mm mean. (Q2/Q1 on the reference mesh did not fit this main job's time on "
              "2 cores.)\n")
     L.append("## DR: iterations, the termination estimate and the true error\n")
-    L.append("| run | A0 | iterations | wall [s] | estimate at termination [m] | true error at termination [m] | estimate / true |")
-    L.append("|---|---|---|---|---|---|---|")
+    L += R.table_head("| run | A0 | iterations | wall [s] | estimate at termination [m] | true error at termination [m] | estimate / true |")
     names = {"reference": "adaptive", "fixed_a0": "fixed, A0 = 10× adaptive", "fixed_a0_low": "fixed, A0 = 0.1× adaptive", "tight": "adaptive, ε = 1e-7 m (u_∞)"}
     for scene, d in o["dr"].items():
         te = d["true_error_m"]
@@ -224,8 +214,7 @@ def markdown(o: dict, tled_final: dict) -> str:
                  f"{'—' if te is None else f'{te:.2e}'} | {ratio} |")
     L.append("\nTrue error: against the ε = 1e-7 m run. Estimate: ρ∞/(1 − ρ∞)·‖Δu‖∞ with ρ∞ = ρc + 0.2(1 − ρc).\n")
     L.append("## Cost: DR, damped TLED and FEniCSx side by side\n")
-    L.append("| solver | to | work | wall [s] |")
-    L.append("|---|---|---|---|")
+    L += R.table_head("| solver | to | work | wall [s] |")
     d = o["dr"]["reference"]
     L.append(f"| adaptive DR | estimate < 1e-5 m | {d['iterations']} iterations | {d['wall_seconds']:.2f} |")
     for t in o["tled"]:

@@ -23,6 +23,7 @@ import numpy as np
 from scripts import conv_studies as CS
 from scripts import harness as H
 from scripts.report_convergence import LABEL
+from scripts import report_common as R
 
 METRIC = "rms_m"
 
@@ -97,8 +98,7 @@ def speedup_markdown(sp: dict) -> list[str]:
     L = [f"**Speed-up at equal error** (for each oracle run the fastest solver run with RMS error ≤ the oracle run's; "
          f"oracle CPU / solver CPU): worst **{worst}**, oracle accuracies no solver run reaches: "
          f"**{len(sp['unreached'])} of {sp['oracle_runs']}**.\n",
-         "| oracle run | level | RMS error [m] | CPU [s] | fastest solver run at ≤ that error | level | RMS error [m] | CPU [s] | speed-up |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         *R.table_head("| oracle run | level | RMS error [m] | CPU [s] | fastest solver run at ≤ that error | level | RMS error [m] | CPU [s] | speed-up |")]
     for r in sp["rows"]:
         o, s = r["oracle"], r["solver"]
         sol = (f"{s['config']} | {s['level']} | {s['error_rms_m']:.3e} | {s['seconds']:.3g} | {r['speedup']:.3g}×"
@@ -115,10 +115,7 @@ def targets(pts: list[dict], key: str = "error_rms_m") -> list[float]:
 
 
 def plot(data: dict, P: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     fig, axes = plt.subplots(1, len(data), figsize=(6.2 * len(data), 5.8), squeeze=False)
     for ax, (c, pts) in zip(axes[0], P.items()):
@@ -137,9 +134,7 @@ def plot(data: dict, P: dict, path: Path) -> None:
         ax.set_ylabel("RMS nodal |u − u_ref| [m]")
         ax.legend(fontsize=6.5, ncol=1 if len(configs) < 8 else 2)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=95)
-    tmp.replace(path)
+    R.save_figure(fig, path, dpi=95)
 
 
 def markdown(data: dict, P: dict, meta: dict) -> str:
@@ -170,8 +165,7 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
                  + (" Runs on the reference's mesh (" + ", ".join(sorted({config_name(r) for r in apart}))
                     + f", level {apart[0]['level']}) are left out: their error against the reference is a same-mesh "
                     "difference (in `reports/convergence.md`)." if apart else "") + "\n")
-        L.append("| configuration | level | nodes | h [m] | CPU [s] | solve wall [s] | RMS error [m] | max error [m] | on the Pareto front |")
-        L.append("|---|---|---|---|---|---|---|---|---|")
+        L += R.table_head("| configuration | level | nodes | h [m] | CPU [s] | solve wall [s] | RMS error [m] | max error [m] | on the Pareto front |")
         fr = pareto(pts)
         ids = {id(p) for p in fr}
         for p in sorted(pts, key=lambda p: (p["config"], -p["h_m"])):
@@ -179,15 +173,13 @@ def markdown(data: dict, P: dict, meta: dict) -> str:
             L.append(f"| {p['config']} | {p['level']} | {p['nodes']} | {p['h_m']:.4g} | {cpu} | {p['wall_seconds']:.3g} | {p['error_rms_m']:.3e} | "
                      f"{p['error_max_m']:.3e} | {'**yes**' if id(p) in ids else ''} |")
         L.append("\n**Pareto front** (fastest first; each point is at least 1 % more accurate than every faster run):\n")
-        L.append("| CPU [s] | RMS error [m] | configuration | level |")
-        L.append("|---|---|---|---|")
+        L += R.table_head("| CPU [s] | RMS error [m] | configuration | level |")
         for p in fr:
             L.append(f"| {p['seconds']:.3g} | {p['error_rms_m']:.3e} | {p['config']} | {p['level']} |")
         L.append("")
         L.extend(speedup_markdown(speedup_at_equal_error(pts)))
         L.append("**Which configuration buys a given accuracy fastest** (the fastest run with RMS error ≤ target):\n")
-        L.append("| target RMS error [m] | fastest configuration | level | CPU [s] | fastest oracle solve reaching it, CPU [s] |")
-        L.append("|---|---|---|---|---|")
+        L += R.table_head("| target RMS error [m] | fastest configuration | level | CPU [s] | fastest oracle solve reaching it, CPU [s] |")
         for t in targets(pts):
             best = fastest_for(pts, t)
             bo = fastest_for([p for p in pts if p["oracle"]], t)
@@ -225,19 +217,14 @@ def main() -> dict:
     data = CS.collect()
     P = {c: points(st) for c, st in data.items()}
     loads = [p["loadavg_before"] for pts in P.values() for p in pts if p.get("loadavg_before") is not None]
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "metric": METRIC,
-            "loadavg_median": float(np.median(loads)) if loads else float("nan"),
-            "total_solve_seconds": float(sum(p["seconds"] for pts in P.values() for p in pts)),
-            "report_seconds": time.time() - t0}
+    meta = R.meta(t0, metric=METRIC, loadavg_median=float(np.median(loads)) if loads else float("nan"),
+                  total_solve_seconds=float(sum(p["seconds"] for pts in P.values() for p in pts)))
     meta["notes"] = notes(P)
     out = {"meta": meta, "points": P, "pareto": {c: pareto(pts) for c, pts in P.items()},
            "speedup_at_equal_error": {c: speedup_at_equal_error(pts) for c, pts in P.items()},
            "reference": {c: st["reference"] for c, st in data.items()}}
-    reports = H.ROOT / "reports"
-    reports.mkdir(exist_ok=True)
-    CS.dump(out, reports / "error_vs_time.json")
-    H.write_text_atomic(reports / "error_vs_time.md", markdown(data, P, meta))
-    plot(data, P, reports / "error_vs_time.png")
+    R.write_report("error_vs_time", out, markdown(data, P, meta))
+    plot(data, P, R.REPORTS / "error_vs_time.png")
     H.log("wrote reports/error_vs_time.md, error_vs_time.json, error_vs_time.png")
     return out
 

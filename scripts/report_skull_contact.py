@@ -32,6 +32,7 @@ import numpy as np
 
 from scripts import element_table as ET
 from scripts import harness as H
+from scripts import report_common as R
 
 CASE = H.ROOT / "cases" / "skull_contact" / "case.toml"
 REFERENCE = {"mean_mm": 0.12}   # docs/algorithms.md §7 case 4: average nodal difference vs an explicit commercial code
@@ -245,11 +246,9 @@ def main() -> dict:
                             if p["k"] == DEFAULT_K and p["al_updates_requested"] == AL_UPDATES)
     out = {
         "case": "skull_contact",
-        "meta": {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(),
-                 "load_average_at_end": list(os.getloadavg()),
-                 "tled_version": (runs[ref].get("summary") or {}).get("tled_version"),
-                 "case_hourglass_kappa": case_kappa,
-                 "oracle_versions": orcs[ref].get("versions"), "report_seconds": time.time() - t0},
+        "meta": R.meta(t0, load_average_at_end=list(os.getloadavg()),
+                       tled_version=(runs[ref].get("summary") or {}).get("tled_version"),
+                       case_hourglass_kappa=case_kappa, oracle_versions=orcs[ref].get("versions")),
         "reference_figures": REFERENCE,
         "accuracy": acc,
         "elements": elements,
@@ -260,27 +259,19 @@ def main() -> dict:
         "mesh_convergence": mesh_conv,
         "contact_block": json.loads((pdirs[ref] / "mesh.json").read_text())["contact"],
     }
-    reports = H.ROOT / "reports"
-    H.write_json_atomic(reports / "skull_contact.json", out)
+    reports = R.REPORTS
+    R.write_json_atomic(reports / "skull_contact.json", out)
     plot_penalty(pen, reports / "skull_contact_penalty.png")
     on_ref = {k: v for k, v in diffs.items() if acc[k]["mesh"] == ref}
     if on_ref:
         plot_diff(on_ref, pdirs, acc, orcs, reports / "skull_contact_diff.png")
-    H.write_text_atomic(reports / "skull_contact.md", markdown(out))
+    R.write_text_atomic(reports / "skull_contact.md", markdown(out))
     H.log("wrote reports/skull_contact.md, .json, _penalty.png, _diff.png")
     return out
 
 
-def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-
-
 def plot_penalty(pen: list, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     for al, c, lab in ((0, "C3", "penalty only"), (AL_UPDATES, "C0", f"penalty + ≤{AL_UPDATES} AL updates")):
         pts = sorted((p for p in pen if p["al_updates_requested"] == al), key=lambda p: p["k"])
@@ -299,15 +290,13 @@ def plot_penalty(pen: list, path: Path) -> None:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    R.save_figure(fig, path, dpi=110)
 
 
 def plot_diff(diffs: dict, pdirs: dict, acc: dict, orcs: dict, path: Path) -> None:
     """Per mesh: the nodes of the slab |Y| < 0.1 b at their deformed (oracle) positions, coloured
     by |u_TLED − u_oracle|, with the skull's and the undeformed brain's outlines in y = 0."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
     import meshio
     fig, ax = plt.subplots(1, len(diffs), figsize=(5.2 * len(diffs), 4.6), squeeze=False)
     t = np.linspace(0, 2 * np.pi, 400)
@@ -331,7 +320,7 @@ def plot_diff(diffs: dict, pdirs: dict, acc: dict, orcs: dict, path: Path) -> No
     fig.suptitle("Skull contact: TLED-DR vs FEniCSx Q1/P0, nodes with |Y| < 0.1 b at the oracle's deformed positions",
                  fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    R.save_figure(fig, path, dpi=110)
 
 
 def _f(v, fmt="{:.3g}"):
@@ -388,10 +377,9 @@ def markdown(o: dict) -> str:
              "solvers. Oracle contact nodes: contact pressure ⟨λ − kφ⟩₊ > 0. TLED contact nodes: slave nodes on the "
              "triangulated skull, i.e. with analytic gap φ < chord error + tolerance. TLED's own figures are from its "
              "summary.json.\n")
-    L.append("| mesh | slave nodes | contact nodes oracle / TLED (both, only oracle, only TLED) | contact area oracle / TLED [cm²] | "
+    L += R.table_head("| mesh | slave nodes | contact nodes oracle / TLED (both, only oracle, only TLED) | contact area oracle / TLED [cm²] | "
              "oracle max penetration [mm] | TLED: analytic gap of its contact nodes min / mean / max [mm] | TLED nodes corrected in the "
              "last step / touching at the end (summary) | TLED max penetration before correction / residual at the end [mm] (summary) |")
-    L.append("|---|---|---|---|---|---|---|---|")
     for s, a in o["accuracy"].items():
         oc, tc, cs = a["oracle_contact"], a["tled_contact"], a["contact_sets"]
         g = tc["analytic_gap_on_skull_mm"]
@@ -405,9 +393,8 @@ def markdown(o: dict) -> str:
                  f"{_f(None if rp is None else rp * 1e3, '{:.1e}')} |")
     L.append("")
     L.append("## Run time\n")
-    L.append("| mesh | TLED DR wall [s] | DR iterations | contact share of TLED step time | oracle solve [s] (total incl. JIT) | "
+    L += R.table_head("| mesh | TLED DR wall [s] | DR iterations | contact share of TLED step time | oracle solve [s] (total incl. JIT) | "
              "oracle Newton iterations (AL updates) |")
-    L.append("|---|---|---|---|---|---|")
     for s, a in o["accuracy"].items():
         tc, oc = a["tled_contact"], a["oracle_contact"]
         share = tc["solver_summary"]["time_share"]
@@ -419,9 +406,8 @@ def markdown(o: dict) -> str:
     pc = o["penalty_convergence"]
     L.append(f"## Oracle: penalty convergence ({ref} mesh)\n")
     L.append(f"Every solution against the stiffest one (k = {STIFF_K:g} Pa/m with up to {AL_UPDATES} AL updates).\n")
-    L.append("| k [Pa/m] | AL updates | max penetration [mm] | max change [mm] | mean change [mm] | contact force z [N] | nodes in contact | "
+    L += R.table_head("| k [Pa/m] | AL updates | max penetration [mm] | max change [mm] | mean change [mm] | contact force z [N] | nodes in contact | "
              "Newton iterations | solve [s] |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
     for p in sorted(pc["runs"], key=lambda p: (p["al_updates_requested"], p["k"])):
         L.append(f"| {p['k']:g} | {p['al_updates']} | {p['max_penetration_mm']:.2e} | {p['max_change_vs_stiff_al_mm']:.2e} | "
                  f"{p['mean_change_vs_stiff_al_mm']:.2e} | {p['contact_force_z_N']:.5f} | {p['nodes_in_contact']} | "

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from scripts import harness as H
+from scripts import report_common as R
 
 EXTREME = H.ROOT / "cases" / "extreme" / "case.toml"
 STIFF = H.ROOT / "cases" / "stiff" / "case.toml"
@@ -128,7 +129,7 @@ def run_cell(case: Path, scene: str | None, tag: str, overrides: dict | None = N
     if r is None:
         H.log(f"run {tag}")
         r = H.run_solver(case, scene, d / "tled", overrides=overrides)
-        H.write_json_atomic(d / "run.json", {"returncode": r["returncode"], "stderr": r["stderr"],
+        R.write_json_atomic(d / "run.json", {"returncode": r["returncode"], "stderr": r["stderr"],
                                              "process_seconds": r["process_seconds"], "variant": variant})
     r["dir"] = d / "tled"
     r["mesh_dir"] = d
@@ -402,8 +403,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
     L.append("**Summary:** " + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + f" ({sum(counts.values())} runs).\n")
 
     L.append("## ν (Δt_cr shrinks with the bulk modulus)\n")
-    L.append("| model | solver | ν | outcome | Δt_cr [s] | steps / iterations | wall [s] | error | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| model | solver | ν | outcome | Δt_cr [s] | steps / iterations | wall [s] | error | note |")
     for c in S["nu"]:
         model = "column" if "column" in c["tag"] else "block 30 %"
         err = pct(c.get("max_rel_error_vs_q1p0")) + " vs Q1/P0" if model == "column" else (
@@ -411,16 +411,14 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"| {model} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['nu']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
                  f"{fmt(c.get('wall_seconds'))} | {err} | {note(c)} |")
     L.append("\n## Stiffness contrast (bi-material column, lower half E = 3000 Pa, upper half E × contrast)\n")
-    L.append("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | share, lower / upper block | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| contrast | solver | outcome | Δt_cr [s] | steps / iterations | wall [s] | max error vs Q1/P0 | hourglass share | share, lower / upper block | note |")
     for c in S["contrast"]:
         bs = c.get("block_hourglass_shares") or {}
         L.append(f"| 1:{c['contrast']} | {c['solver']}{' κ_HG ' + str(c['kappa_hg']) if 'kappa_hg' in c else ''} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('steps', c.get('iterations')))} | "
                  f"{fmt(c.get('wall_seconds'))} | {pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('hourglass_energy_share'))} | "
                  f"{' / '.join(fmt(bs[b]) for b in ('lower', 'upper') if b in bs) or '—'} | {note(c)} |")
     L.append("\n## Compression of the block against the closed form\n")
-    L.append("| strain | solver | outcome | λ | s closed form | s solver | P closed form [Pa] | P solver [Pa] | P error | s−1 error | affine dev. | min J | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| strain | solver | outcome | λ | s closed form | s solver | P closed form [Pa] | P solver [Pa] | P error | s−1 error | affine dev. | min J | note |")
     for c in S["compression"] + [S["dt"][-1]]:
         cf = c["closed_form"]
         label = {"dt_1.2_block": " (Δt 1.2×)", "compress_50_tled_kappa0": " (κ_HG = 0)", "compress_50_dr_kappa0": " (κ_HG = 0)",
@@ -430,8 +428,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
                  f"{fmt(c.get('lateral_stretch'), '.6f')} | {cf['P_axial']:.6g} | {fmt(c.get('P_axial'), '.6g')} | {pct(c.get('P_axial_rel_error'))} | "
                  f"{pct(c.get('lateral_strain_rel_error'))} | {pct(c.get('affine_deviation_rel'))} | {fmt(c.get('min_J'), '.4f')} | {note(c)} |")
     L.append("\n## Time step (column, tension scene)\n")
-    L.append("| Δt / Δt_cr | allow_unstable_dt | outcome | Δt [s] | steps | max error vs Q1/P0 | final KE/SE | note |")
-    L.append("|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| Δt / Δt_cr | allow_unstable_dt | outcome | Δt [s] | steps | max error vs Q1/P0 | final KE/SE | note |")
     for c in S["dt"][:-1]:
         L.append(f"| {c['dt_factor']} | {c['allow_unstable_dt']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | "
                  f"{pct(c.get('max_rel_error_vs_q1p0'))} | {fmt(c.get('final_ke_se'))} | {note(c)} |")
@@ -440,22 +437,19 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
                  f"diagnosed blow-up from {bis['unstable_from']:.3f} × Δt_cr ({len(bis['trials'])} runs). The solver's Δt_cr (the "
                  f"element eigenvalue bound) is conservative by this factor on this mesh.\n")
     L.append("\n## Mass scaling (column, tension scene; selective to f × Δt_cr: on this uniform mesh every mass × f²)\n")
-    L.append("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | added / physical | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L += R.table_head("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | added / physical | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
     for c in S["mass_scaling"]:
         pm = (c["added_mass_kg"] / (c["total_mass_kg"] - c["added_mass_kg"])) if "added_mass_kg" in c else None
         L.append(f"| {c['mass_scaling']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | {fmt(c.get('added_mass_kg'))} | {pct(pm)} | "
                  f"{fmt(c.get('total_mass_kg'))} | {fmt(c.get('ke_se_at_ramp_end'))} | {fmt(c.get('final_ke_se'))} | "
                  f"{pct(c.get('max_rel_error_vs_q1p0'))} | {note(c)} |")
     L.append("\n## Hourglass control κ_HG (column, tension scene)\n")
-    L.append("| κ_HG | outcome | Δt_cr [s] | hourglass energy share | max error vs Q1/P0 | mean error | note |")
-    L.append("|---|---|---|---|---|---|---|")
+    L += R.table_head("| κ_HG | outcome | Δt_cr [s] | hourglass energy share | max error vs Q1/P0 | mean error | note |")
     for c in S["kappa"]:
         L.append(f"| {c['kappa_hg']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('hourglass_energy_share'))} | "
                  f"{pct(c.get('max_rel_error_vs_q1p0'))} | {pct((c.get('vs_q1p0') or {}).get('mean_rel'))} | {note(c)} |")
     L.append("\n## Distorted (high aspect ratio) elements\n")
-    L.append("| model | aspect ratio | outcome | Δt_cr [s] | steps | error | note |")
-    L.append("|---|---|---|---|---|---|---|")
+    L += R.table_head("| model | aspect ratio | outcome | Δt_cr [s] | steps | error | note |")
     for c in S["aspect"]:
         if "block" in c["tag"]:
             err = f"P {pct(c.get('P_axial_rel_error'))}, s {pct(c.get('lateral_strain_rel_error'))}" if "P_axial_rel_error" in c else "—"
@@ -516,10 +510,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
 
 
 def plot(S: dict, bis: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = R.pyplot()
 
     fig, ax = plt.subplots(2, 3, figsize=(16, 9))
     # compression against the closed form
@@ -590,9 +581,7 @@ def plot(S: dict, bis: dict, path: Path) -> None:
     a.set_title("hourglass control (column)")
     a.legend()
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    tmp.replace(path)
+    R.save_figure(fig, path, dpi=100)
 
 
 def main() -> dict:
@@ -601,18 +590,13 @@ def main() -> dict:
     bis = dt_limit_bisection()
     tled_version = next((json.loads((c_dir / "summary.json").read_text()).get("tled_version")
                          for c_dir in OUT.glob("*/tled") if (c_dir / "summary.json").exists()), None)
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": H.machine(), "tled_version": tled_version,
-            "thresholds": {"closed_form_rel": CF_REL_MAX, "oracle_max_rel": ORACLE_REL_MAX, "final_ke_se": KE_SE_MAX},
-            "report_seconds": None}
-    findings = H.ROOT / "reports" / "stability_findings.md"
+    meta = R.meta(t0, tled_version=tled_version,
+                  thresholds={"closed_form_rel": CF_REL_MAX, "oracle_max_rel": ORACLE_REL_MAX, "final_ke_se": KE_SE_MAX})
+    findings = R.REPORTS / "stability_findings.md"
     meta["findings"] = findings.read_text() if findings.exists() else ""
-    meta["report_seconds"] = time.time() - t0
     out = {"meta": {k: v for k, v in meta.items() if k != "findings"}, "sweeps": S, "dt_limit_bisection": bis}
-    reports = H.ROOT / "reports"
-    reports.mkdir(exist_ok=True)
-    H.write_json_atomic(reports / "stability.json", json.loads(json.dumps(out, default=str)))
-    H.write_text_atomic(reports / "stability.md", markdown(S, bis, meta))
-    plot(S, bis, reports / "stability.png")
+    R.write_report("stability", json.loads(json.dumps(out, default=str)), markdown(S, bis, meta))
+    plot(S, bis, R.REPORTS / "stability.png")
     H.log("wrote reports/stability.md, stability.json, stability.png")
     return out
 

@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 
 from scripts import harness as H
+from scripts import report_common as R
 
 STUDY_RUNS = H.RUNS / "study"
 SOLVER_CACHE = H.RUNS / "study_cache"
@@ -86,7 +87,7 @@ def _tled_binary_hash() -> str:
         pass
     h = hashlib.sha256(H.TLED.read_bytes()).hexdigest()
     SOLVER_CACHE.mkdir(parents=True, exist_ok=True)
-    H.write_json_atomic(memo, {"mtime": st.st_mtime, "size": st.st_size, "sha256": h})
+    R.write_json_atomic(memo, {"mtime": st.st_mtime, "size": st.st_size, "sha256": h})
     return h
 
 
@@ -114,7 +115,7 @@ def export(job: dict) -> Path:
         return d
     scene, overrides = variant(job)
     H.export_mesh(case_path(job["case"]), scene, d, overrides)
-    H.write_text_atomic(d / ".variant_sha", sha)
+    R.write_text_atomic(d / ".variant_sha", sha)
     return d
 
 
@@ -158,7 +159,7 @@ def _run_tled(job: dict) -> dict:
         res = H.run_solver(case_path(job["case"]), scene, tmp, threads=job.get("threads"), overrides=overrides)
         res["cpu_seconds"] = _cpu() - c0
         if "summary" in res:
-            H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
+            R.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
                                                    "process_seconds": res["process_seconds"],
                                                    "loadavg": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
             shutil.rmtree(out, ignore_errors=True)
@@ -190,7 +191,7 @@ def execute(job: dict) -> dict:
         res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
         ran = force or not pre
         if ran and job.get("timed", True):
-            H.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
+            R.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
                                                                 "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
         cj = Path(res["dir"]) / "cpu.json"
         if cj.exists():
