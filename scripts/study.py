@@ -34,7 +34,7 @@ processes of one thread each (default ``$TLEDBENCH_STUDY_WORKERS`` or the number
 Timing studies pass n_workers=1 so that runs never overlap and each wall time is one run alone
 (on a 2-core machine two concurrent runs would share the cores and inflate each other's times).
 
-CLI (a smoke test of the engine): ``python scripts/study.py --workers 2 column:n2:q1p0 ...``
+CLI (a smoke test of the engine), from the repository root: ``.venv/bin/python -m scripts.study --workers 2 column:n2:q1p0 ...``
 """
 from __future__ import annotations
 
@@ -48,8 +48,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import harness as H  # noqa: E402
+from scripts import harness as H
+from scripts import report_common as R
 
 STUDY_RUNS = H.RUNS / "study"
 SOLVER_CACHE = H.RUNS / "study_cache"
@@ -87,7 +87,7 @@ def _tled_binary_hash() -> str:
         pass
     h = hashlib.sha256(H.TLED.read_bytes()).hexdigest()
     SOLVER_CACHE.mkdir(parents=True, exist_ok=True)
-    H.write_json_atomic(memo, {"mtime": st.st_mtime, "size": st.st_size, "sha256": h})
+    R.write_json_atomic(memo, {"mtime": st.st_mtime, "size": st.st_size, "sha256": h})
     return h
 
 
@@ -115,7 +115,7 @@ def export(job: dict) -> Path:
         return d
     scene, overrides = variant(job)
     H.export_mesh(case_path(job["case"]), scene, d, overrides)
-    H.write_text_atomic(d / ".variant_sha", sha)
+    R.write_text_atomic(d / ".variant_sha", sha)
     return d
 
 
@@ -159,7 +159,7 @@ def _run_tled(job: dict) -> dict:
         res = H.run_solver(case_path(job["case"]), scene, tmp, threads=job.get("threads"), overrides=overrides)
         res["cpu_seconds"] = _cpu() - c0
         if "summary" in res:
-            H.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
+            R.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
                                                    "process_seconds": res["process_seconds"],
                                                    "loadavg": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
             shutil.rmtree(out, ignore_errors=True)
@@ -191,7 +191,7 @@ def execute(job: dict) -> dict:
         res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
         ran = force or not pre
         if ran and job.get("timed", True):
-            H.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
+            R.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
                                                                 "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
         cj = Path(res["dir"]) / "cpu.json"
         if cj.exists():
@@ -216,8 +216,8 @@ def client(n_workers: int | None = None):
         H.log(f"study: connecting to the Dask scheduler at {address}")
         return Client(address)
     n = n_workers or int(os.environ.get(WORKERS_ENV, 0)) or os.cpu_count() or 1
-    # workers import this module: put scripts/ on their path
-    os.environ["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parent), *filter(None, [os.environ.get("PYTHONPATH")])])
+    # workers import this module (scripts.study): put the repository root on their path
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(H.ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
     H.log(f"study: LocalCluster with {n} worker process(es), 1 thread each")
     return Client(cluster)
