@@ -304,37 +304,37 @@ def sweeps(only: set[str] | None = None) -> dict:
     for pct in (70, 80):
         S["compression"].append(block_cell(f"compress_{pct}_tled_dt0.3", None, {"boundary.press_top.value": [0.0, 0.0, -pct / 1000],
                                            "solver.dt_safety": 0.3}, pct / 100) | {"dt_safety": 0.3})
-    # Δt / Δt_cr on the column (tension scene)
+    # Δt / Δt_cr on the column (scene tled: tension by damped TLED, the base case being DR)
     S["dt"] = []
     for f in (0.5, 0.9, 1.0, 1.1, 1.2):
-        S["dt"].append(column_cell(f"dt_{f}", COLUMN, None, {"solver.dt_safety": f} | ({"solver.allow_unstable_dt": True} if f > 1 else {}),
+        S["dt"].append(column_cell(f"dt_{f}", COLUMN, "tled", {"solver.dt_safety": f} | ({"solver.allow_unstable_dt": True} if f > 1 else {}),
                                    extra={"dt_factor": f, "allow_unstable_dt": f > 1}))
-    S["dt"].append(column_cell("dt_1.2_not_allowed", COLUMN, None, {"solver.dt_safety": 1.2}, extra={"dt_factor": 1.2, "allow_unstable_dt": False}))
+    S["dt"].append(column_cell("dt_1.2_not_allowed", COLUMN, "tled", {"solver.dt_safety": 1.2}, extra={"dt_factor": 1.2, "allow_unstable_dt": False}))
     S["dt"].append(block_cell("dt_1.2_block", "dt_1p2", None, 0.5))
     # mass scaling on the column
     S["mass_scaling"] = []
     for f in (1, 2, 5, 10):
-        S["mass_scaling"].append(column_cell(f"mass_scaling_{f}", COLUMN, None, {"solver.mass_scaling": f}, extra={"mass_scaling": f}))
+        S["mass_scaling"].append(column_cell(f"mass_scaling_{f}", COLUMN, "tled", {"solver.mass_scaling": f}, extra={"mass_scaling": f}))
     # hourglass κ on the column
     S["kappa"] = []
     for k in (0, 0.005, 0.02, 0.05, 0.075, 0.1, 0.2, 0.3):
-        S["kappa"].append(column_cell(f"kappa_{k}", COLUMN, None, {"solver.hourglass_kappa": k}, extra={"kappa_hg": k}))
+        S["kappa"].append(column_cell(f"kappa_{k}", COLUMN, "tled", {"solver.hourglass_kappa": k}, extra={"kappa_hg": k}))
     # distorted (high aspect ratio) elements: homogeneous block and the column in bending
     S["aspect"] = []
     for ar in (10, 50):
         S["aspect"].append(block_cell(f"aspect_{ar}_block", f"aspect_{ar}", None, 0.3) | {"aspect_ratio": ar})
-    S["aspect"].append(column_cell("aspect_10_column", COLUMN, None, {"mesh.cells": [3, 3, 3]}, extra={"aspect_ratio": 10, "cells": [3, 3, 3]}))
-    S["aspect"].append(column_cell("aspect_50_column", COLUMN, None, {"mesh.cells": [15, 15, 3]}, extra={"aspect_ratio": 50, "cells": [15, 15, 3]}))
+    S["aspect"].append(column_cell("aspect_10_column", COLUMN, "tled", {"mesh.cells": [3, 3, 3]}, extra={"aspect_ratio": 10, "cells": [3, 3, 3]}))
+    S["aspect"].append(column_cell("aspect_50_column", COLUMN, "tled", {"mesh.cells": [15, 15, 3]}, extra={"aspect_ratio": 50, "cells": [15, 15, 3]}))
     return S
 
 
 def dt_limit_bisection(lo: float = 1.0, hi: float = 4.0, tol: float = 0.01) -> dict:
-    """The measured stability limit of the column (tension scene, as run) in units of the solver's
+    """The measured stability limit of the column (scene tled: tension by damped TLED) in units of the solver's
     Δt_cr: the largest dt_safety that runs to the end without a diagnosed blow-up."""
     trials = []
 
     def stable(f: float) -> bool:
-        r = run_cell(COLUMN, None, f"dt_bisect_{f:.4f}", {"solver.dt_safety": float(f"{f:.4f}"), "solver.allow_unstable_dt": True})
+        r = run_cell(COLUMN, "tled", f"dt_bisect_{f:.4f}", {"solver.dt_safety": float(f"{f:.4f}"), "solver.allow_unstable_dt": True})
         trials.append({"dt_factor": f, "returncode": r["returncode"]})
         return r["ok"]
 
@@ -425,7 +425,7 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"| {c['strain']*100:g} %{label} | {c['solver']} | {c['outcome']} | {cf['stretch']:.2f} | {cf['lateral_stretch']:.6f} | "
                  f"{fmt(c.get('lateral_stretch'), '.6f')} | {cf['P_axial']:.6g} | {fmt(c.get('P_axial'), '.6g')} | {pct(c.get('P_axial_rel_error'))} | "
                  f"{pct(c.get('lateral_strain_rel_error'))} | {pct(c.get('affine_deviation_rel'))} | {fmt(c.get('min_J'), '.4f')} | {note(c)} |")
-    L.append("\n## Time step (column, tension scene)\n")
+    L.append("\n## Time step (column, scene `tled`: tension by damped TLED)\n")
     L += R.table_head("| Δt / Δt_cr | allow_unstable_dt | outcome | Δt [s] | steps | max error vs Q1/P0 | final KE/SE | note |")
     for c in S["dt"][:-1]:
         L.append(f"| {c['dt_factor']} | {c['allow_unstable_dt']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | "
@@ -434,14 +434,14 @@ def markdown(S: dict, bis: dict, meta: dict) -> str:
         L.append(f"\nMeasured limit by bisection (full column runs, damping α = 2 /s): stable up to Δt = {bis['stable_up_to']:.3f} × Δt_cr, "
                  f"diagnosed blow-up from {bis['unstable_from']:.3f} × Δt_cr ({len(bis['trials'])} runs). The solver's Δt_cr (the "
                  f"element eigenvalue bound) is conservative by this factor on this mesh.\n")
-    L.append("\n## Mass scaling (column, tension scene; selective to f × Δt_cr: on this uniform mesh every mass × f²)\n")
+    L.append("\n## Mass scaling (column, scene `tled`: tension by damped TLED; selective to f × Δt_cr: on this uniform mesh every mass × f²)\n")
     L += R.table_head("| f (Δt factor) | outcome | Δt [s] | steps | added mass [kg] | added / physical | total mass [kg] | KE/SE at ramp end (t ≈ 10 s) | final KE/SE (t = 40 s) | max error vs Q1/P0 | note |")
     for c in S["mass_scaling"]:
         pm = (c["added_mass_kg"] / (c["total_mass_kg"] - c["added_mass_kg"])) if "added_mass_kg" in c else None
         L.append(f"| {c['mass_scaling']} | {c['outcome']} | {fmt(c.get('dt'))} | {fmt(c.get('steps'))} | {fmt(c.get('added_mass_kg'))} | {pct(pm)} | "
                  f"{fmt(c.get('total_mass_kg'))} | {fmt(c.get('ke_se_at_ramp_end'))} | {fmt(c.get('final_ke_se'))} | "
                  f"{pct(c.get('max_rel_error_vs_q1p0'))} | {note(c)} |")
-    L.append("\n## Hourglass control κ_HG (column, tension scene)\n")
+    L.append("\n## Hourglass control κ_HG (column, scene `tled`: tension by damped TLED)\n")
     L += R.table_head("| κ_HG | outcome | Δt_cr [s] | hourglass energy share | max error vs Q1/P0 | mean error | note |")
     for c in S["kappa"]:
         L.append(f"| {c['kappa_hg']} | {c['outcome']} | {fmt(c.get('dt_cr'))} | {fmt(c.get('hourglass_energy_share'))} | "
