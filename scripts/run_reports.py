@@ -4,6 +4,7 @@
 
 Without names, every report in REPORTS; reports/index.md is written last in any case.
 --parallel N (or $TLED_REPORT_PARALLEL) runs up to N reports side by side, each in its own process
+(the kernel benchmark, report "bench", always alone and last)
 (default 1: one after the other, so that no run's wall time is inflated by another's; the
 error-vs-time study's timings assume that). Reports that share cached runs stay in one chain, in
 order (convergence, then error_vs_time); oracle solves needed by two reports are made once
@@ -18,14 +19,17 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-from scripts import (report_column, report_convergence, report_cylinder, report_ellipsoid, report_error_vs_time, report_index,
-                     report_skull_contact, report_stability)
+from scripts import (report_bench, report_column, report_convergence, report_cylinder, report_ellipsoid, report_error_vs_time,
+                     report_index, report_skull_contact, report_stability)
 from scripts.harness import ROOT
 
 REPORTS = {"column": report_column.main, "ellipsoid": report_ellipsoid.main, "cylinder": report_cylinder.main,
            "skull_contact": report_skull_contact.main, "stability": report_stability.main}
 # mesh-convergence and error-vs-time studies (one set of cached runs, scripts/conv_studies.py)
 REPORTS.update({"convergence": report_convergence.main, "error_vs_time": report_error_vs_time.main})
+# the kernel benchmark: always alone, after the others (a timing of the machine, not of a case)
+REPORTS["bench"] = report_bench.main
+ALONE = ["bench"]
 # side-by-side order: the costliest chains first; a chain's reports run in order in one process
 CHAINS = [["convergence", "error_vs_time"], ["stability"], ["cylinder"], ["skull_contact"], ["ellipsoid"], ["column"]]
 
@@ -57,10 +61,12 @@ def main(argv: list[str]) -> int:
         for name in wanted:
             REPORTS[name]()
     else:
-        chains = [[n for n in ch if n in wanted] for ch in CHAINS]
-        chains = [ch for ch in chains if ch] + [[n] for n in wanted if not any(n in ch for ch in CHAINS)]
+        side_by_side = [n for n in wanted if n not in ALONE]
+        chains = [[n for n in ch if n in side_by_side] for ch in CHAINS]
+        chains = [ch for ch in chains if ch] + [[n] for n in side_by_side if not any(n in ch for ch in CHAINS)]
         with ThreadPoolExecutor(max_workers=a.parallel) as pool:
             failed = [names for names, rc, _ in pool.map(run_chain, chains) if rc != 0]
+        failed += [names for names, rc, _ in (run_chain([n]) for n in wanted if n in ALONE) if rc != 0]
     if not a.no_index:
         # Last, whatever ran: reports/index.md links every report and plot now in reports/.
         report_index.main()

@@ -25,6 +25,8 @@ pub struct BenchConfig {
     pub formulations: Vec<Formulation>,
     /// Cells per edge of each block (n³ hexes).
     pub cells: Vec<usize>,
+    /// Cells per edge for the tet formulations (6 n³ tets); empty: `cells`.
+    pub tet_cells: Vec<usize>,
     pub steps: usize,
     pub threads: Vec<usize>,
     pub repeats: usize,
@@ -39,11 +41,13 @@ impl BenchConfig {
         if self.cells.is_empty() {
             return Err("--cells: no size given".into());
         }
-        for &n in &self.cells {
-            if n == 0 || n > MAX_CELLS {
-                return Err(format!(
-                    "--cells {n}: must be between 1 and {MAX_CELLS} (n³ hexes; 6 n³ tets for the tet formulations)"
-                ));
+        for (flag, sizes) in [("--cells", &self.cells), ("--tet-cells", &self.tet_cells)] {
+            for &n in sizes {
+                if n == 0 || n > MAX_CELLS {
+                    return Err(format!(
+                        "{flag} {n}: must be between 1 and {MAX_CELLS} (n³ hexes; 6 n³ tets for the tet formulations)"
+                    ));
+                }
             }
         }
         if self.steps == 0 || self.steps > MAX_STEPS {
@@ -232,7 +236,8 @@ pub fn run(cfg: &BenchConfig) -> serde_json::Value {
     let load_before = load_average();
     let mut rows = Vec::new();
     for &f in &cfg.formulations {
-        for &n in &cfg.cells {
+        let tets = f.cell_kind() == crate::mesh::CellKind::Tet4 && !cfg.tet_cells.is_empty();
+        for &n in if tets { &cfg.tet_cells } else { &cfg.cells } {
             let model = formulation_model(f, n);
             for &t in &cfg.threads {
                 rows.push(measure(&model, f, n, t, cfg.steps, cfg.repeats));
@@ -264,8 +269,51 @@ pub fn target_and_peer(formulation: Formulation, elements: usize) -> (Option<f64
         Formulation::Hex8Full => (Some(100.0), None),
         Formulation::Tet4 => (Some(10.0), Some("119")),
         Formulation::Tet4Anp | Formulation::Tet4Ianp => (Some(15.0), Some("191")),
-        Formulation::Hex8Ps | Formulation::Tet4Vanp => (None, None),
+        // the new elements: hex8_ps at most 1.5× hex8_ui's cost, tet4_vanp ANP's target
+        Formulation::Hex8Ps if elements <= 50_000 => (Some(1.5 * 25.0), None),
+        Formulation::Hex8Ps => (Some(1.5 * 35.0), None),
+        Formulation::Tet4Vanp => (Some(15.0), None),
     }
+}
+
+/// Per formulation and size, the targets that need two rows (1 and 2 threads): the 2-thread
+/// TLED step against its target, the 1 → 2 thread speed-up (≥ 1.8) and DR iteration / TLED step
+/// (≤ 1.15), each "met" or "missed".
+fn target_summary(table: &serde_json::Value) -> String {
+    let rows: Vec<&serde_json::Value> = table["rows"].as_array().map(|r| r.iter().collect()).unwrap_or_default();
+    let find = |f: &str, n: u64, t: u64| {
+        rows.iter().find(|r| r["formulation"] == f && r["cells"].as_u64() == Some(n) && r["threads"].as_u64() == Some(t))
+    };
+    let verdict = |ok: bool| if ok { "met" } else { "missed" };
+    let mut s = String::from(
+        "\n## Targets (2 threads)\n\n| formulation | elements | TLED step [ns] | target [ns] | | speed-up 1 → 2 threads (≥ 1.8) | | DR/TLED (≤ 1.15) | |\n| --- | ---: | ---: | ---: | --- | ---: | --- | ---: | --- |\n",
+    );
+    let mut seen = Vec::new();
+    for r in &rows {
+        let (Some(f), Some(n)) = (r["formulation"].as_str(), r["cells"].as_u64()) else { continue };
+        if seen.contains(&(f, n)) {
+            continue;
+        }
+        seen.push((f, n));
+        let Some(two) = find(f, n, 2) else { continue };
+        let step2 = two["tled_step_ns_per_element_step"].as_f64().unwrap_or(f64::NAN);
+        let elements = two["elements"].as_u64().unwrap_or(0);
+        let target = parse_formulations(&[f.to_string()])
+            .ok()
+            .and_then(|v| v.first().copied())
+            .and_then(|form| target_and_peer(form, elements as usize).0);
+        let speedup = find(f, n, 1).and_then(|one| one["tled_step_ns_per_element_step"].as_f64()).map(|one| one / step2);
+        let dr = two["dr_over_tled"].as_f64().unwrap_or(f64::NAN);
+        s.push_str(&format!(
+            "| {f} | {elements} | {step2:.1} | {} | {} | {} | {} | {dr:.2} | {} |\n",
+            target.map_or("–".into(), |t| format!("{t:.1}")),
+            target.map_or("–", |t| verdict(step2 <= t)),
+            speedup.map_or("–".into(), |x| format!("{x:.2}")),
+            speedup.map_or("–", |x| verdict(x >= 1.8)),
+            verdict(dr <= 1.15),
+        ));
+    }
+    s
 }
 
 /// The table as Markdown (reports/bench.md).
@@ -333,6 +381,7 @@ pub fn markdown(table: &serde_json::Value) -> String {
             peer.unwrap_or("–"),
         ));
     }
+    s.push_str(&target_summary(table));
     s
 }
 
@@ -434,4 +483,25 @@ pub fn run_gpu(
         "machine": crate::run::machine(), "date": crate::run::timestamp(),
         "rows": rows,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(f: &str, cells: u64, elements: u64, threads: u64, step: f64, dr_over_tled: f64) -> serde_json::Value {
+        json!({"formulation": f, "cells": cells, "elements": elements, "threads": threads,
+               "tled_step_ns_per_element_step": step, "dr_over_tled": dr_over_tled})
+    }
+
+    #[test]
+    fn target_summary_compares_the_two_thread_step_speed_up_and_dr_ratio() {
+        let table = json!({"rows": [
+            row("hex8_ui", 30, 27000, 1, 50.0, 1.0), row("hex8_ui", 30, 27000, 2, 20.0, 1.10),
+            row("tet4", 30, 162000, 1, 30.0, 1.0), row("tet4", 30, 162000, 2, 20.0, 1.30),
+        ]});
+        let s = target_summary(&table);
+        assert!(s.contains("| hex8_ui | 27000 | 20.0 | 25.0 | met | 2.50 | met | 1.10 | met |"), "{s}");
+        assert!(s.contains("| tet4 | 162000 | 20.0 | 10.0 | missed | 1.50 | missed | 1.30 | missed |"), "{s}");
+    }
 }

@@ -76,6 +76,9 @@ enum Command {
         /// Cells per edge of each block (comma-separated sizes; --backend gpu uses the first).
         #[arg(long, value_delimiter = ',', default_value = "30")]
         cells: Vec<usize>,
+        /// Cells per edge for the tet formulations (6 n³ tets; comma-separated); default: --cells.
+        #[arg(long, value_delimiter = ',')]
+        tet_cells: Vec<usize>,
         #[arg(long, default_value_t = 100)]
         steps: usize,
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
@@ -326,7 +329,7 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(&e, 2),
         },
-        Command::Bench { formulation, cells, steps, threads, repeats, json, markdown, backend, cases } => {
+        Command::Bench { formulation, cells, tet_cells, steps, threads, repeats, json, markdown, backend, cases } => {
             let formulations = match tled::bench::parse_formulations(&formulation) {
                 Ok(f) => f,
                 Err(e) => {
@@ -334,7 +337,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let cfg = tled::bench::BenchConfig { formulations, cells, steps, threads, repeats };
+            let cfg = tled::bench::BenchConfig { formulations, cells, tet_cells, steps, threads, repeats };
             if let Err(e) = cfg.validate() {
                 eprintln!("error: {e}");
                 return ExitCode::from(2);
