@@ -13,7 +13,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-import harness as H
+from scripts import harness as H
 
 gmsh = pytest.importorskip("gmsh", reason="gmsh's Python module (Debian python3-gmsh) is not installed")
 meshio = pytest.importorskip("meshio", reason="meshio (Debian python3-meshio) is not installed")
