@@ -51,7 +51,7 @@ def test_injected_regressions_fail(work):
     u = cur["_u"] + 0.10 * (cur["_u"] - cur["_u_ref"])
     bad["error"] = H.nodal_errors(u, cur["_u_ref"], cur["imposed_magnitude_m"])
     fail, _ = B.compare(base, bad)
-    assert any("max error against q1p0 grew" in f and "(1.100×" in f and "make_baselines.py column_tension" in f
+    assert any("max error against q1p0 grew" in f and "(1.100×" in f and "scripts.make_baselines column_tension" in f
                for f in fail), fail
     # 3 % further: within the stated 5 % tolerance, passes
     ok = dict(bad, error=H.nodal_errors(cur["_u"] + 0.03 * (cur["_u"] - cur["_u_ref"]), cur["_u_ref"],

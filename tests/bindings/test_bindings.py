@@ -138,7 +138,8 @@ def test_case_file_error_is_the_cli_message(tmp_path):
     assert p.returncode == 2 == e.value.exit_status
     assert str(e.value) == p.stderr.strip()
     locs = [d["location"] for d in e.value.diagnostics]
-    assert "materials.tissue.poisson_ratio" in locs and "solver.damping" in locs
+    # the run's scene is named with the field (the value is bad in the case as that scene merges it)
+    assert "scene 'tled': materials.tissue.poisson_ratio" in locs and "scene 'tled': solver.damping" in locs, locs
 
 
 def test_overrides_apply_on_top_of_the_scene(tmp_path):
