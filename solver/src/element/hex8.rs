@@ -275,13 +275,7 @@ fn forces_kernel<M: Material>(
         }
         // One finiteness test per element: a NaN or infinity anywhere makes the sum non-finite.
         let finite = sum.is_finite();
-        if j < check.min_j || j.is_nan() || !finite {
-            if check.finite {
-                check.element = first + e;
-            }
-            check.min_j = if j.is_nan() { f64::NEG_INFINITY } else { j.min(check.min_j) };
-            check.finite &= finite;
-        }
+        check.note(first + e, j, finite);
     }
     check
 }

@@ -123,15 +123,6 @@ impl Hex8FullPre {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hex8Full;
 
-#[inline(always)]
-fn gather(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
-    let mut ue = [[0.0; 3]; 8];
-    for a in 0..8 {
-        ue[a] = u[conn[a] as usize];
-    }
-    ue
-}
-
 /// F at the 8 Gauss points: F_g = I + (Σ_a u_a ⊗ ∂h_a/∂ξ) J0⁻¹.
 #[inline(always)]
 fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
@@ -163,7 +154,7 @@ fn forces_kernel<M: Material>(
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let fs = deformation_gradients(p, &gather(c, u));
+        let fs = deformation_gradients(p, &super::gather8(c, u));
         let js: [f64; 8] = std::array::from_fn(|g| fs[g].determinant());
         let jbar = (0..8).map(|g| p.w[g] * js[g]).sum::<f64>() / p.v0;
         let p_bar = mat.pressure(jbar);
@@ -200,7 +191,7 @@ fn forces_kernel<M: Material>(
 fn energy_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8FullPre], u: &[[f64; 3]]) -> f64 {
     let mut w = 0.0;
     for (c, p) in conn.iter().zip(pre) {
-        let fs = deformation_gradients(p, &gather(c, u));
+        let fs = deformation_gradients(p, &super::gather8(c, u));
         let mut v = 0.0;
         for g in 0..8 {
             let j = fs[g].determinant();
@@ -279,7 +270,7 @@ impl Kernel for Hex8Full {
     /// The element's mean dilatation J̄ and the volume-weighted mean of the Gauss points' von
     /// Mises stress (the pressure replacement does not change the deviatoric stress).
     fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8FullPre, u: &[[f64; 3]]) -> (f64, f64) {
-        let fs = deformation_gradients(p, &gather(c, u));
+        let fs = deformation_gradients(p, &super::gather8(c, u));
         let (mut v, mut s) = (0.0, 0.0);
         for g in 0..8 {
             v += p.w[g] * fs[g].determinant();

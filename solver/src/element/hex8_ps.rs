@@ -162,11 +162,6 @@ fn rows(u: &[[f64; 3]; 8]) -> [[f64; 8]; 3] {
 }
 
 #[inline(always)]
-fn gather(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
-    std::array::from_fn(|a| u[conn[a] as usize])
-}
-
-#[inline(always)]
 fn deformation_gradient(p: &Hex8PsPre, ue: &[[f64; 8]; 3]) -> Mat3 {
     let mut f = Mat3::identity();
     for i in 0..3 {
@@ -249,20 +244,14 @@ fn forces_kernel<M: Material>(
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let (fe, j) = element_forces(p, &mat, &gather(c, u));
+        let (fe, j) = element_forces(p, &mat, &super::gather8(c, u));
         let mut sum = 0.0;
         for (o, v) in out[8 * e..8 * e + 8].iter_mut().zip(&fe) {
             *o = *v;
             sum += v[0] + v[1] + v[2];
         }
         let finite = sum.is_finite();
-        if j < check.min_j || j.is_nan() || !finite {
-            if check.finite {
-                check.element = first + e;
-            }
-            check.min_j = if j.is_nan() { f64::NEG_INFINITY } else { j.min(check.min_j) };
-            check.finite &= finite;
-        }
+        check.note(first + e, j, finite);
     }
     check
 }
@@ -309,7 +298,7 @@ impl Kernel for Hex8Ps {
         u: &[[f64; 3]],
         _nodal: &[f64],
     ) -> Energies {
-        let strain = conn.iter().zip(pre).map(|(c, p)| element_energy(p, &mat, &gather(c, u))).sum();
+        let strain = conn.iter().zip(pre).map(|(c, p)| element_energy(p, &mat, &super::gather8(c, u))).sum();
         Energies { strain, hourglass: 0.0 }
     }
     /// Characteristic length from the element bound (module docs): Δt_e = 2/ω_e with
@@ -323,7 +312,7 @@ impl Kernel for Hex8Ps {
     }
     /// J and von Mises stress of the one-point F.
     fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8PsPre, u: &[[f64; 3]]) -> (f64, f64) {
-        let f = deformation_gradient(p, &rows(&gather(c, u)));
+        let f = deformation_gradient(p, &rows(&super::gather8(c, u)));
         (f.determinant(), von_mises(&f, &mat.pk1(&f)))
     }
 }

@@ -129,6 +129,24 @@ impl ElementCheck {
     pub fn ok(&self) -> bool {
         self.finite && self.min_j > 0.0
     }
+    /// Record element `element`'s J and whether its forces are finite: the lowest J wins (a NaN
+    /// J counts as −∞), and the first non-finite element is kept once one is seen.
+    #[inline(always)]
+    pub fn note(&mut self, element: usize, j: f64, finite: bool) {
+        if j < self.min_j || j.is_nan() || !finite {
+            if self.finite {
+                self.element = element;
+            }
+            self.min_j = if j.is_nan() { f64::NEG_INFINITY } else { j.min(self.min_j) };
+            self.finite &= finite;
+        }
+    }
+}
+
+/// The 8 nodal displacements of a hex, gathered from the model's `u`.
+#[inline(always)]
+pub(crate) fn gather8(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
+    std::array::from_fn(|a| u[conn[a] as usize])
 }
 
 /// Energies of a configuration.

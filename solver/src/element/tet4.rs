@@ -174,14 +174,7 @@ fn nodal_forces(p: &Tet4Pre, pk: &Mat3) -> [[f64; 3]; 4] {
 /// Record element `e`'s J and force finiteness in the running check.
 #[inline(always)]
 fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
-    let finite = fe.iter().flatten().all(|v| v.is_finite());
-    if j < check.min_j || j.is_nan() || !finite {
-        if check.finite {
-            check.element = e;
-        }
-        check.min_j = if j.is_nan() { f64::NEG_INFINITY } else { j.min(check.min_j) };
-        check.finite &= finite;
-    }
+    check.note(e, j, fe.iter().flatten().all(|v| v.is_finite()));
 }
 
 /// Plain tet4 force kernel, inlined into the block layer's per-chunk functions.
