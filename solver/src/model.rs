@@ -184,6 +184,11 @@ pub struct Model {
     /// Contact with a rigid master surface, enforced by the integrators after each
     /// displacement update (None: no contact code runs).
     pub contact: Option<std::sync::Arc<crate::contact::Contact>>,
+    /// The mesh file's id of each element, in the solver's element order (empty: the mesh has
+    /// none, it was generated), so that diagnoses name elements as the file does.
+    pub element_ids: Vec<u64>,
+    /// The mesh file's tag of each node (empty: node ids are 0-based indices).
+    pub node_ids: Vec<u64>,
 }
 
 /// Scratch for force evaluation, created once per run (no allocation in the time loop).
@@ -258,7 +263,18 @@ impl Model {
             averages,
             block_average,
             contact: None,
+            element_ids: Vec::new(),
+            node_ids: Vec::new(),
         }
+    }
+
+    /// How messages name element `e` (the solver's global element index).
+    pub fn element_label(&self, e: usize) -> String {
+        crate::mesh::element_label(&self.element_ids, e)
+    }
+    /// How messages name node `i`.
+    pub fn node_label(&self, i: usize) -> String {
+        crate::mesh::node_label(&self.node_ids, i)
     }
 
     pub fn num_nodes(&self) -> usize {

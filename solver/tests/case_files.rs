@@ -64,7 +64,10 @@ fn column_case_and_its_scenes_load() {
     assert_eq!(c.node_sets["top"].len(), 16);
     assert_eq!(c.node_sets["side_line"].len(), 31);
     let scenes = tled::case::scene_names(&path).unwrap();
-    assert_eq!(scenes, ["compression", "compression_nohg", "tension", "tension_nohg", "tension_ps", "tled", "tled_nohg"]);
+    assert_eq!(
+        scenes,
+        ["compression", "compression_nohg", "tension", "tension_nohg", "tension_ps", "tled", "tled_nohg"]
+    );
     let comp = load(&path, Some("compression_nohg")).unwrap();
     assert_eq!(comp.hourglass_kappa, 0.0);
     let k = comp.model.constraints.value.iter().cloned().fold(0.0, f64::min);
@@ -225,7 +228,7 @@ fn duplicate_and_degenerate_cells_are_named() {
     mesh.blocks[0].tags.push(tag);
     tled::mesh::vtu::write_vtu(&dir.join("m.vtu"), &mesh, &[], &[]).unwrap();
     let e = load_str(&text, &case, None).unwrap_err().to_string();
-    assert!(e.contains("m.vtu") && e.contains("cell 2 duplicates another cell"), "{e}");
+    assert!(e.contains("m.vtu") && e.contains("cell 2 (the mesh file's id) duplicates another cell"), "{e}");
 
     // Degenerate: the top face of cell 0 collapsed onto its bottom face (zero volume).
     let mut mesh = base;

@@ -119,13 +119,8 @@ fn unsupported_features_are_refused_by_name() {
         (tled::element::Formulation::Hex8Ps, mesh.clone()),
         (tled::element::Formulation::Tet4Vanp, tled::mesh::generate::hex_to_tet(&mesh)),
     ] {
-        let model = common::single_model(
-            &m,
-            f,
-            common::neo(common::brain(0.49)),
-            tled::model::Constraints::default(),
-            vec![],
-        );
+        let model =
+            common::single_model(&m, f, common::neo(common::brain(0.49)), tled::model::Constraints::default(), vec![]);
         let why = tled::gpu::unsupported(&model).expect("CPU only");
         assert!(why.contains(&format!("formulation {} is not implemented", f.name())), "{why}");
     }
@@ -220,4 +215,29 @@ fn dr_growth_watchdog_works_on_the_device() {
     // Bound as for the plain DR test: 1e-4 of the indentation.
     assert_eq!(dev.mass.global_raises, cpu.mass.global_raises);
     assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation after the watchdog");
+}
+
+#[test]
+fn a_two_step_run_is_not_taken_for_an_energy_blow_up() {
+    // Two steps of the column: the energies are near zero, and the device's f32 round-off of
+    // them lies above the CPU loop's energy floor (the energy of a strain of 3e-8). With that
+    // floor the GPU run stopped with "energy grows without input" where the CPU run finished;
+    // the device loop's floor is scaled to f32 (gpu/mod.rs).
+    let Some(gpu) = gpu("a_two_step_run_is_not_taken_for_an_energy_blow_up") else { return };
+    let case = tled::case::load(&case_path("column"), Some("tled")).expect("column case");
+    let mut params = case.tled.clone();
+    let (dt, _, _) = tled::integrator::tled::choose_dt(&case.model, &params).expect("dt");
+    params.end_time = 2.0 * dt;
+    params.check_every = 1;
+    let cpu = tled::integrator::tled::run(&case.model, &params, None).expect("CPU run");
+    let dev = tled::gpu::tled_run(&gpu, &case.model, &params, None)
+        .unwrap_or_else(|e| panic!("GPU two-step run failed where the CPU's finished: {e}"));
+    assert_eq!(cpu.steps, dev.steps);
+    let scale = cpu.u.iter().flat_map(|x| x.iter().map(|v| v.abs())).fold(0.0, f64::max);
+    let diff = max_diff(&cpu.u, &dev.u);
+    // Measured on lavapipe (2026-12-18): max |u| 5.1e-10 m after two steps, the GPU 9.5e-12 m
+    // off (f32 round-off). Bound as for the whole run: 1e-5 of the imposed displacement.
+    let imposed = (0.5f64 * 0.5 + 0.3 * 0.3).sqrt();
+    eprintln!("two steps: max |u| = {scale:.3e} m, GPU vs CPU {diff:.3e} m");
+    assert!(scale > 0.0 && diff < 1e-5 * imposed, "GPU vs CPU difference {diff:e} m");
 }

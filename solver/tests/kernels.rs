@@ -206,7 +206,8 @@ fn element_block_built_directly_matches_the_registry() {
     let (model, u) = setup(Formulation::Tet4, false);
     let b = model.blocks[0].downcast::<Tet4, NeoHookean>().expect("tet4 with neo-Hookean");
     let conn: Vec<usize> = b.conn.iter().flatten().map(|&n| n as usize).collect();
-    let direct = ElementBlock::new(b.kernel, b.material, b.spec, "direct", &model.nodes, &conn, 0).unwrap();
+    let direct =
+        ElementBlock::new(b.kernel, b.material, b.spec, "direct", &model.nodes, &conn, 0, Default::default()).unwrap();
     assert_eq!(direct.pre, b.pre);
     use tled::element::ElementOps;
     assert_eq!(direct.energies(&u, &[]), model.blocks[0].energies(&u, &[]));

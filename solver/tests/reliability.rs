@@ -250,7 +250,12 @@ fn a_killed_runs_temporaries_are_removed_by_the_next_run() {
     let left = files(&out);
     assert_eq!(
         left,
-        [format!(".energy.csv.tmp-{}", std::process::id()), "energy.csv".into(), "result.vtu".into(), "summary.json".into()]
+        [
+            format!(".energy.csv.tmp-{}", std::process::id()),
+            "energy.csv".into(),
+            "result.vtu".into(),
+            "summary.json".into()
+        ]
     );
 }
 
@@ -270,11 +275,7 @@ fn check_refuses_what_the_run_stops_on_at_step_zero() {
         ("dt = 1e-300", box_case("type = \"tled\"\nend_time = 1.0\ndt = 1e-300"), "solver.dt"),
         ("E = 1e300", box_case(QUICK).replace("youngs_modulus = 3000.0", "youngs_modulus = 1e300"), "solver.end_time"),
         ("end_time = 1e300", box_case("type = \"tled\"\nend_time = 1e300"), "solver.end_time"),
-        (
-            "a0 above Am",
-            box_case("type = \"dr\"\ntolerance = 1e-6\na0 = 1e30"),
-            "solver.a0",
-        ),
+        ("a0 above Am", box_case("type = \"dr\"\ntolerance = 1e-6\na0 = 1e30"), "solver.a0"),
     ];
     for (what, text, field) in cases {
         let o = check_text(&dir, &text);
@@ -532,7 +533,9 @@ fn a_stopped_run_leaves_no_time_series() {
 #[test]
 fn output_format_sets_the_encoding_of_every_vtu() {
     let dir = temp_dir("format");
-    for (format, marker) in [("ascii", "format=\"ascii\""), ("binary", "format=\"appended\""), ("zlib", "vtkZLibDataCompressor")] {
+    for (format, marker) in
+        [("ascii", "format=\"ascii\""), ("binary", "format=\"appended\""), ("zlib", "vtkZLibDataCompressor")]
+    {
         let out = dir.join(format);
         let case = write_case(&dir, &with_output(QUICK, &format!("format = \"{format}\"\nevery = 50")));
         let o = run_into(&case, &out);
@@ -546,4 +549,95 @@ fn output_format_sets_the_encoding_of_every_vtu() {
             assert_eq!((mesh.num_nodes(), mesh.num_cells()), (45, 16), "{format}: {name}");
         }
     }
+}
+
+/// One unit hex (node tags 101–108, element tag 42) as MSH 4.1 ASCII, with `extra` nodes (tag,
+/// position) in a point entity that no element uses, as Gmsh writes geometry points; `mirror`
+/// swaps the bottom and top faces (an inverted element).
+fn unit_hex_msh(extra: &[(u64, [f64; 3])], mirror: bool) -> String {
+    let x = [
+        [0., 0., 0.],
+        [1., 0., 0.],
+        [1., 1., 0.],
+        [0., 1., 0.],
+        [0., 0., 1.],
+        [1., 0., 1.],
+        [1., 1., 1.],
+        [0., 1., 1.],
+    ];
+    let tags: Vec<u64> = (101..109).collect();
+    let max_tag = extra.iter().map(|e| e.0).chain([108]).max().unwrap();
+    let mut s = String::from("$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n");
+    let blocks = 1 + usize::from(!extra.is_empty());
+    s += &format!("{blocks} {} 101 {max_tag}\n3 1 0 8\n", 8 + extra.len());
+    for t in &tags {
+        s += &format!("{t}\n");
+    }
+    for p in x {
+        s += &format!("{} {} {}\n", p[0], p[1], p[2]);
+    }
+    if !extra.is_empty() {
+        s += &format!("0 1 0 {}\n", extra.len());
+        for (t, _) in extra {
+            s += &format!("{t}\n");
+        }
+        for (_, p) in extra {
+            s += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        }
+    }
+    let order: Vec<u64> = if mirror { [4, 5, 6, 7, 0, 1, 2, 3].map(|a| tags[a]).to_vec() } else { tags.clone() };
+    s += "$EndNodes\n$Elements\n1 1 42 42\n3 1 5 1\n42";
+    for t in order {
+        s += &format!(" {t}");
+    }
+    s += "\n$EndElements\n";
+    s
+}
+
+fn unit_hex_case(mesh: &str) -> String {
+    box_case(QUICK)
+        .replace(
+            "type = \"box\"\norigin = [0.0, 0.0, 0.0]\nsize = [0.1, 0.1, 0.4]\ncells = [2, 2, 4]",
+            &format!("type = \"file\"\npath = \"{mesh}\""),
+        )
+        .replace("value = 0.4 }", "value = 1.0 }")
+}
+
+#[test]
+fn file_meshes_are_named_by_their_own_node_and_element_tags() {
+    let dir = temp_dir("file-tags");
+    // A geometry point (tag 900) no element uses: named by its tag, not a 0-based index.
+    std::fs::write(dir.join("m.msh"), unit_hex_msh(&[(900, [5.0, 5.0, 5.0])], false)).unwrap();
+    let o = check_text(&dir, &unit_hex_case("m.msh"));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("node tag 900"), "the unused node is not named by its tag: {}", stderr(&o));
+    // An inverted element: named by the file's element tag 42, with its nodes' tags.
+    std::fs::write(dir.join("m.msh"), unit_hex_msh(&[], true)).unwrap();
+    let o = check_text(&dir, &unit_hex_case("m.msh"));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("mesh-file element 42"),
+        "the inverted element is not named by its tag: {}",
+        stderr(&o)
+    );
+    assert!(
+        stderr(&o).contains("nodes [105, 106, 107, 108, 101"),
+        "its nodes are not named by their tags: {}",
+        stderr(&o)
+    );
+    // The same mesh without either defect is accepted.
+    std::fs::write(dir.join("m.msh"), unit_hex_msh(&[], false)).unwrap();
+    let o = check_text(&dir, &unit_hex_case("m.msh"));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[test]
+fn a_mesh_path_without_an_extension_is_named_as_such() {
+    let dir = temp_dir("no-extension");
+    std::fs::write(dir.join("m"), unit_hex_msh(&[], false)).unwrap();
+    let o = check_text(&dir, &unit_hex_case("m"));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("mesh.path") && e.contains("no extension"), "{e}");
+    assert!(!e.contains("'.'"), "the message quotes an empty extension: {e}");
 }

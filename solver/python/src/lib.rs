@@ -96,7 +96,10 @@ fn toml_value(v: &Bound<'_, PyAny>) -> Option<tled::case::overrides::toml::Value
         return Some(tled::case::overrides::toml::Value::Table(t));
     }
     if let Ok(items) = v.try_iter() {
-        return items.map(|x| x.ok().and_then(|x| toml_value(&x))).collect::<Option<Vec<_>>>().map(tled::case::overrides::toml::Value::Array);
+        return items
+            .map(|x| x.ok().and_then(|x| toml_value(&x)))
+            .collect::<Option<Vec<_>>>()
+            .map(tled::case::overrides::toml::Value::Array);
     }
     // numpy scalars and the like
     v.extract::<f64>().ok().map(tled::case::overrides::toml::Value::Float)
@@ -210,7 +213,7 @@ fn case_from_arrays(
             }
         }
         let cells = flat.len() / kind.nodes_per_cell();
-        mesh.blocks.push(CellBlock { kind, conn: flat, tags: vec![bi as i32; cells] });
+        mesh.blocks.push(CellBlock { kind, conn: flat, tags: vec![bi as i32; cells], ids: Vec::new() });
     }
     for (name, ids) in &node_sets {
         let mut v = Vec::with_capacity(ids.len());
@@ -444,7 +447,9 @@ impl PyCase {
                         }
                     }
                     // The solver thread panicked: the scope re-raises its panic.
-                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(Err("the solver thread panicked".into())),
+                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                        return Ok(Err("the solver thread panicked".into()))
+                    }
                 }
             }
         })?;

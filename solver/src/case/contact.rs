@@ -96,17 +96,9 @@ pub(super) fn build_contact(
             }
         }),
         MasterSpec::Mesh { file: name } => file_of(name, c).and_then(|full| {
-            let ext = full.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-            let m = match ext.as_str() {
-                "msh" => mesh::msh::read_msh(&full),
-                "vtu" => mesh::vtu::read_vtu(&full),
-                other => Err(Diagnostic::new(format!(
-                    "file = '{name}': unsupported mesh format '.{other}' (use .msh v4 or .vtu)"
-                ))
-                .in_file(file)
-                .at("contact.master.file")
-                .into()),
-            };
+            let m = mesh::read_by_extension(&full).unwrap_or_else(|why| {
+                Err(Diagnostic::new(format!("file = '{name}': {why}")).in_file(file).at("contact.master.file").into())
+            });
             match m {
                 Ok(m) if m.num_cells() > 0 => {
                     let (v, t) = surface::mesh_boundary(&m);

@@ -52,6 +52,7 @@ pub(super) fn validate(
         };
         let kind = formulation.cell_kind();
         let mut conn = Vec::new();
+        let mut ids = Vec::new();
         for (bi, b) in mesh.blocks.iter().enumerate() {
             for ci in 0..b.len() {
                 let selected = match &es.cells {
@@ -97,8 +98,10 @@ pub(super) fn validate(
                 if let Some(other) = assigned[bi][ci] {
                     c.push(
                         Diagnostic::new(format!(
-                            "cell {ci} is in element sets '{}' and '{}'",
-                            spec.element_sets[other].name, es.name
+                            "{} is in element sets '{}' and '{}'",
+                            b.cell_label(ci),
+                            spec.element_sets[other].name,
+                            es.name
                         ))
                         .in_file(file)
                         .at(format!("{field}.cells")),
@@ -107,6 +110,9 @@ pub(super) fn validate(
                 }
                 assigned[bi][ci] = Some(si);
                 conn.extend_from_slice(b.cell(ci));
+                if let Some(&id) = b.ids.get(ci) {
+                    ids.push(id);
+                }
             }
         }
         if conn.is_empty() {
@@ -125,6 +131,7 @@ pub(super) fn validate(
                 material,
                 model,
                 conn,
+                ids,
             });
         }
     }

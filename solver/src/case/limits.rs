@@ -70,7 +70,8 @@ pub fn scaled_coordinates(mesh: &crate::mesh::Mesh, scale: f64, file: &Path) -> 
     let (i, x) = mesh.nodes.iter().enumerate().find(|(_, x)| x.iter().any(|v| !v.is_finite()))?;
     Some(
         Diagnostic::new(format!(
-            "mesh.scale = {scale:e}: node {i} has the coordinates {x:?} after scaling, not finite"
+            "mesh.scale = {scale:e}: {} has the coordinates {x:?} after scaling, not finite",
+            mesh.node_label(i)
         ))
         .in_file(file)
         .at("mesh.scale"),
@@ -84,7 +85,8 @@ pub fn check(model: &Model, spec: &CaseFile, tled: &TledParams, dr: &DrParams, f
         let unused = model.mass.iter().filter(|&&m| !(m > 0.0)).count();
         c.push(
             Diagnostic::new(format!(
-                "{unused} node(s) belong to no element (node {i} at {:?} is the first; 0-based index in the mesh's node order): they have no mass",
+                "{unused} node(s) belong to no element ({} at {:?} is the first): they have no mass",
+                model.node_label(i),
                 model.nodes[i]
             ))
             .in_file(file)
@@ -114,12 +116,12 @@ pub fn initial_contact(case: &crate::case::Case) -> Result<()> {
     let Some(p) = contact.initial_penetration(&case.model.nodes) else { return Ok(()) };
     Err(crate::error::Error::one(
         Diagnostic::new(format!(
-            "{} node(s) of the slave set '{}' start inside the master (side = \"{}\") by more than the tolerance {:e} m: the deepest, node {} at {:?}, by {:.4e} m",
+            "{} node(s) of the slave set '{}' start inside the master (side = \"{}\") by more than the tolerance {:e} m: the deepest, {} at {:?}, by {:.4e} m",
             p.nodes,
             contact.slave_set,
             contact.side.name(),
             contact.tolerance,
-            p.node,
+            case.model.node_label(p.node),
             p.position,
             p.depth
         ))
@@ -135,7 +137,8 @@ fn check_tled(model: &Model, p: &TledParams, every: usize, file: &Path, c: &mut 
     if !(dt_cr > 0.0 && dt_cr.is_finite()) {
         c.push(
             Diagnostic::new(format!(
-                "the stable time step Δt_cr = {dt_cr:e} s (set by element {elem}) is not a positive finite number: the density or the stiffness is out of range"
+                "the stable time step Δt_cr = {dt_cr:e} s (set by {}) is not a positive finite number: the density or the stiffness is out of range",
+                model.element_label(elem)
             ))
             .in_file(file)
             .at("materials"),

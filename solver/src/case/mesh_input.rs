@@ -97,17 +97,9 @@ pub(super) fn read_mesh(spec: &MeshSpec, file: &Path, c: &mut Collector) -> Opti
                 );
                 return None;
             }
-            let ext = full.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-            let result = match ext.as_str() {
-                "msh" => mesh::msh::read_msh(&full),
-                "vtu" => mesh::vtu::read_vtu(&full),
-                other => Err(Diagnostic::new(format!(
-                    "mesh.path = '{path}': unsupported mesh format '.{other}' (use .msh v4 or .vtu)"
-                ))
-                .in_file(file)
-                .at("mesh.path")
-                .into()),
-            };
+            let result = mesh::read_by_extension(&full).unwrap_or_else(|why| {
+                Err(Diagnostic::new(format!("mesh.path = '{path}': {why}")).in_file(file).at("mesh.path").into())
+            });
             match result {
                 Ok(mut m) => {
                     if *scale != 1.0 {
@@ -141,15 +133,19 @@ pub(super) fn check_duplicate_cells(mesh: &Mesh, file: &Path, field: &str, c: &m
             k.sort_unstable();
             if k.windows(2).any(|w| w[0] == w[1]) {
                 c.push(
-                    Diagnostic::new(format!("{} cell {ci} repeats a node: {:?}", b.kind.name(), b.cell(ci)))
+                    Diagnostic::new(format!("{} repeats a node: {:?}", b.cell_label(ci), mesh.file_nodes(b.cell(ci))))
                         .in_file(file)
                         .at(field),
                 );
             } else if !seen.insert(k) {
                 c.push(
-                    Diagnostic::new(format!("{} cell {ci} duplicates another cell: {:?}", b.kind.name(), b.cell(ci)))
-                        .in_file(file)
-                        .at(field),
+                    Diagnostic::new(format!(
+                        "{} duplicates another cell: {:?}",
+                        b.cell_label(ci),
+                        mesh.file_nodes(b.cell(ci))
+                    ))
+                    .in_file(file)
+                    .at(field),
                 );
             }
             if c.diagnostics.len() > 50 {

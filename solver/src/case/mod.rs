@@ -6,12 +6,12 @@ mod boundary;
 mod contact;
 mod element_sets;
 mod hints;
+pub mod limits;
 mod materials;
 mod mesh_input;
 mod node_sets;
-pub mod limits;
-pub mod overrides;
 mod output;
+pub mod overrides;
 mod scenes;
 pub mod schema;
 mod solver;
@@ -53,6 +53,8 @@ pub struct ElementSet {
     pub model: MaterialModel,
     /// Connectivity of its cells.
     pub conn: Vec<usize>,
+    /// The mesh file's id of each cell (empty for generated meshes).
+    pub ids: Vec<u64>,
 }
 
 /// A validated boundary condition, as the problem description (`mesh.json`) reports it.
@@ -234,7 +236,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     let mut first = 0;
     let mut pre_errors = Collector::default();
     for es in &element_sets {
-        let result = Block::new(
+        let result = Block::with_ids(
             es.formulation,
             &es.name,
             &mesh.nodes,
@@ -242,6 +244,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
             es.material,
             spec.solver.hourglass_kappa,
             first,
+            mesh::FileIds { elements: &es.ids, nodes: &mesh.node_ids },
         );
         match result {
             Ok(b) => {
@@ -254,6 +257,10 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     pre_errors.finish()?;
     let mut model = Model::new(mesh.nodes.clone(), blocks, constraints, loaded_sets);
     model.contact = contact.map(std::sync::Arc::new);
+    if element_sets.iter().all(|es| !es.ids.is_empty()) {
+        model.element_ids = element_sets.iter().flat_map(|es| es.ids.iter().copied()).collect();
+    }
+    model.node_ids = mesh.node_ids.clone();
     let tled = TledParams {
         end_time: spec.solver.end_time.unwrap_or(0.0),
         time_step,
@@ -362,9 +369,13 @@ impl Case {
         for (i, es) in self.element_sets.iter().enumerate() {
             let kind = es.formulation.cell_kind();
             let n = es.conn.len() / kind.nodes_per_cell();
-            m.blocks.push(mesh::CellBlock { kind, conn: es.conn.clone(), tags: vec![i as i32; n] });
+            m.blocks.push(mesh::CellBlock {
+                kind,
+                conn: es.conn.clone(),
+                tags: vec![i as i32; n],
+                ids: es.ids.clone(),
+            });
         }
         m
     }
 }
-

@@ -314,6 +314,7 @@ pub struct ElementBlock<K: Kernel, M: Material> {
 impl<K: Kernel, M: Material> ElementBlock<K, M> {
     /// Precompute a block from flat connectivity (`K::NODES` node indices per cell);
     /// `first_element` numbers its elements globally for diagnostics.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         kernel: K,
         material: M,
@@ -322,6 +323,7 @@ impl<K: Kernel, M: Material> ElementBlock<K, M> {
         nodes: &[[f64; 3]],
         conn: &[usize],
         first_element: usize,
+        ids: crate::mesh::FileIds<'_>,
     ) -> crate::error::Result<Self> {
         let conn: Vec<K::Conn> = conn
             .chunks(K::NODES)
@@ -333,7 +335,7 @@ impl<K: Kernel, M: Material> ElementBlock<K, M> {
                 k
             })
             .collect();
-        let pre = precompute_block(name, nodes, &conn, first_element, K::QUANTITY, K::MIRROR_FIX, |x| {
+        let pre = precompute_block(name, nodes, &conn, first_element, ids, K::QUANTITY, K::MIRROR_FIX, |x| {
             kernel.precompute(x, &spec.elastic)
         })?;
         Ok(ElementBlock { name: name.to_string(), kernel, material, spec, conn, pre, first_element })
@@ -698,6 +700,7 @@ fn build<K: Kernel>(
     conn: &[usize],
     spec: MaterialSpec,
     first_element: usize,
+    ids: crate::mesh::FileIds<'_>,
 ) -> crate::error::Result<Block> {
     fn boxed<K: Kernel, M: Material + std::fmt::Debug>(
         b: crate::error::Result<ElementBlock<K, M>>,
@@ -705,9 +708,9 @@ fn build<K: Kernel>(
         b.map(|b| Block(Box::new(b)))
     }
     match spec.law {
-        MaterialLaw::NeoHookean(m) => boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element)),
+        MaterialLaw::NeoHookean(m) => boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element, ids)),
         MaterialLaw::StVenantKirchhoff(m) => {
-            boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element))
+            boxed(ElementBlock::new(kernel, m, spec, name, nodes, conn, first_element, ids))
         }
     }
 }
@@ -725,14 +728,38 @@ impl Block {
         hourglass_kappa: f64,
         first_element: usize,
     ) -> crate::error::Result<Block> {
-        let b = (name, nodes, conn, material, first_element);
+        Block::with_ids(
+            formulation,
+            name,
+            nodes,
+            conn,
+            material,
+            hourglass_kappa,
+            first_element,
+            crate::mesh::FileIds::default(),
+        )
+    }
+
+    /// [`Block::new`] with the mesh file's ids of the cells and nodes (or none), which its errors name.
+    #[allow(clippy::too_many_arguments)]
+    pub fn with_ids(
+        formulation: Formulation,
+        name: &str,
+        nodes: &[[f64; 3]],
+        conn: &[usize],
+        material: MaterialSpec,
+        hourglass_kappa: f64,
+        first_element: usize,
+        ids: crate::mesh::FileIds<'_>,
+    ) -> crate::error::Result<Block> {
+        let b = (name, nodes, conn, material, first_element, ids);
         match formulation {
-            Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, b.0, b.1, b.2, b.3, b.4),
-            Formulation::Hex8Full => build(hex8_full::Hex8Full, b.0, b.1, b.2, b.3, b.4),
-            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps, b.0, b.1, b.2, b.3, b.4),
+            Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, b.0, b.1, b.2, b.3, b.4, b.5),
+            Formulation::Hex8Full => build(hex8_full::Hex8Full, b.0, b.1, b.2, b.3, b.4, b.5),
+            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps, b.0, b.1, b.2, b.3, b.4, b.5),
             Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp | Formulation::Tet4Vanp => {
                 let volumetric = formulation.volumetric().expect("tet formulations have a volumetric treatment");
-                build(tet4::Tet4 { volumetric }, b.0, b.1, b.2, b.3, b.4)
+                build(tet4::Tet4 { volumetric }, b.0, b.1, b.2, b.3, b.4, b.5)
             }
         }
     }
@@ -761,11 +788,15 @@ impl Block {
 /// node coordinates, or, for an inverted or degenerate element, the offending value and whether
 /// the node order is mirrored. Each bad element gets a diagnostic naming it, its block and nodes,
 /// `quantity` and the value, with `mirror_fix` as the hint when mirrored; at most 20 are listed.
+/// `ids` (the mesh file's ids of the block's cells and of the nodes, or none) name the elements
+/// and their nodes as the file does.
+#[allow(clippy::too_many_arguments)]
 pub fn precompute_block<C: AsRef<[u32]>, P>(
     name: &str,
     nodes: &[[f64; 3]],
     conn: &[C],
     first_element: usize,
+    ids: crate::mesh::FileIds<'_>,
     quantity: &str,
     mirror_fix: &str,
     pre: impl Fn(&[[f64; 3]]) -> std::result::Result<P, (f64, bool)>,
@@ -781,9 +812,9 @@ pub fn precompute_block<C: AsRef<[u32]>, P>(
             Ok(p) => out.push(p),
             Err((value, mirrored)) => {
                 let mut d = crate::error::Diagnostic::new(format!(
-                    "element {} (block '{name}', nodes {:?}) has a non-positive {quantity} = {value:.3e}: it is inverted or degenerate",
-                    first_element + e,
-                    c
+                    "{} (block '{name}', nodes {:?}) has a non-positive {quantity} = {value:.3e}: it is inverted or degenerate",
+                    crate::mesh::element_name(ids.elements.get(e).copied(), first_element + e),
+                    ids.nodes_of(c)
                 ))
                 .at(format!("element_sets.{name}"));
                 if mirrored {

@@ -272,8 +272,8 @@ impl FictitiousMass {
                 *ke = ke.max(kce) * bound_factor;
                 if !(*ke > 0.0 && ke.is_finite()) {
                     return Err(Error::msg(format!(
-                        "element {} (block '{}') has no finite positive eigenvalue bound ({ke:e}): it is degenerate or inverted at the start",
-                        b.first_element() + e,
+                        "{} (block '{}') has no finite positive eigenvalue bound ({ke:e}): it is degenerate or inverted at the start",
+                        model.element_label(b.first_element() + e),
                         b.name()
                     )));
                 }
@@ -281,7 +281,8 @@ impl FictitiousMass {
             }
         }
         let density = bounds.iter().map(|k| k.iter().map(|ke| ke / am).collect()).collect();
-        let initial = bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
+        let initial =
+            bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
         let mut fm = FictitiousMass {
             am,
             density,
@@ -379,7 +380,8 @@ pub fn diagnose_at(
     } else {
         "relaxation".to_string()
     };
-    let mut msg = format!("DR stopped at iteration {iteration} ({phase}): {what} in element {}", check.element);
+    let mut msg =
+        format!("DR stopped at iteration {iteration} ({phase}): {what} in {}", model.element_label(check.element));
     let mut hourglass_off = false;
     if let Some((bi, _)) = model.locate_element(check.element) {
         msg.push_str(&format!(" (block '{}')", model.blocks[bi].name()));
@@ -465,9 +467,11 @@ pub fn affine_deviation(nodes: &[[f64; 3]], u: &[[f64; 3]]) -> f64 {
 pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrControl> {
     DrControl::new(params, am, load).map_err(|a| {
         Error::one(
-            Diagnostic::new(format!("a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"))
-                .at("solver.a0")
-                .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
+            Diagnostic::new(format!(
+                "a0 = {a:e} 1/s² must lie in (0, Am) with Am = {am:e} 1/s² for this mesh and material"
+            ))
+            .at("solver.a0")
+            .hint("run the adaptive variant (no solver.a0) once: its summary reports A0 and Am"),
         )
     })
 }
@@ -590,7 +594,20 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
             return Err(Error::one(crate::interrupt::diagnostic(&format!("DR iteration {it}"))));
         }
         if ctl.refresh_due(it) {
-            let raised_now = refresh(model, &mut ctl, &mut fm, &mut mass, &u, &f, &u_k, &f_k, &free, &mut u_next, &mut f_w, &mut ws)?;
+            let raised_now = refresh(
+                model,
+                &mut ctl,
+                &mut fm,
+                &mut mass,
+                &u,
+                &f,
+                &u_k,
+                &f_k,
+                &free,
+                &mut u_next,
+                &mut f_w,
+                &mut ws,
+            )?;
             u_k.copy_from_slice(&u);
             f_k.copy_from_slice(&f);
             history.push(ctl.open_window(it, raised_now));

@@ -31,7 +31,8 @@ pub fn diagnose(model: &Model, check: &ElementCheck, step: usize, time: f64, dt:
     } else {
         format!("element inverted: J = det F = {:.3e} ≤ 0", check.min_j)
     };
-    let mut msg = format!("run stopped at step {step} (t = {time:.6e} s): {what} in element {}", check.element);
+    let mut msg =
+        format!("run stopped at step {step} (t = {time:.6e} s): {what} in {}", model.element_label(check.element));
     if let Some((bi, _)) = model.locate_element(check.element) {
         msg.push_str(&format!(" (block '{}')", model.blocks[bi].name()));
     }

@@ -169,10 +169,11 @@ fn deformed_dt_cause(model: &Model, u_check: &[[f64; 3]], t_check: f64, dt: f64,
         return None; // above the reference bound already: `likely_cause` says so
     }
     let (dt_now, e) = current_critical_dt(model, u_check, f);
+    let e = model.element_label(e);
     (dt > dt_now).then(|| {
         (
             format!(
-                "time step above the stable limit of the deformed mesh (at t = {t_check:.4e} s element {e}'s current bound gives Δt_cr = {dt_now:.4e} s < Δt = {dt:.4e} s; Δt_cr = {dt_ref:.4e} s in the reference configuration: elements compressed or stiffened since)"
+                "time step above the stable limit of the deformed mesh (at t = {t_check:.4e} s {e}'s current bound gives Δt_cr = {dt_now:.4e} s < Δt = {dt:.4e} s; Δt_cr = {dt_ref:.4e} s in the reference configuration: elements compressed or stiffened since)"
             ),
             format!(
                 "lower solver.dt_safety to about {:.2} (0.9 × the deformed-mesh bound / the reference Δt_cr), or load less; refining the mesh makes it worse",
@@ -195,7 +196,8 @@ pub fn choose_dt(model: &Model, params: &TledParams) -> Result<(f64, f64, usize)
         let (cause, fix) = likely_cause(model, elem, dt, dt_cr);
         return Err(Error::one(
             Diagnostic::new(format!(
-                "time step Δt = {dt:.4e} s is above the stable limit Δt_cr = {dt_cr:.4e} s (set by element {elem}): {cause}"
+                "time step Δt = {dt:.4e} s is above the stable limit Δt_cr = {dt_cr:.4e} s (set by {}): {cause}",
+                model.element_label(elem)
             ))
             .at("solver.dt")
             .hint(format!("{fix}; or set solver.allow_unstable_dt = true for a stability study")),

@@ -37,7 +37,11 @@ pub fn box_hex8(origin: [f64; 3], size: [f64; 3], n: [usize; 3]) -> Mesh {
         }
     }
     let ncell = conn.len() / 8;
-    Mesh { nodes, blocks: vec![CellBlock { kind: CellKind::Hex8, conn, tags: vec![0; ncell] }], ..Default::default() }
+    Mesh {
+        nodes,
+        blocks: vec![CellBlock { kind: CellKind::Hex8, conn, tags: vec![0; ncell], ids: Vec::new() }],
+        ..Default::default()
+    }
 }
 
 /// The six tets (local hex node indices) of the Kuhn/Freudenthal split of a hex along its 0-6
@@ -68,7 +72,7 @@ pub fn hex_to_tet(mesh: &Mesh) -> Mesh {
                 tags.push(b.tags[c]);
             }
         }
-        out.blocks.push(CellBlock { kind: CellKind::Tet4, conn, tags });
+        out.blocks.push(CellBlock { kind: CellKind::Tet4, conn, tags, ids: Vec::new() });
     }
     out
 }
@@ -221,7 +225,7 @@ pub fn ellipsoid_hex8(semi_axes: [f64; 3], n_core: usize, n_shell: usize) -> Mes
     node_sets.insert("surface".to_string(), surface);
     Mesh {
         nodes,
-        blocks: vec![CellBlock { kind: CellKind::Hex8, conn, tags: vec![0; ncell] }],
+        blocks: vec![CellBlock { kind: CellKind::Hex8, conn, tags: vec![0; ncell], ids: Vec::new() }],
         node_sets,
         ..Default::default()
     }

@@ -61,6 +61,10 @@ pub struct CellBlock {
     pub conn: Vec<usize>,
     /// One tag per cell (0 when the file has none).
     pub tags: Vec<i32>,
+    /// The mesh file's own id of each cell (Gmsh: the element tag; VTU: the 0-based cell index
+    /// in the file), so that messages name cells as the file and ParaView do. Empty for
+    /// generated meshes, whose cells are numbered from 0 in block order.
+    pub ids: Vec<u64>,
 }
 
 impl CellBlock {
@@ -74,6 +78,14 @@ impl CellBlock {
         let n = self.kind.nodes_per_cell();
         &self.conn[i * n..(i + 1) * n]
     }
+    /// How messages name cell `i`: `hex8 cell 123 (the mesh file's id)`, or `hex8 cell 5
+    /// (0-based)` without file ids.
+    pub fn cell_label(&self, i: usize) -> String {
+        match self.ids.get(i) {
+            Some(id) => format!("{} cell {id} (the mesh file's id)", self.kind.name()),
+            None => format!("{} cell {i} (0-based)", self.kind.name()),
+        }
+    }
 }
 
 /// A volume mesh with named node sets (from the file's physical groups or point data).
@@ -85,6 +97,9 @@ pub struct Mesh {
     pub node_sets: BTreeMap<String, Vec<usize>>,
     /// Names of cell tags (Gmsh physical names of volume groups), tag -> name.
     pub tag_names: BTreeMap<i32, String>,
+    /// The mesh file's own id of each node where it differs from the 0-based node index (Gmsh
+    /// node tags); empty otherwise (generated meshes, VTU).
+    pub node_ids: Vec<u64>,
 }
 
 impl Mesh {
@@ -93,6 +108,14 @@ impl Mesh {
     }
     pub fn num_cells(&self) -> usize {
         self.blocks.iter().map(|b| b.len()).sum()
+    }
+    /// How messages name node `i`: by the file's tag where the file has one.
+    pub fn node_label(&self, i: usize) -> String {
+        node_label(&self.node_ids, i)
+    }
+    /// Nodes of a cell as the file names them (its node tags where it has them).
+    pub fn file_nodes(&self, cell: &[usize]) -> Vec<u64> {
+        cell.iter().map(|&n| self.node_ids.get(n).copied().unwrap_or(n as u64)).collect()
     }
     /// Axis-aligned bounding box (min, max).
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
@@ -105,5 +128,57 @@ impl Mesh {
             }
         }
         (lo, hi)
+    }
+}
+
+/// Read a volume mesh by its file extension (`.msh`: Gmsh, `.vtu`: VTK XML, any case). An
+/// extension it does not know (or none) is `Err` with the words to say about it.
+pub fn read_by_extension(path: &std::path::Path) -> std::result::Result<crate::error::Result<Mesh>, String> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("msh") => Ok(msh::read_msh(path)),
+        Some("vtu") => Ok(vtu::read_vtu(path)),
+        Some(other) => Err(format!("unsupported mesh format '.{other}' (use .msh v4 or .vtu)")),
+        None => Err(
+            "the file name has no extension, so its format is unknown (name it .msh for Gmsh v4 or .vtu for VTK XML)"
+                .into(),
+        ),
+    }
+}
+
+/// The mesh file's own ids of a block's cells and of the mesh's nodes, where it has them (empty
+/// slices: none; the solver's 0-based numbering is then the only one).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FileIds<'a> {
+    pub elements: &'a [u64],
+    pub nodes: &'a [u64],
+}
+
+impl FileIds<'_> {
+    /// An element's nodes as the file names them: its node tags, or the 0-based indices.
+    pub fn nodes_of(&self, conn: &[u32]) -> Vec<u64> {
+        conn.iter().map(|&n| self.nodes.get(n as usize).copied().unwrap_or(n as u64)).collect()
+    }
+}
+
+/// Node `i` named for a user: `node 17` (0-based) without file ids, `node tag 18 (index 17)`
+/// with them.
+pub fn node_label(ids: &[u64], i: usize) -> String {
+    match ids.get(i) {
+        Some(id) => format!("node tag {id} (0-based index {i})"),
+        None => format!("node {i} (0-based)"),
+    }
+}
+
+/// Element `e` named for a user: `element 17` (0-based, the solver's order) without file ids,
+/// `mesh-file element 123 (solver index 17)` with them.
+pub fn element_label(ids: &[u64], e: usize) -> String {
+    element_name(ids.get(e).copied(), e)
+}
+
+/// Element `e` (the solver's index) with the mesh file's id `id`, if it has one.
+pub fn element_name(id: Option<u64>, e: usize) -> String {
+    match id {
+        Some(id) if id != e as u64 => format!("mesh-file element {id} (solver index {e})"),
+        _ => format!("element {e}"),
     }
 }

@@ -29,6 +29,8 @@
 //!   different dimensions with the same name are merged into one set.
 //! * Named volume (dimension 3) physical groups also give `tag_names[tag] = name`.
 //! * All nodes of the file are kept, also those no volume cell uses.
+//! * The file's node tags and element tags are kept ([`Mesh::node_ids`], [`CellBlock::ids`]),
+//!   so that messages name nodes and elements as the file does.
 //!
 //! Robustness: the 2.2 parser works on whitespace-separated tokens with line numbers, never
 //! panics, checks every count against the input that is left before trusting it, and
@@ -130,6 +132,8 @@ struct BlockBuilder {
     kind: CellKind,
     conn: Vec<usize>,
     tags: Vec<i32>,
+    /// The file's element tag of each cell.
+    ids: Vec<u64>,
 }
 
 struct Parser<'a> {
@@ -144,6 +148,8 @@ struct Parser<'a> {
     names: BTreeMap<(i32, i32), String>,
     nodes: Vec<[f64; 3]>,
     node_index: HashMap<u64, usize>,
+    /// The file's tag of each node, in node order.
+    node_tags: Vec<u64>,
     have_nodes: bool,
     have_elements: bool,
     blocks: Vec<BlockBuilder>,
@@ -163,6 +169,7 @@ impl<'a> Parser<'a> {
             names: BTreeMap::new(),
             nodes: Vec::new(),
             node_index: HashMap::new(),
+            node_tags: Vec::new(),
             have_nodes: false,
             have_elements: false,
             blocks: Vec::new(),
@@ -331,7 +338,9 @@ impl<'a> Parser<'a> {
                 // The content is not quoted: a file that is not a mesh may be anything (a
                 // secret, a binary); a section header is quoted, it is the format's own word.
                 let found = if t.s.starts_with('$') { show(t.s) } else { "text that is not a section header".into() };
-                return Err(self.err_at(t.line, format!("not a Gmsh MSH file: expected $MeshFormat first, found {found}")));
+                return Err(
+                    self.err_at(t.line, format!("not a Gmsh MSH file: expected $MeshFormat first, found {found}"))
+                );
             }
             let Some(name) = t.s.strip_prefix('$') else {
                 return Err(self.err_at(t.line, format!("unexpected {} outside of a section", show(t.s))));
@@ -439,7 +448,8 @@ impl<'a> Parser<'a> {
         self.have_nodes = true;
         let mut next_tag = nodes.min_node_tag;
         for (b, block) in nodes.node_blocks.iter().enumerate() {
-            let at = || format!("$Nodes block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag);
+            let at =
+                || format!("$Nodes block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag);
             let mut tags: Vec<u64> = match &block.node_tags {
                 Some(map) => {
                     let mut t = vec![0; block.nodes.len()];
@@ -456,10 +466,13 @@ impl<'a> Parser<'a> {
             for (i, (tag, n)) in tags.drain(..).zip(&block.nodes).enumerate() {
                 let x = [n.x, n.y, n.z];
                 if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
-                    return Err(Diagnostic::new(format!("node {} (tag {tag}) has a non-finite coordinate {bad}", i + 1))
-                        .in_file(self.file)
-                        .at(at())
-                        .into());
+                    return Err(Diagnostic::new(format!(
+                        "node {} (tag {tag}) has a non-finite coordinate {bad}",
+                        i + 1
+                    ))
+                    .in_file(self.file)
+                    .at(at())
+                    .into());
                 }
                 let idx = self.nodes.len();
                 if tag == 0 || self.node_index.insert(tag, idx).is_some() {
@@ -469,6 +482,7 @@ impl<'a> Parser<'a> {
                         .into());
                 }
                 self.nodes.push(x);
+                self.node_tags.push(tag);
             }
         }
         if self.nodes.len() as u64 != nodes.num_nodes {
@@ -490,10 +504,15 @@ impl<'a> Parser<'a> {
         let mut seen = 0u64;
         let mut conn = Vec::new();
         for (b, block) in elements.element_blocks.iter().enumerate() {
-            let at = || format!("$Elements block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag);
+            let at = || {
+                format!("$Elements block {} (entity dimension {}, tag {})", b + 1, block.entity_dim, block.entity_tag)
+            };
             let ty = block.element_type as i64;
             let Some(info) = gmsh_type(ty) else {
-                return Err(Diagnostic::new(format!("unknown Gmsh element type {ty}")).in_file(self.file).at(at()).into());
+                return Err(Diagnostic::new(format!("unknown Gmsh element type {ty}"))
+                    .in_file(self.file)
+                    .at(at())
+                    .into());
             };
             if info.1 != block.entity_dim {
                 return Err(Diagnostic::new(format!(
@@ -549,7 +568,7 @@ impl<'a> Parser<'a> {
                     .into());
                 }
                 let nodes = std::mem::take(&mut conn);
-                self.add_element(ty, info, &phys, &nodes, 0).map_err(|mut e| {
+                self.add_element(ty, info, &phys, &nodes, e.element_tag, 0).map_err(|mut e| {
                     if let Some(d) = e.diagnostics.first_mut() {
                         d.location = Some(at());
                     }
@@ -633,6 +652,7 @@ impl<'a> Parser<'a> {
             return Err(self.err_at(line, format!("duplicate node tag {tag}")));
         }
         self.nodes.push(x);
+        self.node_tags.push(tag);
         Ok(())
     }
 
@@ -667,7 +687,7 @@ impl<'a> Parser<'a> {
         let (n, _) = self.count("number of elements", 8)?;
         let mut phys = Vec::with_capacity(1);
         for _ in 0..n {
-            let (_, eline) = self.int("element tag")?;
+            let (etag, eline) = self.int("element tag")?;
             let (ty, _) = self.int("element type")?;
             let Some(info) = gmsh_type(ty) else {
                 return Err(self.err_at(eline, format!("unknown Gmsh element type {ty}")));
@@ -685,7 +705,7 @@ impl<'a> Parser<'a> {
             for _ in 0..info.2 {
                 nodes.push(self.element_node(eline)?);
             }
-            self.add_element(ty, info, &phys, &nodes, eline)?;
+            self.add_element(ty, info, &phys, &nodes, etag.max(0) as u64, eline)?;
         }
         self.expect_end("Elements")
     }
@@ -705,6 +725,7 @@ impl<'a> Parser<'a> {
         (name, dim, _): (&'static str, i32, usize),
         phys: &[i32],
         nodes: &[usize],
+        id: u64,
         line: usize,
     ) -> Result<()> {
         if dim == 3 {
@@ -724,13 +745,14 @@ impl<'a> Parser<'a> {
             let block = match self.blocks.iter().position(|b| b.kind == kind) {
                 Some(i) => &mut self.blocks[i],
                 None => {
-                    self.blocks.push(BlockBuilder { kind, conn: Vec::new(), tags: Vec::new() });
+                    self.blocks.push(BlockBuilder { kind, conn: Vec::new(), tags: Vec::new(), ids: Vec::new() });
                     let last = self.blocks.len() - 1;
                     &mut self.blocks[last]
                 }
             };
             block.conn.extend_from_slice(nodes);
             block.tags.push(phys.first().copied().unwrap_or(0));
+            block.ids.push(id);
         }
         for &p in phys {
             self.groups.entry((dim, p)).or_default().extend_from_slice(nodes);
@@ -770,8 +792,12 @@ impl<'a> Parser<'a> {
         }
         let tag_names =
             self.names.iter().filter(|((dim, _), _)| *dim == 3).map(|((_, tag), name)| (*tag, name.clone())).collect();
-        let blocks = self.blocks.into_iter().map(|b| CellBlock { kind: b.kind, conn: b.conn, tags: b.tags }).collect();
-        Ok(Mesh { nodes: self.nodes, blocks, node_sets, tag_names })
+        let blocks = self
+            .blocks
+            .into_iter()
+            .map(|b| CellBlock { kind: b.kind, conn: b.conn, tags: b.tags, ids: b.ids })
+            .collect();
+        Ok(Mesh { nodes: self.nodes, blocks, node_sets, tag_names, node_ids: self.node_tags })
     }
 }
 

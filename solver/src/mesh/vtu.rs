@@ -324,7 +324,8 @@ pub fn write_vtu_as(
         cd.push(("tag", Field::Int(&tags)));
     }
     let points = [("Points", Field::Vector(&mesh.nodes))];
-    let cells = [("connectivity", Field::Long(&conn)), ("offsets", Field::Long(&offsets)), ("types", Field::Byte(&types))];
+    let cells =
+        [("connectivity", Field::Long(&conn)), ("offsets", Field::Long(&offsets)), ("types", Field::Byte(&types))];
     let sections: [(&str, &[(&str, Field<'_>)]); 4] =
         [("PointData", &pd), ("CellData", &cd), ("Points", &points), ("Cells", &cells)];
 
@@ -841,9 +842,10 @@ fn unpack(bytes: &[u8], little: bool, hb: usize, c: Option<Compressor>) -> std::
     for k in 0..nb {
         let nc = num(3 + k).ok_or_else(short)?;
         let size = if k + 1 == nb && np != 0 { np } else { nu };
-        let block = usize::try_from(nc).ok().and_then(|nc| bytes.get(at..at.checked_add(nc)?)).ok_or_else(|| {
-            format!("compressed block {k} of {nb} has {nc} bytes, more than the data that is left")
-        })?;
+        let block = usize::try_from(nc)
+            .ok()
+            .and_then(|nc| bytes.get(at..at.checked_add(nc)?))
+            .ok_or_else(|| format!("compressed block {k} of {nb} has {nc} bytes, more than the data that is left"))?;
         at += block.len();
         let size = usize::try_from(size).map_err(|_| format!("block size {size} is too large"))?;
         out.extend_from_slice(&decompress(c, block, size).map_err(|e| format!("block {k} of {nb}: {e}"))?);
@@ -1339,7 +1341,8 @@ impl<'a> Reader<'a> {
                     Some(t) => cells.iter().map(|&c| t.get(c).copied().unwrap_or(0)).collect(),
                     None => vec![0; cells.len()],
                 };
-                CellBlock { kind, conn, tags }
+                let ids = cells.iter().map(|&c| c as u64).collect();
+                CellBlock { kind, conn, tags, ids }
             })
             .collect();
 
@@ -1367,7 +1370,7 @@ impl<'a> Reader<'a> {
             node_sets.insert(set.to_string(), members);
         }
 
-        Ok(Mesh { nodes, blocks, node_sets, tag_names: BTreeMap::new() })
+        Ok(Mesh { nodes, blocks, node_sets, tag_names: BTreeMap::new(), node_ids: Vec::new() })
     }
 }
 
@@ -1722,7 +1725,10 @@ mod tests {
             (ASCII.replace("type='UInt8' Name='types'", "type='UInt8' Name='typez'"), vec!["Name='types'"]),
             (ASCII.replace("'Int32' Name='offsets'", "'Int33' Name='offsets'"), vec!["'Int33'", "line 27"]),
             (ASCII.replace("11 10 5 3", "11 10 5 300"), vec!["'300'", "range"]),
-            (ASCII.replace("format='ascii'>8 12", "format='appended' offset='0'>8 12"), vec!["no <AppendedData>", "line 27"]),
+            (
+                ASCII.replace("format='ascii'>8 12", "format='appended' offset='0'>8 12"),
+                vec!["no <AppendedData>", "line 27"],
+            ),
             (ASCII.replace("format='ascii'>8 12", "format='zip'>8 12"), vec!["'zip'"]),
             (ASCII.replace(" 4 5 6 7 </", " 4 5.5 6 7 </"), vec!["CellEntityIds", "5.5"]),
             (ASCII.replace("</Cells>", "</Cell>"), vec!["line 29", "</Cell>", "expected </Cells>"]),

@@ -200,7 +200,7 @@ pub fn split_where(mesh: &Mesh, pick: impl Fn([f64; 3]) -> bool) -> Mesh {
     for (kind, conn) in [(CellKind::Hex8, hex), (CellKind::Tet4, tet)] {
         if !conn.is_empty() {
             let n = conn.len() / kind.nodes_per_cell();
-            out.blocks.push(CellBlock { kind, conn, tags: vec![0; n] });
+            out.blocks.push(CellBlock { kind, conn, tags: vec![0; n], ids: Vec::new() });
         }
     }
     out
