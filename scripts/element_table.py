@@ -30,9 +30,10 @@ TETS = ["tet4", "tet4_anp", "tet4_ianp", "tet4_vanp"]
 LABEL = {"hex8_ui": "hex8_ui, κ_HG 0.075 (the reference's)", "hex8_ps": "hex8_ps (assumed-strain stabilisation, no parameter)",
          "hex8_full": "hex8_full (Hexa)", "tet4": "Tet4", "tet4_anp": "ANP", "tet4_ianp": "IANP", "tet4_vanp": "VANP (tet4_vanp)"}
 COST_TARGET = 1.5  # the new element's cost per element-step, relative to hex8_ui
-# the likely reason where hex8_ps misses a target on the cube-sphere meshes (not measured here)
-PS_REASON = ("likely the distorted cube-sphere cells: the stabilisation's bending is exact for rectangular cells only, "
-             "against Q1/P0's 2 × 2 × 2 Gauss points")
+# where hex8_ps misses a target on the cube-sphere meshes: what is known of the reason
+# (scripts/study_hex8_ps_distortion.py measures it)
+PS_REASON = ("not the cells' distortion (reports/hex8_ps_distortion.md: its local error does not follow the distortion, "
+             "and distorting the column's cells as much barely changes it); the local error grows with the strain")
 LOAD_HINT = re.compile(r"solver\.load_iterations = (\d+)")
 
 

@@ -228,7 +228,7 @@ fn duplicate_and_degenerate_cells_are_named() {
     mesh.blocks[0].tags.push(tag);
     tled::mesh::vtu::write_vtu(&dir.join("m.vtu"), &mesh, &[], &[]).unwrap();
     let e = load_str(&text, &case, None).unwrap_err().to_string();
-    assert!(e.contains("m.vtu") && e.contains("cell 2 (the mesh file's id) duplicates another cell"), "{e}");
+    assert!(e.contains("m.vtu") && e.contains("cell 2 (0-based) duplicates another cell"), "{e}");
 
     // Degenerate: the top face of cell 0 collapsed onto its bottom face (zero volume).
     let mut mesh = base;

@@ -62,8 +62,9 @@ pub struct CellBlock {
     /// One tag per cell (0 when the file has none).
     pub tags: Vec<i32>,
     /// The mesh file's own id of each cell (Gmsh: the element tag; VTU: the 0-based cell index
-    /// in the file), so that messages name cells as the file and ParaView do. Empty for
-    /// generated meshes, whose cells are numbered from 0 in block order.
+    /// in the file, kept only where the blocks do not hold the cells in file order), so that
+    /// messages name cells as the file and ParaView do. Empty where the cells are numbered from
+    /// 0 in block order (generated meshes, most VTU files).
     pub ids: Vec<u64>,
 }
 

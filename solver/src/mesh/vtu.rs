@@ -1334,6 +1334,10 @@ impl<'a> Reader<'a> {
             }
             None => None,
         };
+        // A cell's id is its index in the file. Where the blocks hold the cells in file order
+        // (one kind, or the kinds one after the other), that is its position in the blocks too,
+        // and no ids are kept.
+        let in_order = builders.iter().flat_map(|b| b.2.iter()).enumerate().all(|(k, &c)| k == c);
         let blocks = builders
             .into_iter()
             .map(|(kind, conn, cells)| {
@@ -1341,7 +1345,7 @@ impl<'a> Reader<'a> {
                     Some(t) => cells.iter().map(|&c| t.get(c).copied().unwrap_or(0)).collect(),
                     None => vec![0; cells.len()],
                 };
-                let ids = cells.iter().map(|&c| c as u64).collect();
+                let ids = if in_order { Vec::new() } else { cells.iter().map(|&c| c as u64).collect() };
                 CellBlock { kind, conn, tags, ids }
             })
             .collect();
@@ -1684,13 +1688,18 @@ mod tests {
         let v = read_vtu(&dir.join("box_tet_meshio.vtu")).unwrap();
         let m = crate::mesh::msh::read_msh(&dir.join("box_tet.msh")).unwrap();
         assert_eq!(v.nodes, m.nodes);
-        assert_eq!(v.blocks, m.blocks, "tets and their gmsh:physical tags; triangles are ignored");
+        // the same cells and tags; the ids differ (Gmsh element tags against VTU cell indices)
+        let strip = |b: &[CellBlock]| b.iter().map(|b| (b.kind, b.conn.clone(), b.tags.clone())).collect::<Vec<_>>();
+        assert_eq!(strip(&v.blocks), strip(&m.blocks), "tets and their gmsh:physical tags; triangles are ignored");
         assert_eq!(v.node_sets["fixed"], m.node_sets["fixed"]);
         // And our own writer's output reads back the same.
         let scratch = scratch("meshio_fixture");
         let path = scratch.join("again.vtu");
         write_vtu(&path, &v, &[], &[]).unwrap();
-        assert_eq!(read_vtu(&path).unwrap(), v);
+        // (without the triangles before them, the tets are in file order: no ids are kept)
+        let mut no_ids = v.clone();
+        no_ids.blocks.iter_mut().for_each(|b| b.ids.clear());
+        assert_eq!(read_vtu(&path).unwrap(), no_ids);
         let _ = std::fs::remove_dir_all(&scratch);
     }
 
