@@ -18,9 +18,9 @@ from scripts import harness as H
 from scripts import orders as O
 from scripts import report_common as R
 
-LABEL = {"hex8_ui": "TLED hex8_ui (κ_HG 0.075)", "hex8_full": "TLED Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
-         "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "TLED Hexa (hex8_full)", "tet4": "TLED Tet4",
-         "anp": "TLED ANP", "ianp": "TLED IANP", "hex8_ui_k0.075": "DR hex8_ui κ_HG 0.075", "hex8_ui_k0.005": "DR hex8_ui κ_HG 0.005",
+LABEL = {"hex8_ui": "DR hex8_ui (κ_HG 0.075)", "hex8_full": "DR Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
+         "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "DR Hexa (hex8_full)", "tet4": "DR Tet4",
+         "anp": "DR ANP", "ianp": "DR IANP", "hex8_ui_k0.075": "DR hex8_ui κ_HG 0.075", "hex8_ui_k0.005": "DR hex8_ui κ_HG 0.005",
          "hex8_ps": "DR hex8_ps (physical stabilisation, no κ_HG)"}
 
 

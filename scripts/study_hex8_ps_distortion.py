@@ -12,6 +12,9 @@ measures what distortion does to it:
    (κ_HG 0.075) and hex8_full run by DR against the FEniCSx Q1/P0 oracle on the same mesh.
 2. Observed: on the ellipsoid's reference mesh, each cell's distortion against the hex8_ps error
    at its nodes (rank correlation, and the error in the most and the least distorted tenth).
+3. The load: the ellipsoid's indentation (20 mm) scaled by s = 0.05, 0.25, 1 (the DR tolerance
+   with it), hex8_ps against Q1/P0 each time: a miss that comes from the large deformation
+   shrinks faster than the load.
 
 Distortion of a cell: |X0ᵀΓ| / V0^(1/3), the size of the cell's reference coordinates along the
 four hourglass vectors Γ relative to its size: 0 for a parallelepiped, whatever its shape.
@@ -36,6 +39,8 @@ OUT = H.RUNS / "hex8_ps_distortion"
 AMPLITUDES = [0.0, 0.1, 0.2, 0.3]
 FORMULATIONS = ["hex8_ps", "hex8_ui", "hex8_full"]
 SEED = 20261218
+LOAD_SCALES = [0.05, 0.25, 1.0]
+INDENT = 0.02  # m, the ellipsoid case's indentation
 # Γ of the hex8 nodes in VTK order (ξ, η, ζ = ±1): [ηζ, ξζ, ξη, ξηζ]
 NAT = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
 GAMMA = np.stack([NAT[:, 1] * NAT[:, 2], NAT[:, 0] * NAT[:, 2], NAT[:, 0] * NAT[:, 1], NAT[:, 0] * NAT[:, 1] * NAT[:, 2]], axis=1)
@@ -185,6 +190,22 @@ def provenance(meta: dict) -> str:
             f"{m['hostname']} ({m['cpu']}, {m['logical_cpus']} logical CPUs), commit {meta['commit']}, in {meta['report_seconds']:.0f} s.")
 
 
+def load_study() -> list[dict]:
+    rows = []
+    for s in LOAD_SCALES:
+        over = {"boundary.indent_top.value": [0.0, 0.0, -INDENT * s], "solver.tolerance": 1e-5 * s}
+        pdir = H.export_mesh(ELLIPSOID, "reference", OUT / f"ellipsoid_s{s:g}" / "problem", over)
+        q1 = H.run_oracle(pdir, "q1p0")
+        r = ET.run(ELLIPSOID, "reference", OUT / f"ellipsoid_s{s:g}" / "hex8_ps", {**ET.formulation_overrides("hex8_ps"), **over})
+        row = {"scale": s, "indentation_mm": INDENT * s * 1e3, "status": ET.status(r)}
+        if "u" in r:
+            d = np.linalg.norm(r["u"] - q1["u"], axis=1)
+            row.update({"max_mm": float(d.max() * 1e3), "mean_mm": float(d.mean() * 1e3),
+                        "max_rel": float(d.max() / (INDENT * s)), "mean_rel": float(d.mean() / (INDENT * s))})
+        rows.append(row)
+    return rows
+
+
 def markdown(res: dict) -> str:
     out = ["# hex8_ps on distorted cells: is distortion why it misses on the ellipsoid?", "",
            provenance(res["meta"]), "",
@@ -218,6 +239,14 @@ def markdown(res: dict) -> str:
                 f"{e['strain_error_mean_most_strained_tenth']:.2e} in the most strained tenth)"]
     else:
         out.append(f"hex8_ps did not finish: {e['status']}: {e.get('diagnosis', '')}")
+    out += ["", "## 3. The load (the ellipsoid, hex8_ps against Q1/P0, indentation scaled)", ""]
+    out += R.table_head("| s | indentation [mm] | max [mm] | mean [mm] | max / indentation | mean / indentation |")
+    for row in res["load"]:
+        if "max_mm" in row:
+            out.append(f"| {row['scale']:g} | {row['indentation_mm']:.1f} | {row['max_mm']:.4f} | {row['mean_mm']:.4f} | "
+                       f"{row['max_rel'] * 100:.3f} % | {row['mean_rel'] * 100:.3f} % |")
+        else:
+            out.append(f"| {row['scale']:g} | {row['indentation_mm']:.1f} | {row['status']} | | | |")
     out += ["", "## Reading", "", res["reading"], ""]
     return "\n".join(out)
 
@@ -247,16 +276,29 @@ def reading(res: dict) -> str:
     else:
         verdict = "The evidence on distortion is mixed."
     if rho_s >= 0.4:
-        verdict += (f" The local error grows with the strain instead ({e['strain_error_mean_most_strained_tenth'] / e['strain_error_mean_least_strained_tenth']:.1f}× "
-                    "larger in the most strained tenth of the cells than in the least): what to test next is the part of the "
-                    "element that does not follow the deformation, the stabilisation's stiffness, built in the reference "
-                    "configuration.")
+        verdict += (f" The local error grows with the strain ({e['strain_error_mean_most_strained_tenth'] / e['strain_error_mean_least_strained_tenth']:.1f}× "
+                    "larger in the most strained tenth of the cells than in the least).")
+    load = [r for r in res["load"] if "mean_rel" in r]
+    if len(load) == len(res["load"]) and len(load) >= 2:
+        small, full = load[0], load[-1]
+        ratio = full["mean_rel"] / small["mean_rel"]
+        verdict += (f" Against the load: the mean error is {small['mean_rel'] * 100:.3f} % of a {small['indentation_mm']:.0f} mm "
+                    f"indentation and {full['mean_rel'] * 100:.3f} % of the full {full['indentation_mm']:.0f} mm ({ratio:.1f}×), ")
+        if ratio >= 2.0:
+            verdict += ("so most of the miss comes with the large deformation: the part of the element that does not follow "
+                        "it (the stabilisation's stiffness, built in the reference configuration) is what to test next.")
+        else:
+            verdict += ("so the miss is there at small deformation too, in proportion to the load: it is the difference "
+                        "between the hex8_ps and the Q1/P0 discretisations of this mesh in the linear regime (a fixed "
+                        "relative difference, which is why the local error grows with the strain), not a large-deformation "
+                        "or a distortion effect. What reduces it is a finer mesh (reports/convergence.md has hex8_ps by "
+                        "level) or a stabilisation whose bending is closer to the fully integrated element's.")
     return column + ellipsoid + verdict
 
 
 def main() -> dict:
     t0 = time.time()
-    res = {"column": column_study(), "ellipsoid": ellipsoid_study()}
+    res = {"column": column_study(), "ellipsoid": ellipsoid_study(), "load": load_study()}
     res["reading"] = reading(res)
     commit = subprocess.run(["git", "-C", str(H.ROOT), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True).stdout.strip()
     res["meta"] = R.meta(t0, commit=commit or "unknown", seed=SEED, amplitudes=AMPLITUDES)
