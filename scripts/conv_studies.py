@@ -268,7 +268,7 @@ def analyse(spec: dict, res: list[dict]) -> dict:
                "reaction_N": reaction(r, spec["loaded"]),
                "loaded_nodes": len(json.loads((Path(r["problem_dir"]) / "mesh.json").read_text())["node_sets"][spec["loaded"]]), "point_value_m": float(pv[0, spec["point_comp"]]),
                "time": {**run_time(r), "loadavg_before": r.get("loadavg_before"), "loadavg_after": r.get("loadavg_after")},
-               "cached": r.get("cached"), "ok": r.get("ok", True),
+               "cached": r.get("cached"), "ok": r.get("ok", True), "retry_overrides": r.get("retry_overrides"),
                "not_converged": bool(r.get("not_converged"))}
         if j["kind"] == "tled":
             s = r["summary"]

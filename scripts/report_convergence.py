@@ -202,8 +202,17 @@ def notes(data: dict, F: dict) -> str:
                       "refinement sequence, and errors and reactions there are not monotone in h." if c == "ellipsoid" else "."))
     out.append("- The same-mesh comparison isolates the solver's own formulation error from the discretisation error the oracle "
                "shares with it: a consistent formulation converges to the oracle on the same mesh as h → 0; for Hexa against "
-               "Q1/P0 (the same element, mean dilatation) the difference is the end state of a dynamic run against a static "
-               "Newton solve.")
+               "Q1/P0 (the same element, mean dilatation) the difference is the end state of a DR run (to its tolerance) "
+               "against a static Newton solve.")
+    for c, st in data.items():
+        retried = [r for r in st["rows"] if r.get("retry_overrides")]
+        if retried:
+            out.append(f"- {c}: stopped with the case's load ramp and run again as the diagnosis advised (scripts/study.py; "
+                       "their CPU time includes the stopped attempt): "
+                       + ", ".join(f"{r['formulation']} {r['level']} ({', '.join(f'{k} = {v}' for k, v in r['retry_overrides'].items())})"
+                                   for r in retried) + ".")
+        for f in st.get("failed", []):
+            out.append(f"- {c}: {f['formulation']} at level {f['level']} has no result: {f['diagnosis']}")
     out.append("- Times and the costs of each run: `reports/error_vs_time.md`.")
     return "\n".join(out) + "\n"
 

@@ -32,6 +32,9 @@ def config_name(r: dict) -> str:
     s = LABEL.get(r["formulation"], r["formulation"])
     if r["eps"] is not None:
         s += f", ε = {r['eps']:g} m"
+    if r.get("retry_overrides"):
+        # stopped with the case's ramp; run again as its diagnosis advised (scripts/study.py)
+        s += ", " + ", ".join(f"{k.removeprefix('solver.')} {v}" for k, v in r["retry_overrides"].items())
     return s
 
 

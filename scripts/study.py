@@ -20,6 +20,11 @@ on one core, whatever the load (wall times grow with the load). A job with "time
 whose cached result has no ``cpu.json`` (made by another script) is run again to measure it; a job
 with "timed": false (e.g. a reference solve) takes any cached result.
 
+A solver run that stops with a diagnosis naming a longer load ramp ("set solver.load_iterations =
+N") is run again with it, up to twice (element_table.retry_overrides): the study measures the
+configuration a user gets by following the solver's own advice. Its "retry_overrides" say what was
+added; its CPU time is the whole cost, the stopped attempts included ("failed_attempt_cpu_seconds").
+
 Caching: oracle results through harness.run_oracle (runs/oracle_cache, keyed by the hash of the
 oracle's inputs and code). Solver runs in ``runs/study_cache/<key>/``, keyed by the SHA-256 of the
 tled binary, the case text, the scene, the overrides, the mesh files they name and the thread count: a
@@ -48,6 +53,7 @@ import sys
 import time
 from pathlib import Path
 
+from scripts import element_table as ET
 from scripts import harness as H
 from scripts import report_common as R
 
@@ -144,6 +150,8 @@ def _run_tled(job: dict) -> dict:
     if timed and (out / "summary.json").exists() and ((out / "result.vtu").exists() or (out / "not_converged.vtu").exists()):
         H.log(f"study {job['case']}/{job['variant']}: cached solver run {out}")
         res = {"ok": True, "summary": json.loads((out / "summary.json").read_text()), "cached": True}
+        if (out / "cpu.json").exists():
+            res["retry_overrides"] = json.loads((out / "cpu.json").read_text()).get("retry_overrides")
         vtu = out / "result.vtu"
         if not vtu.exists():
             vtu, res["not_converged"] = out / "not_converged.vtu", True
@@ -157,9 +165,21 @@ def _run_tled(job: dict) -> dict:
         H.log(f"study {job['case']}/{job['variant']}: tled run ({job.get('threads') or 'all'} threads)")
         c0 = _cpu()
         res = H.run_solver(case_path(job["case"]), scene, tmp, threads=job.get("threads"), overrides=overrides)
+        retry, failed_cpu = {}, 0.0
+        for _ in range(2):
+            extra = ET.retry_overrides(res, None) if "summary" not in res else None
+            if extra is None:
+                break
+            H.log(f"study {job['case']}/{job['variant']}: stopped ({ET.diagnosis(res)[:120]}); again with {extra}")
+            failed_cpu = _cpu() - c0
+            retry.update(extra)
+            shutil.rmtree(tmp, ignore_errors=True)
+            res = H.run_solver(case_path(job["case"]), scene, tmp, threads=job.get("threads"), overrides={**(overrides or {}), **retry})
         res["cpu_seconds"] = _cpu() - c0
+        res["retry_overrides"] = retry or None
         if "summary" in res:
             R.write_json_atomic(tmp / "cpu.json", {"cpu_seconds": res["cpu_seconds"], "cpu_clock": CPU_CLOCK,
+                                                   "retry_overrides": retry or None, "failed_attempt_cpu_seconds": failed_cpu,
                                                    "process_seconds": res["process_seconds"],
                                                    "loadavg": os.getloadavg()[0], "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
             shutil.rmtree(out, ignore_errors=True)
