@@ -19,6 +19,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+from scripts import report_common as R
 from scripts import (report_bench, report_column, report_convergence, report_cylinder, report_ellipsoid, report_error_vs_time,
                      report_index, report_skull_contact, report_stability)
 from scripts.harness import ROOT
@@ -57,16 +58,29 @@ def main(argv: list[str]) -> int:
     if a.parallel < 1:
         sys.exit(f"--parallel = {a.parallel} must be >= 1")
     failed = []
+    t0 = time.perf_counter()
+    cold = not any((ROOT / "runs" / "oracle_cache").glob("*/*/result.json"))
+    chain_minutes: dict[str, float] = {}
     if a.parallel == 1:
         for name in wanted:
+            t1 = time.perf_counter()
             REPORTS[name]()
+            chain_minutes[name] = (time.perf_counter() - t1) / 60
     else:
         side_by_side = [n for n in wanted if n not in ALONE]
         chains = [[n for n in ch if n in side_by_side] for ch in CHAINS]
         chains = [ch for ch in chains if ch] + [[n] for n in side_by_side if not any(n in ch for ch in CHAINS)]
         with ThreadPoolExecutor(max_workers=a.parallel) as pool:
-            failed = [names for names, rc, _ in pool.map(run_chain, chains) if rc != 0]
-        failed += [names for names, rc, _ in (run_chain([n]) for n in wanted if n in ALONE) if rc != 0]
+            done = list(pool.map(run_chain, chains))
+        done += [run_chain([n]) for n in wanted if n in ALONE]
+        failed = [names for names, rc, _ in done if rc != 0]
+        chain_minutes = {", ".join(names): dt / 60 for names, _, dt in done}
+    if not a.no_index and not failed and set(wanted) == set(REPORTS):
+        # a whole main job: its wall time, for the README and reports/index.md
+        R.write_json_atomic(R.REPORTS / "main_job.json", {
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": R.machine(), "parallel": a.parallel,
+            "wall_minutes": (time.perf_counter() - t0) / 60, "empty_oracle_cache_at_start": cold,
+            "minutes_per_chain": chain_minutes})
     if not a.no_index:
         # Last, whatever ran: reports/index.md links every report and plot now in reports/.
         report_index.main()
