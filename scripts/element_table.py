@@ -32,8 +32,9 @@ LABEL = {"hex8_ui": "hex8_ui, κ_HG 0.075 (the reference's)", "hex8_ps": "hex8_p
 COST_TARGET = 1.5  # the new element's cost per element-step, relative to hex8_ui
 # where hex8_ps misses a target on the cube-sphere meshes: what is known of the reason
 # (scripts/study_hex8_ps_distortion.py measures it)
-PS_REASON = ("the hex8_ps and Q1/P0 discretisations of this mesh differ already in the linear regime, in proportion to "
-             "the load; not the cells' distortion, nor the large deformation (reports/hex8_ps_distortion.md)")
+PS_REASON = ("on the ellipsoid indentation, measured: the hex8_ps and Q1/P0 discretisations of the mesh differ already "
+             "in the linear regime, in proportion to the load; not the cells' distortion, nor the large deformation "
+             "(reports/hex8_ps_distortion.md)")
 LOAD_HINT = re.compile(r"solver\.load_iterations = (\d+)")
 
 
