@@ -69,18 +69,23 @@ def retry_overrides(run: dict, case_load_iterations: int | None) -> dict | None:
     return None
 
 
-def run(case_toml: Path, scene: str | None, out_dir: Path, overrides: dict | None = None, **kw) -> dict:
-    """harness.run_solver, with the one retry of the module docs; the first attempt's status and
-    diagnosis are kept under "first_attempt"."""
+def run(case_toml: Path, scene: str | None, out_dir: Path, overrides: dict | None = None, retries: int = 1, **kw) -> dict:
+    """harness.run_solver, with up to ``retries`` retries of the module docs (default one); the
+    first attempt's status and diagnosis are kept under "first_attempt", everything the retries
+    added under "retry_overrides"."""
     H.log(f"elements: tled run {case_toml.parent.name}/{scene} {overrides or ''}")
     r = H.run_solver(case_toml, scene, out_dir, overrides=overrides, **kw)
-    extra = retry_overrides(r, None)
-    if extra is None:
-        return r
-    first = {"status": status(r), "diagnosis": diagnosis(r)[:400], "retry_overrides": extra}
-    H.log(f"elements: {case_toml.parent.name}/{scene} {status(r)}; again with {extra}")
-    r = H.run_solver(case_toml, scene, out_dir, overrides={**(overrides or {}), **extra}, **kw)
-    r["first_attempt"] = first
+    first, added = None, {}
+    for _ in range(retries):
+        extra = retry_overrides(r, None)
+        if extra is None:
+            break
+        first = first or {"status": status(r), "diagnosis": diagnosis(r)[:400], "retry_overrides": extra}
+        added.update(extra)
+        H.log(f"elements: {case_toml.parent.name}/{scene} {status(r)}; again with {extra}")
+        r = H.run_solver(case_toml, scene, out_dir, overrides={**(overrides or {}), **added}, **kw)
+    if first is not None:
+        r["first_attempt"], r["retry_overrides"] = first, added
     return r
 
 

@@ -79,16 +79,11 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def run(case: Path, scene: str, out: Path, formulation: str) -> dict:
-    """element_table.run, with up to two more retries on the load ramp the diagnosis names."""
+    """element_table.run with up to two retries on the load ramp the diagnosis names; "overrides"
+    holds what the final run had."""
     overrides = ET.formulation_overrides(formulation)
-    r = ET.run(case, scene, out, overrides)
-    for _ in range(2):
-        extra = ET.retry_overrides(r, None)
-        if extra is None:
-            break
-        overrides = {**overrides, **extra}
-        r = ET.run(case, scene, out, overrides)
-    r["overrides"] = overrides
+    r = ET.run(case, scene, out, overrides, retries=2)
+    r["overrides"] = {**overrides, **(r.get("retry_overrides") or {})}
     return r
 
 

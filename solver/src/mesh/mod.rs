@@ -116,7 +116,7 @@ impl Mesh {
     }
     /// Nodes of a cell as the file names them (its node tags where it has them).
     pub fn file_nodes(&self, cell: &[usize]) -> Vec<u64> {
-        cell.iter().map(|&n| self.node_ids.get(n).copied().unwrap_or(n as u64)).collect()
+        cell.iter().map(|&n| file_node(&self.node_ids, n)).collect()
     }
     /// Axis-aligned bounding box (min, max).
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
@@ -157,8 +157,13 @@ pub struct FileIds<'a> {
 impl FileIds<'_> {
     /// An element's nodes as the file names them: its node tags, or the 0-based indices.
     pub fn nodes_of(&self, conn: &[u32]) -> Vec<u64> {
-        conn.iter().map(|&n| self.nodes.get(n as usize).copied().unwrap_or(n as u64)).collect()
+        conn.iter().map(|&n| file_node(self.nodes, n as usize)).collect()
     }
+}
+
+/// Node `n` as the file names it: its tag in `ids`, or `n` itself without file ids.
+fn file_node(ids: &[u64], n: usize) -> u64 {
+    ids.get(n).copied().unwrap_or(n as u64)
 }
 
 /// Node `i` named for a user: `node 17` (0-based) without file ids, `node tag 18 (index 17)`
