@@ -97,11 +97,13 @@ def test_study_timing_counts_an_in_process_solver_run(tmp_path, monkeypatch):
 
     monkeypatch.setattr(S, "SOLVER_CACHE", tmp_path / "cache")
     monkeypatch.setattr(S, "STUDY_RUNS", tmp_path / "study")
-    job = {"kind": "tled", "case": "column", "variant": "timing_n2", "set": {"mesh.cells": [2, 2, 20]}, "threads": 1}
+    # A run of thousands of iterations (0.65 s here), so that the clocks' resolution and the start-up
+    # cost are small beside it on any machine; its length is checked by work done, not by time.
+    job = {"kind": "tled", "case": "column", "variant": "timing_n4", "set": {"mesh.cells": [4, 4, 40]}, "threads": 1}
     r = S.execute(job)
     assert r["ok"] and not r["cached"]
+    assert r["summary"]["iterations"] > 1000
     wall = r["summary"]["wall_seconds"]
-    assert wall > 0.05
-    assert r["cpu_seconds"] >= 0.5 * wall, (r["cpu_seconds"], wall)  # one thread busy through the loop
+    assert r["cpu_seconds"] >= 0.5 * wall > 0, (r["cpu_seconds"], wall)  # one thread busy through the loop
     again = S.execute(job)
     assert again["cached"] and again["cpu_seconds"] == r["cpu_seconds"]
