@@ -51,6 +51,29 @@ pub trait Material: Copy + Send + Sync + 'static {
     fn pk1_and_j(&self, f: &Mat3) -> (Mat3, f64) {
         (self.pk1(f), f.determinant())
     }
+    /// P, given cof(F) and J = det F that the kernel has already formed (a material whose stress
+    /// is written with the cofactor overrides this to reuse them).
+    #[inline(always)]
+    fn pk1_with_cofactor(&self, f: &Mat3, _cof: &Mat3, _j: f64) -> Mat3 {
+        self.pk1(f)
+    }
+    /// P at 8 points at once from point-minor F, cof(F) and J (`f[i][j][g]`: hex8_full's Gauss
+    /// points). The default goes point by point; a material overrides it with lane arithmetic.
+    #[inline(always)]
+    fn pk1_lanes(&self, f: &[[[f64; 8]; 3]; 3], cof: &[[[f64; 8]; 3]; 3], j: &[f64; 8]) -> [[[f64; 8]; 3]; 3] {
+        let mut p = [[[0.0; 8]; 3]; 3];
+        for g in 0..8 {
+            let fg = Mat3::from_fn(|r, c| f[r][c][g]);
+            let cg = Mat3::from_fn(|r, c| cof[r][c][g]);
+            let pg = self.pk1_with_cofactor(&fg, &cg, j[g]);
+            for r in 0..3 {
+                for c in 0..3 {
+                    p[r][c][g] = pg[(r, c)];
+                }
+            }
+        }
+        p
+    }
     /// Second Piola–Kirchhoff stress S = F⁻¹ P (= ∂Ψ/∂E).
     fn pk2(&self, f: &Mat3) -> Mat3 {
         f.try_inverse().map(|fi| fi * self.pk1(f)).unwrap_or(Mat3::from_element(f64::NAN))
@@ -131,12 +154,40 @@ impl Material for NeoHookean {
         let cof = cofactor(f);
         // J = row 0 of F · row 0 of cof(F).
         let j = f[(0, 0)] * cof[(0, 0)] + f[(0, 1)] * cof[(0, 1)] + f[(0, 2)] * cof[(0, 2)];
+        (self.pk1_with_cofactor(f, &cof, j), j)
+    }
+    #[inline(always)]
+    fn pk1_with_cofactor(&self, f: &Mat3, cof: &Mat3, j: f64) -> Mat3 {
         let tr_c = f.norm_squared();
         let a = self.mu * j_m23(j);
         // P = a F + (κ (J − 1) − a tr C / (3J)) cof(F)
         let b = self.kappa * (j - 1.0) - a * tr_c / (3.0 * j);
-        (f * a + cof * b, j)
+        f * a + cof * b
     }
+    #[inline(always)]
+    fn pk1_lanes(&self, f: &[[[f64; 8]; 3]; 3], cof: &[[[f64; 8]; 3]; 3], j: &[f64; 8]) -> [[[f64; 8]; 3]; 3] {
+        let (mut a, mut b) = ([0.0; 8], [0.0; 8]);
+        for g in 0..8 {
+            let mut tr_c = 0.0;
+            for r in 0..3 {
+                for c in 0..3 {
+                    tr_c += f[r][c][g] * f[r][c][g];
+                }
+            }
+            a[g] = self.mu * j_m23(j[g]);
+            b[g] = self.kappa * (j[g] - 1.0) - a[g] * tr_c / (3.0 * j[g]);
+        }
+        let mut p = [[[0.0; 8]; 3]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                for g in 0..8 {
+                    p[r][c][g] = f[r][c][g] * a[g] + cof[r][c][g] * b[g];
+                }
+            }
+        }
+        p
+    }
+    #[inline(always)]
     fn pressure(&self, j: f64) -> f64 {
         self.kappa * (j - 1.0)
     }

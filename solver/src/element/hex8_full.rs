@@ -36,7 +36,7 @@
 //! (√3/4) h = 0.433 h for every ν: about 0.5 of the mesh's own limit for ν → ½.)
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
-use crate::material::{cofactor, von_mises, Elastic, Material};
+use crate::material::{von_mises, Elastic, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
@@ -61,11 +61,18 @@ pub const DXI: [[[f64; 3]; 8]; 8] = {
     d
 };
 
+/// Eight values, one per Gauss point: the force kernel works on all eight points at once, so that
+/// each operation is two 4-wide vector operations.
+pub type Lanes = [f64; 8];
+
+/// A 3×3 matrix at the 8 Gauss points: `m[i][j][g]`.
+pub type Mat3Lanes = [[Lanes; 3]; 3];
+
 /// Per-element precomputed data (TL: constant over the run). 81 f64 = 648 bytes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hex8FullPre {
-    /// J0(ξ_g)⁻¹ per Gauss point ((J0)_ij = ∂X_i/∂ξ_j).
-    pub jinv: [Mat3; 8],
+    /// J0(ξ_g)⁻¹ per Gauss point ((J0)_ij = ∂X_i/∂ξ_j), point-minor: `jinv[i][j][g]`.
+    pub jinv: Mat3Lanes,
     /// w_g = det J0(ξ_g) (unit Gauss weights): the volume each point represents.
     pub w: [f64; 8],
     /// V0 = Σ_g w_g (exact).
@@ -75,7 +82,7 @@ pub struct Hex8FullPre {
 impl Hex8FullPre {
     /// Precompute one element; Err(min det J0, all negative) on a non-positive Jacobian.
     pub fn new(x: &[[f64; 3]; 8]) -> std::result::Result<Self, (f64, bool)> {
-        let mut jinv = [Mat3::zeros(); 8];
+        let mut jinv = [[[0.0; 8]; 3]; 3];
         let mut w = [0.0; 8];
         let mut min_det = f64::INFINITY;
         let mut all_negative = true;
@@ -85,7 +92,12 @@ impl Hex8FullPre {
             min_det = min_det.min(det);
             all_negative &= det < 0.0;
             w[g] = det;
-            jinv[g] = j0.try_inverse().unwrap_or(Mat3::zeros());
+            let ji = j0.try_inverse().unwrap_or(Mat3::zeros());
+            for i in 0..3 {
+                for j in 0..3 {
+                    jinv[i][j][g] = ji[(i, j)];
+                }
+            }
         }
         if !(min_det > 0.0) {
             return Err((min_det, all_negative));
@@ -93,9 +105,14 @@ impl Hex8FullPre {
         Ok(Hex8FullPre { jinv, w, v0: w.iter().sum() })
     }
 
+    /// J0(ξ_g)⁻¹.
+    pub fn jinv(&self, g: usize) -> Mat3 {
+        Mat3::from_fn(|i, j| self.jinv[i][j][g])
+    }
+
     /// ∂h_a/∂X at Gauss point g.
     pub fn gradients(&self, g: usize) -> [[f64; 3]; 8] {
-        let ji = &self.jinv[g];
+        let ji = &self.jinv(g);
         std::array::from_fn(|a| {
             let d = &DXI[g][a];
             std::array::from_fn(|j| d[0] * ji[(0, j)] + d[1] * ji[(1, j)] + d[2] * ji[(2, j)])
@@ -123,26 +140,175 @@ impl Hex8FullPre {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hex8Full;
 
-/// F at the 8 Gauss points: F_g = I + (Σ_a u_a ⊗ ∂h_a/∂ξ) J0⁻¹.
+/// NODE_AT[sx][sy][sz]: the hex8 node at natural signs (0: −1, 1: +1) per axis; Gauss point g
+/// sits nearest node g, so the same table indexes the points.
+const NODE_AT: [[[usize; 2]; 2]; 2] = {
+    let mut t = [[[0; 2]; 2]; 2];
+    let mut a = 0;
+    while a < 8 {
+        let n = HEX8_NATURAL[a];
+        t[(n[0] > 0.0) as usize][(n[1] > 0.0) as usize][(n[2] > 0.0) as usize] = a;
+        a += 1;
+    }
+    t
+};
+
+/// EDGES[k][s][t] = [node at ξ_k = −1, node at ξ_k = +1] of the edge along axis k whose signs on
+/// the two other axes (k + 1, k + 2 mod 3) are s and t; with the point numbering, the two Gauss
+/// points on that line too.
+const EDGES: [[[[usize; 2]; 2]; 2]; 3] = {
+    let mut e = [[[[0; 2]; 2]; 2]; 3];
+    let mut k = 0;
+    while k < 3 {
+        let mut s = 0;
+        while s < 2 {
+            let mut t = 0;
+            while t < 2 {
+                let mut end = 0;
+                while end < 2 {
+                    let mut sign = [0; 3];
+                    sign[k] = end;
+                    sign[(k + 1) % 3] = s;
+                    sign[(k + 2) % 3] = t;
+                    e[k][s][t][end] = NODE_AT[sign[0]][sign[1]][sign[2]];
+                    end += 1;
+                }
+                t += 1;
+            }
+            s += 1;
+        }
+        k += 1;
+    }
+    e
+};
+
+/// Sum-factorisation weights. ∂h_a/∂ξ_k(ξ_g) = ξ_a,k/8 (1 + ξ_a,k1 ξ_g,k1)(1 + ξ_a,k2 ξ_g,k2) does
+/// not depend on ξ_g,k, so ∂u/∂ξ_k at the points is the bilinear interpolation, at (±G, ±G), of the
+/// four edge differences along axis k: (1 + s G)/4 on one axis, (1 + s G)/2 on the other (1/8 in all).
+const A_NEAR: f64 = (1.0 + G) / 4.0;
+const A_FAR: f64 = (1.0 - G) / 4.0;
+const B_NEAR: f64 = (1.0 + G) / 2.0;
+const B_FAR: f64 = (1.0 - G) / 2.0;
+
+/// H = ∂u/∂ξ at the 8 Gauss points (`h[i][k][g]` = ∂u_i/∂ξ_k at point g), by sum factorisation:
+/// per axis, 4 edge differences and two 1-D interpolation passes (about 180 flops, against 576 for
+/// the dense Σ_a u_a ⊗ ∂h_a/∂ξ with [`DXI`]; equal to it within round-off).
 #[inline(always)]
-fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
-    let mut fs = [Mat3::identity(); 8];
-    for g in 0..8 {
-        let mut h = Mat3::zeros();
-        for a in 0..8 {
-            let d = &DXI[g][a];
-            for i in 0..3 {
-                for k in 0..3 {
-                    h[(i, k)] += ue[a][i] * d[k];
+fn natural_gradients(ue: &[[f64; 3]; 8]) -> Mat3Lanes {
+    let mut h = [[[0.0; 8]; 3]; 3];
+    for k in 0..3 {
+        let ed = &EDGES[k];
+        let mut d = [[[0.0; 3]; 2]; 2];
+        for s in 0..2 {
+            for t in 0..2 {
+                let [m, p] = ed[s][t];
+                for i in 0..3 {
+                    d[s][t][i] = ue[p][i] - ue[m][i];
                 }
             }
         }
-        fs[g] += h * p.jinv[g];
+        for sg in 0..2 {
+            for tg in 0..2 {
+                for i in 0..3 {
+                    // along axis k + 1, then along axis k + 2
+                    let e_near = A_NEAR * d[sg][tg][i] + A_FAR * d[1 - sg][tg][i];
+                    let e_far = A_NEAR * d[sg][1 - tg][i] + A_FAR * d[1 - sg][1 - tg][i];
+                    let v = B_NEAR * e_near + B_FAR * e_far;
+                    h[i][k][ed[sg][tg][0]] = v;
+                    h[i][k][ed[sg][tg][1]] = v;
+                }
+            }
+        }
+    }
+    h
+}
+
+/// The transpose of [`natural_gradients`]: f_a = Σ_g Σ_k q_g[i][k] ∂h_a/∂ξ_k(ξ_g), the nodal forces
+/// of the per-point stresses q_g = w_g P̂_g J0⁻ᵀ (`q[i][k][g]`).
+#[inline(always)]
+fn natural_scatter(q: &Mat3Lanes) -> [[f64; 3]; 8] {
+    let mut f = [[0.0; 3]; 8];
+    for k in 0..3 {
+        let ed = &EDGES[k];
+        let mut r = [[[0.0; 3]; 2]; 2];
+        for sg in 0..2 {
+            for tg in 0..2 {
+                let [gm, gp] = ed[sg][tg];
+                for i in 0..3 {
+                    r[sg][tg][i] = q[i][k][gm] + q[i][k][gp];
+                }
+            }
+        }
+        for s in 0..2 {
+            for t in 0..2 {
+                let [m, p] = ed[s][t];
+                for i in 0..3 {
+                    let e_near = B_NEAR * r[s][t][i] + B_FAR * r[s][1 - t][i];
+                    let e_far = B_NEAR * r[1 - s][t][i] + B_FAR * r[1 - s][1 - t][i];
+                    let dv = A_NEAR * e_near + A_FAR * e_far;
+                    f[p][i] += dv;
+                    f[m][i] -= dv;
+                }
+            }
+        }
+    }
+    f
+}
+
+/// F at the 8 Gauss points, F_g = I + H_g J0⁻¹ (H from [`natural_gradients`]), point-minor.
+/// Plain loops over the points (`std::array::from_fn` was not inlined: over half the samples).
+#[inline(always)]
+fn deformation_gradient_lanes(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> Mat3Lanes {
+    let h = natural_gradients(ue);
+    let ji = &p.jinv;
+    let mut f = [[[0.0; 8]; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            let diag = if i == j { 1.0 } else { 0.0 };
+            for g in 0..8 {
+                f[i][j][g] = diag + (h[i][0][g] * ji[0][j][g] + h[i][1][g] * ji[1][j][g] + h[i][2][g] * ji[2][j][g]);
+            }
+        }
+    }
+    f
+}
+
+/// Point g of a point-minor matrix.
+#[inline(always)]
+fn lane(m: &Mat3Lanes, g: usize) -> Mat3 {
+    Mat3::new(
+        m[0][0][g], m[0][1][g], m[0][2][g], m[1][0][g], m[1][1][g], m[1][2][g], m[2][0][g], m[2][1][g], m[2][2][g],
+    )
+}
+
+/// F at the 8 Gauss points as matrices (energy and output fields; not in the step).
+fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
+    let f = deformation_gradient_lanes(p, ue);
+    let mut fs = [Mat3::zeros(); 8];
+    for (g, fg) in fs.iter_mut().enumerate() {
+        *fg = lane(&f, g);
     }
     fs
 }
 
-/// Force kernel (module docs), inlined into the block layer's per-chunk functions.
+/// cof(F) at the 8 points: cof_ij = F_(i+1)(j+1) F_(i+2)(j+2) − F_(i+1)(j+2) F_(i+2)(j+1).
+#[inline(always)]
+fn cofactor_lanes(f: &Mat3Lanes) -> Mat3Lanes {
+    let mut c = [[[0.0; 8]; 3]; 3];
+    for i in 0..3 {
+        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+        for j in 0..3 {
+            let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
+            for g in 0..8 {
+                c[i][j][g] = f[i1][j1][g] * f[i2][j2][g] - f[i1][j2][g] * f[i2][j1][g];
+            }
+        }
+    }
+    c
+}
+
+/// Force kernel (module docs), inlined into the block layer's per-chunk functions. Every step
+/// runs on all 8 Gauss points at once (point-minor arrays, [`Lanes`]).
 #[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
@@ -154,26 +320,46 @@ fn forces_kernel<M: Material>(
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let fs = deformation_gradients(p, &super::gather8(c, u));
-        let js: [f64; 8] = std::array::from_fn(|g| fs[g].determinant());
-        let jbar = (0..8).map(|g| p.w[g] * js[g]).sum::<f64>() / p.v0;
-        let p_bar = mat.pressure(jbar);
-        let mut fe = [[0.0; 3]; 8];
-        let mut min_j = f64::INFINITY;
+        let f = deformation_gradient_lanes(p, &super::gather8(c, u));
+        let cof = cofactor_lanes(&f);
+        // J = row 0 of F · row 0 of cof(F)
+        let mut js = [0.0; 8];
         for g in 0..8 {
-            let f = &fs[g];
-            let (pk, j) = mat.pk1_and_j(f);
+            js[g] = f[0][0][g] * cof[0][0][g] + f[0][1][g] * cof[0][1][g] + f[0][2][g] * cof[0][2][g];
+        }
+        let mut vol = 0.0;
+        for g in 0..8 {
+            vol += p.w[g] * js[g];
+        }
+        let p_bar = mat.pressure(vol / p.v0);
+        let mut min_j = f64::INFINITY;
+        for &j in &js {
             min_j = if j.is_nan() { f64::NEG_INFINITY } else { min_j.min(j) };
-            // P̂ = P + (p(J̄) − p(J_g)) cof F; f_a += w P̂ J0⁻ᵀ ∂h_a/∂ξ, so form Q = w P̂ J0⁻ᵀ once.
-            let pk = pk + cofactor(f) * (p_bar - mat.pressure(j));
-            let q = pk * p.jinv[g].transpose() * p.w[g];
-            for a in 0..8 {
-                let d = &DXI[g][a];
-                for i in 0..3 {
-                    fe[a][i] += q[(i, 0)] * d[0] + q[(i, 1)] * d[1] + q[(i, 2)] * d[2];
+        }
+        // P̂ = P + (p(J̄) − p(J_g)) cof F, times w_g
+        let mut pk = mat.pk1_lanes(&f, &cof, &js);
+        let mut dp = [0.0; 8];
+        for g in 0..8 {
+            dp[g] = p_bar - mat.pressure(js[g]);
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                for g in 0..8 {
+                    pk[i][j][g] = (pk[i][j][g] + cof[i][j][g] * dp[g]) * p.w[g];
                 }
             }
         }
+        // f_a = Σ_g q_g ∂h_a/∂ξ(ξ_g), q = w P̂ J0⁻ᵀ: q_ik = Σ_j P̂_ij (J0⁻¹)_kj
+        let ji = &p.jinv;
+        let mut q = [[[0.0; 8]; 3]; 3];
+        for i in 0..3 {
+            for k in 0..3 {
+                for g in 0..8 {
+                    q[i][k][g] = pk[i][0][g] * ji[k][0][g] + pk[i][1][g] * ji[k][1][g] + pk[i][2][g] * ji[k][2][g];
+                }
+            }
+        }
+        let fe = natural_scatter(&q);
         let finite = fe.iter().flatten().all(|v| v.is_finite());
         out[8 * e..8 * e + 8].copy_from_slice(&fe);
         if min_j < check.min_j || !finite {
@@ -277,5 +463,55 @@ impl Kernel for Hex8Full {
             s += p.w[g] * von_mises(&fs[g], &mat.pk1(&fs[g]));
         }
         (v / p.v0, s / p.v0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A displacement and per-point stresses with no symmetry to hide an index error.
+    fn samples() -> ([[f64; 3]; 8], [Mat3; 8]) {
+        let ue = std::array::from_fn(|a| {
+            std::array::from_fn(|i| ((7 * a + 3 * i) % 11) as f64 * 0.13 - 0.6 + 0.01 * (a * i) as f64)
+        });
+        let q = std::array::from_fn(|g| {
+            Mat3::from_fn(|i, k| ((5 * g + 3 * i + 2 * k) % 13) as f64 * 0.7 - 4.0 + 0.1 * g as f64)
+        });
+        (ue, q)
+    }
+
+    #[test]
+    fn sum_factorised_gradients_equal_the_dense_shape_function_sums() {
+        let (ue, _) = samples();
+        let h = natural_gradients(&ue);
+        for g in 0..8 {
+            for i in 0..3 {
+                for k in 0..3 {
+                    let dense: f64 = (0..8).map(|a| ue[a][i] * DXI[g][a][k]).sum();
+                    assert!((h[i][k][g] - dense).abs() < 1e-14, "g {g} i {i} k {k}: {} vs {dense}", h[i][k][g]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sum_factorised_scatter_is_the_transpose_of_the_dense_sums() {
+        let (_, q) = samples();
+        let mut ql = [[[0.0; 8]; 3]; 3];
+        for g in 0..8 {
+            for i in 0..3 {
+                for k in 0..3 {
+                    ql[i][k][g] = q[g][(i, k)];
+                }
+            }
+        }
+        let f = natural_scatter(&ql);
+        for a in 0..8 {
+            for i in 0..3 {
+                let dense: f64 = (0..8).map(|g| (0..3).map(|k| q[g][(i, k)] * DXI[g][a][k]).sum::<f64>()).sum();
+                assert!((f[a][i] - dense).abs() < 1e-12, "a {a} i {i}: {} vs {dense}", f[a][i]);
+            }
+        }
     }
 }
