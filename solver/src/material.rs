@@ -74,6 +74,30 @@ pub trait Material: Copy + Send + Sync + 'static {
         }
         p
     }
+    /// The first elasticity tensor A = ∂P/∂F at F, `a[3i + J][3j + L]` = ∂P_iJ/∂F_jL. The default
+    /// is central differences of [`Material::pk1`], symmetrised (A is symmetric for a
+    /// hyperelastic law); a material overrides it with its closed form.
+    fn tangent(&self, f: &Mat3) -> [[f64; 9]; 9] {
+        const H: f64 = 1e-6;
+        let mut a = [[0.0; 9]; 9];
+        for s in 0..9 {
+            let (mut fp, mut fm) = (*f, *f);
+            fp[(s / 3, s % 3)] += H;
+            fm[(s / 3, s % 3)] -= H;
+            let dp = (self.pk1(&fp) - self.pk1(&fm)) / (2.0 * H);
+            for (r, row) in a.iter_mut().enumerate() {
+                row[s] = dp[(r / 3, r % 3)];
+            }
+        }
+        for r in 0..9 {
+            for s in r + 1..9 {
+                let m = 0.5 * (a[r][s] + a[s][r]);
+                a[r][s] = m;
+                a[s][r] = m;
+            }
+        }
+        a
+    }
     /// Second Piola–Kirchhoff stress S = F⁻¹ P (= ∂Ψ/∂E).
     fn pk2(&self, f: &Mat3) -> Mat3 {
         f.try_inverse().map(|fi| fi * self.pk1(f)).unwrap_or(Mat3::from_element(f64::NAN))
@@ -187,6 +211,38 @@ impl Material for NeoHookean {
         }
         p
     }
+    /// With P = a F + b C (C = cof F, a = μ J^(−2/3), b = κ (J − 1) − a tr(FᵀF)/(3J)) and
+    /// ∂J/∂F = C, ∂a/∂F = −(2a/3J) C, ∂C_iJ/∂F_jL = ε_ijm ε_JLn F_mn:
+    /// A = a I ⊗ I − (2a/3J)(F ⊗ C + C ⊗ F) + (κ + 5a tr(FᵀF)/(9J²)) C ⊗ C + b ∂C/∂F.
+    fn tangent(&self, f: &Mat3) -> [[f64; 9]; 9] {
+        let c = cofactor(f);
+        let j = f[(0, 0)] * c[(0, 0)] + f[(0, 1)] * c[(0, 1)] + f[(0, 2)] * c[(0, 2)];
+        let tr = f.norm_squared();
+        let a = self.mu * j_m23(j);
+        let b = self.kappa * (j - 1.0) - a * tr / (3.0 * j);
+        let fc = -2.0 * a / (3.0 * j);
+        let cc = self.kappa + 5.0 * a * tr / (9.0 * j * j);
+        // ε_ijm for i ≠ j: m = 3 − i − j, sign +1 for cyclic (i, j, m)
+        let eps = |i: usize, j: usize| -> (usize, f64) { (3 - i - j, if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 }) };
+        let mut t = [[0.0; 9]; 9];
+        for r in 0..9 {
+            let (i, cap_j) = (r / 3, r % 3);
+            for s in 0..9 {
+                let (k, cap_l) = (s / 3, s % 3);
+                let mut v = fc * (f[(i, cap_j)] * c[(k, cap_l)] + c[(i, cap_j)] * f[(k, cap_l)])
+                    + cc * c[(i, cap_j)] * c[(k, cap_l)];
+                if r == s {
+                    v += a;
+                }
+                if i != k && cap_j != cap_l {
+                    let ((m, e1), (n, e2)) = (eps(i, k), eps(cap_j, cap_l));
+                    v += b * e1 * e2 * f[(m, n)];
+                }
+                t[r][s] = v;
+            }
+        }
+        t
+    }
     #[inline(always)]
     fn pressure(&self, j: f64) -> f64 {
         self.kappa * (j - 1.0)
@@ -262,6 +318,54 @@ mod tests {
             nalgebra::Rotation3::from_euler_angles(0.4, -0.7, 1.1).into_inner()
                 * Mat3::new(1.4, 0.1, 0.0, 0.1, 0.8, 0.05, 0.0, 0.05, 0.95),
         ]
+    }
+
+    /// The closed-form tangent against central differences of the stress (the trait's default).
+    fn check_tangent<M: Material>(m: &M) {
+        struct Fd<M>(M);
+        impl<M: Material> Material for Fd<M> {
+            fn energy(&self, f: &Mat3) -> f64 {
+                self.0.energy(f)
+            }
+            fn pk1(&self, f: &Mat3) -> Mat3 {
+                self.0.pk1(f)
+            }
+            fn pressure(&self, j: f64) -> f64 {
+                self.0.pressure(j)
+            }
+            fn volumetric_energy(&self, j: f64) -> f64 {
+                self.0.volumetric_energy(j)
+            }
+            fn bulk_modulus(&self) -> f64 {
+                self.0.bulk_modulus()
+            }
+        }
+        impl<M: Copy> Clone for Fd<M> {
+            fn clone(&self) -> Self {
+                *self
+            }
+        }
+        impl<M: Copy> Copy for Fd<M> {}
+        for f in sample_f() {
+            let (exact, fd) = (m.tangent(&f), Fd(*m).tangent(&f));
+            let scale = fd.iter().flatten().fold(0.0f64, |s, v| s.max(v.abs()));
+            for r in 0..9 {
+                for s in 0..9 {
+                    assert!(
+                        (exact[r][s] - fd[r][s]).abs() < 1e-6 * scale,
+                        "A[{r}][{s}] {} vs {}",
+                        exact[r][s],
+                        fd[r][s]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn neo_hookean_tangent_is_the_stress_derivative() {
+        check_tangent(&materials().0);
+        check_tangent(&materials().1);
     }
 
     fn materials() -> (NeoHookean, StVenantKirchhoff) {

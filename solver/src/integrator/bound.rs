@@ -19,14 +19,12 @@
 
 use crate::element::hex8_full::DXI;
 use crate::element::{Cells, MaterialLaw};
-use crate::material::Material;
+use crate::material::{cofactor, j_m23, Material};
 use crate::math::Mat3;
 use rayon::prelude::*;
 
 /// Elements per parallel task.
 const CHUNK: usize = 256;
-/// Finite-difference step of the tangent.
-const H: f64 = 1e-6;
 
 /// ∂h_a/∂ξ_k of the trilinear hex at its centre (ξ = 0): the corner signs over 8.
 const HEX_CENTRE_DXI: [[[f64; 3]; 8]; 1] = {
@@ -42,28 +40,6 @@ const HEX_CENTRE_DXI: [[[f64; 3]; 8]; 1] = {
 
 /// ∂h_a/∂ξ_k of the linear tet (constant).
 const TET_DXI: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-
-/// A = ∂P/∂F at F (a[r][s], r = 3i + J, s = 3j + L), central differences, symmetrised.
-fn tangent<M: Material>(mat: &M, f: &Mat3) -> [[f64; 9]; 9] {
-    let mut a = [[0.0; 9]; 9];
-    for s in 0..9 {
-        let (mut fp, mut fm) = (*f, *f);
-        fp[(s / 3, s % 3)] += H;
-        fm[(s / 3, s % 3)] -= H;
-        let dp = (mat.pk1(&fp) - mat.pk1(&fm)) / (2.0 * H);
-        for r in 0..9 {
-            a[r][s] = dp[(r / 3, r % 3)];
-        }
-    }
-    for r in 0..9 {
-        for s in r + 1..9 {
-            let m = 0.5 * (a[r][s] + a[s][r]);
-            a[r][s] = m;
-            a[s][r] = m;
-        }
-    }
-    a
-}
 
 /// The row-sum bound of one point's stiffness (module docs), for the tangent `a` and the
 /// rotation `t` = Q ⊗ Q and eigenvalues `lam` of W.
@@ -88,10 +64,27 @@ fn point_bound(a: &[[f64; 9]; 9], t: &[[f64; 9]; 9], lam: &[f64; 3]) -> f64 {
     rows_aw.min(rows_wa)
 }
 
-/// U = √(FᵀF) of the polar decomposition F = RU (F itself when det F ≤ 0).
+/// U = √(FᵀF) of the polar decomposition F = RU (F itself when det F ≤ 0), by Higham's scaled
+/// Newton iteration for R, X ← ½(γX + X⁻ᵀ/γ) with γ = |det X|^(−1/3) (a few iterations at DR's
+/// moderate stretches; 5–10× cheaper than a symmetric eigensolver), then U = sym(RᵀF). Falls back
+/// to the eigensolver if it has not converged in 30 iterations.
 fn stretch_of(f: &Mat3) -> Mat3 {
     if !(f.determinant() > 0.0) {
         return *f;
+    }
+    let mut x = *f;
+    for _ in 0..30 {
+        let c = cofactor(&x);
+        let det = x[(0, 0)] * c[(0, 0)] + x[(0, 1)] * c[(0, 1)] + x[(0, 2)] * c[(0, 2)];
+        // γ = det^(−1/3); X⁻ᵀ = cof X / det
+        let gamma = j_m23(det).sqrt();
+        let next = (x * gamma + c * (1.0 / (gamma * det))) * 0.5;
+        let change = (next - x).norm_squared();
+        x = next;
+        if change < 1e-28 {
+            let u = x.transpose() * f;
+            return (u + u.transpose()) * 0.5;
+        }
     }
     let eig = nalgebra::SymmetricEigen::new(f.transpose() * f);
     let q = eig.eigenvectors;
@@ -99,39 +92,83 @@ fn stretch_of(f: &Mat3) -> Mat3 {
     q * d * q.transpose()
 }
 
-/// Growth of one element over its points: `dxi` the natural derivatives per point.
+/// The reference-configuration part of one point's bound, constant over a run: the eigenbasis Q
+/// and eigenvalues Λ of W = Σ_a b_a b_aᵀ, and the row-sum bound at F = I (module docs). `den` is
+/// NaN where the reference map is singular.
+#[derive(Debug, Clone, Copy)]
+struct PointRef {
+    q: Mat3,
+    lam: [f64; 3],
+    den: f64,
+}
+
+/// The reference gradients b_a = J0⁻ᵀ ∂h_a/∂ξ at one point; None for a singular reference map.
+#[inline(always)]
+fn reference_gradients<const N: usize>(x: &[[f64; 3]; N], d: &[[f64; 3]; N]) -> Option<[[f64; 3]; N]> {
+    let j0 = Mat3::from_fn(|i, k| (0..N).map(|a| x[a][i] * d[a][k]).sum());
+    let ji = j0.try_inverse()?;
+    let mut b = [[0.0; 3]; N];
+    for a in 0..N {
+        for j in 0..3 {
+            b[a][j] = d[a][0] * ji[(0, j)] + d[a][1] * ji[(1, j)] + d[a][2] * ji[(2, j)];
+        }
+    }
+    Some(b)
+}
+
+/// Q ⊗ Q as a 9 × 9 matrix.
+#[inline(always)]
+fn kron(q: &Mat3) -> [[f64; 9]; 9] {
+    let mut t = [[0.0; 9]; 9];
+    for (r, row) in t.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = q[(r / 3, c / 3)] * q[(r % 3, c % 3)];
+        }
+    }
+    t
+}
+
+fn point_reference<const N: usize>(a_ref: &[[f64; 9]; 9], x: &[[f64; 3]; N], d: &[[f64; 3]; N]) -> PointRef {
+    let Some(b) = reference_gradients(x, d) else {
+        return PointRef { q: Mat3::identity(), lam: [0.0; 3], den: f64::NAN };
+    };
+    let mut w = Mat3::zeros();
+    for ba in &b {
+        for i in 0..3 {
+            for j in 0..3 {
+                w[(i, j)] += ba[i] * ba[j];
+            }
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(w);
+    let (q, lam) = (eig.eigenvectors, [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]]);
+    PointRef { q, lam, den: point_bound(a_ref, &kron(&q), &lam) }
+}
+
+/// Growth of one element over its points: `dxi` the natural derivatives per point, `refs` their
+/// reference parts.
 fn element_growth<M: Material, const N: usize>(
     mat: &M,
-    a_ref: &[[f64; 9]; 9],
+    refs: &[PointRef],
     x: &[[f64; 3]; N],
     u: &[[f64; 3]; N],
     dxi: &[[[f64; 3]; N]],
 ) -> f64 {
     let mut growth = 0.0f64;
-    for d in dxi {
-        let j0 = Mat3::from_fn(|i, k| (0..N).map(|a| x[a][i] * d[a][k]).sum());
-        let Some(ji) = j0.try_inverse() else { return f64::NAN };
-        // b_a = J0⁻ᵀ ∂h_a/∂ξ
-        let b: [[f64; 3]; N] =
-            std::array::from_fn(|a| std::array::from_fn(|j| (0..3).map(|k| d[a][k] * ji[(k, j)]).sum()));
+    for (d, r) in dxi.iter().zip(refs) {
+        let Some(b) = reference_gradients(x, d).filter(|_| r.den.is_finite()) else { return f64::NAN };
         let mut f = Mat3::identity();
-        let mut w = Mat3::zeros();
         for a in 0..N {
             for i in 0..3 {
                 for j in 0..3 {
                     f[(i, j)] += u[a][i] * b[a][j];
-                    w[(i, j)] += b[a][i] * b[a][j];
                 }
             }
         }
-        let eig = nalgebra::SymmetricEigen::new(w);
-        let (q, lam) = (eig.eigenvectors, [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]]);
-        let t: [[f64; 9]; 9] = std::array::from_fn(|r| std::array::from_fn(|c| q[(r / 3, c / 3)] * q[(r % 3, c % 3)]));
-        let den = point_bound(a_ref, &t, &lam);
         // A(RU) = (R ⊗ I) A(U) (R ⊗ I)ᵀ has the eigenvalues of A(U): evaluate at the stretch
         // U = √(FᵀF), so a rigid rotation does not move the row sums.
-        let num = point_bound(&tangent(mat, &stretch_of(&f)), &t, &lam);
-        let g = num / den;
+        let num = point_bound(&mat.tangent(&stretch_of(&f)), &kron(&r.q), &r.lam);
+        let g = num / r.den;
         if !(g <= growth) {
             growth = g;
         }
@@ -139,43 +176,111 @@ fn element_growth<M: Material, const N: usize>(
     growth
 }
 
-fn growth_kernel<M: Material>(mat: M, nodes: &[[f64; 3]], u: &[[f64; 3]], cells: Cells, out: &mut [f64]) {
-    let a_ref = tangent(&mat, &Mat3::identity());
-    let run = |ci: usize, o: &mut [f64]| {
-        let first = ci * CHUNK;
-        for (k, g) in o.iter_mut().enumerate() {
-            *g = match cells {
-                Cells::Hex8(c) => {
-                    let c = &c[first + k];
-                    element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &DXI)
-                }
-                Cells::Hex8Centre(c) => {
-                    let c = &c[first + k];
-                    let (x, ue) = (c.map(|n| nodes[n as usize]), c.map(|n| u[n as usize]));
-                    element_growth(&mat, &a_ref, &x, &ue, &HEX_CENTRE_DXI)
-                }
-                Cells::Tet4(c) => {
-                    let c = &c[first + k];
-                    element_growth(&mat, &a_ref, &c.map(|n| nodes[n as usize]), &c.map(|n| u[n as usize]), &[TET_DXI])
-                }
-            };
-        }
-    };
-    if out.len() <= CHUNK || rayon::current_num_threads() == 1 {
-        out.chunks_mut(CHUNK).enumerate().for_each(|(ci, o)| run(ci, o));
-    } else {
-        out.par_chunks_mut(CHUNK).enumerate().for_each(|(ci, o)| run(ci, o));
+/// Points per element of `cells`, and their natural derivatives.
+fn points_of(cells: &Cells) -> usize {
+    match cells {
+        Cells::Hex8(_) => DXI.len(),
+        Cells::Hex8Centre(_) | Cells::Tet4(_) => 1,
     }
 }
 
+/// Runs `f(element, out)` over the elements, in parallel chunks where there is more than one
+/// chunk and thread (`out` holds `per` values per element).
+fn for_each_element<T: Send>(out: &mut [T], per: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+    let run = |ci: usize, o: &mut [T]| {
+        for (k, oe) in o.chunks_mut(per).enumerate() {
+            f(ci * CHUNK + k, oe);
+        }
+    };
+    if out.len() <= CHUNK * per || rayon::current_num_threads() == 1 {
+        out.chunks_mut(CHUNK * per).enumerate().for_each(|(ci, o)| run(ci, o));
+    } else {
+        out.par_chunks_mut(CHUNK * per).enumerate().for_each(|(ci, o)| run(ci, o));
+    }
+}
+
+/// The reference part of every point's bound in a block (built once per run by DR's fictitious
+/// mass; [`bound_growth`] then evaluates only the deformed side).
+#[derive(Debug, Clone)]
+pub struct Reference {
+    points: Vec<PointRef>,
+}
+
+impl Reference {
+    pub fn new(law: &MaterialLaw, nodes: &[[f64; 3]], cells: Cells) -> Reference {
+        match *law {
+            MaterialLaw::NeoHookean(m) => Self::build(m, nodes, cells),
+            MaterialLaw::StVenantKirchhoff(m) => Self::build(m, nodes, cells),
+        }
+    }
+
+    fn build<M: Material>(mat: M, nodes: &[[f64; 3]], cells: Cells) -> Reference {
+        let a_ref = mat.tangent(&Mat3::identity());
+        let per = points_of(&cells);
+        let empty = PointRef { q: Mat3::identity(), lam: [0.0; 3], den: f64::NAN };
+        let mut points = vec![empty; cells.len() * per];
+        for_each_element(&mut points, per, |e, o| match cells {
+            Cells::Hex8(c) => {
+                let x = c[e].map(|n| nodes[n as usize]);
+                for (r, d) in o.iter_mut().zip(&DXI) {
+                    *r = point_reference(&a_ref, &x, d);
+                }
+            }
+            Cells::Hex8Centre(c) => {
+                o[0] = point_reference(&a_ref, &c[e].map(|n| nodes[n as usize]), &HEX_CENTRE_DXI[0])
+            }
+            Cells::Tet4(c) => o[0] = point_reference(&a_ref, &c[e].map(|n| nodes[n as usize]), &TET_DXI),
+        });
+        Reference { points }
+    }
+}
+
+fn growth_kernel<M: Material>(
+    mat: M,
+    reference: &Reference,
+    nodes: &[[f64; 3]],
+    u: &[[f64; 3]],
+    cells: Cells,
+    out: &mut [f64],
+) {
+    let per = points_of(&cells);
+    for_each_element(out, 1, |e, o| {
+        let refs = &reference.points[e * per..(e + 1) * per];
+        o[0] = match cells {
+            Cells::Hex8(c) => {
+                element_growth(&mat, refs, &c[e].map(|n| nodes[n as usize]), &c[e].map(|n| u[n as usize]), &DXI)
+            }
+            Cells::Hex8Centre(c) => element_growth(
+                &mat,
+                refs,
+                &c[e].map(|n| nodes[n as usize]),
+                &c[e].map(|n| u[n as usize]),
+                &HEX_CENTRE_DXI,
+            ),
+            Cells::Tet4(c) => {
+                element_growth(&mat, refs, &c[e].map(|n| nodes[n as usize]), &c[e].map(|n| u[n as usize]), &[TET_DXI])
+            }
+        };
+    });
+}
+
 /// Per element of `cells` (`out.len() == cells.len()`), the growth of its eigenvalue bound in
-/// the configuration `u` relative to the reference one (module docs). NaN for an element whose
-/// reference map is singular or whose displacements are not finite.
-pub fn bound_growth(law: &MaterialLaw, nodes: &[[f64; 3]], u: &[[f64; 3]], cells: Cells, out: &mut [f64]) {
+/// the configuration `u` relative to the reference one (module docs), with `reference` built by
+/// [`Reference::new`] for the same law, nodes and cells. NaN for an element whose reference map
+/// is singular or whose displacements are not finite.
+pub fn bound_growth(
+    law: &MaterialLaw,
+    reference: &Reference,
+    nodes: &[[f64; 3]],
+    u: &[[f64; 3]],
+    cells: Cells,
+    out: &mut [f64],
+) {
     assert_eq!(out.len(), cells.len());
+    assert_eq!(reference.points.len(), cells.len() * points_of(&cells));
     match *law {
-        MaterialLaw::NeoHookean(m) => growth_kernel(m, nodes, u, cells, out),
-        MaterialLaw::StVenantKirchhoff(m) => growth_kernel(m, nodes, u, cells, out),
+        MaterialLaw::NeoHookean(m) => growth_kernel(m, reference, nodes, u, cells, out),
+        MaterialLaw::StVenantKirchhoff(m) => growth_kernel(m, reference, nodes, u, cells, out),
     }
 }
 
@@ -195,23 +300,40 @@ mod tests {
     }
 
     #[test]
+    fn stretch_is_the_symmetric_square_root_of_ftf() {
+        let r = nalgebra::Rotation3::from_euler_angles(0.4, -0.7, 1.1).into_inner();
+        for s in [
+            Mat3::new(1.4, 0.1, 0.0, 0.1, 0.8, 0.05, 0.0, 0.05, 0.95),
+            Mat3::new(0.5, 0.0, 0.0, 0.0, 1.41, 0.0, 0.0, 0.0, 1.42),
+        ] {
+            let f = r * s;
+            let u = stretch_of(&f);
+            assert!((u - u.transpose()).norm() < 1e-14);
+            assert!((u * u - f.transpose() * f).norm() < 1e-12, "{u}");
+            assert!(u.symmetric_eigenvalues().min() > 0.0);
+        }
+    }
+
+    #[test]
     fn growth_is_one_at_rest_and_large_for_a_cube_compressed_to_half_its_height() {
         let nodes = cube();
         let conn = [[0u32, 1, 2, 3, 4, 5, 6, 7]];
         let mut g = [0.0];
-        bound_growth(&law(0.499), &nodes, &vec![[0.0; 3]; 8], Cells::Hex8(&conn), &mut g);
+        let r = Reference::new(&law(0.499), &nodes, Cells::Hex8(&conn));
+        bound_growth(&law(0.499), &r, &nodes, &vec![[0.0; 3]; 8], Cells::Hex8(&conn), &mut g);
         assert!((g[0] - 1.0).abs() < 1e-6, "{}", g[0]);
         // isochoric 1/2 axial: lateral 1/√0.5
         let s = 0.5f64.powf(-0.5);
         let u: Vec<[f64; 3]> = nodes.iter().map(|x| [(s - 1.0) * x[0], (s - 1.0) * x[1], -0.5 * x[2]]).collect();
-        bound_growth(&law(0.499), &nodes, &u, Cells::Hex8(&conn), &mut g);
+        bound_growth(&law(0.499), &r, &nodes, &u, Cells::Hex8(&conn), &mut g);
         // 2.6× for this row-sum measure: well above the re-check's 10 % headroom
         assert!(g[0] > 2.0 && g[0] < 5.0, "{}", g[0]);
         // a rigid rotation changes nothing
         let (c, sn) = (0.6f64, 0.8f64);
         let u: Vec<[f64; 3]> =
             nodes.iter().map(|x| [c * x[0] - sn * x[1] - x[0], sn * x[0] + c * x[1] - x[1], 0.0]).collect();
-        bound_growth(&law(0.45), &nodes, &u, Cells::Hex8(&conn), &mut g);
+        let r = Reference::new(&law(0.45), &nodes, Cells::Hex8(&conn));
+        bound_growth(&law(0.45), &r, &nodes, &u, Cells::Hex8(&conn), &mut g);
         assert!((g[0] - 1.0).abs() < 1e-5, "{}", g[0]);
     }
 }

@@ -236,6 +236,9 @@ pub struct FictitiousMass {
     pub current_bound: Vec<bool>,
     /// Initial bound coefficients (times `bound_factor`) of the blocks without one of their own.
     initial: Vec<Vec<f64>>,
+    /// The reference part of their growth measure, built once (None for blocks with a bound of
+    /// their own).
+    reference: Vec<Option<super::bound::Reference>>,
 }
 
 /// The first element (lowest global index) of a block with a corner check (hex8_full: see
@@ -283,7 +286,14 @@ impl FictitiousMass {
         let density = bounds.iter().map(|k| k.iter().map(|ke| ke / am).collect()).collect();
         let initial =
             bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
+        let reference = model
+            .blocks
+            .iter()
+            .zip(&current_bound)
+            .map(|(b, &own)| (!own).then(|| super::bound::Reference::new(&b.material().law, &model.nodes, b.cells())))
+            .collect();
         let mut fm = FictitiousMass {
+            reference,
             am,
             density,
             mass: vec![0.0; model.num_nodes()],
@@ -312,7 +322,15 @@ impl FictitiousMass {
                 b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
                 self.bound_factor
             } else {
-                super::bound::bound_growth(&b.material().law, &model.nodes, u, b.cells(), &mut self.bounds[bi]);
+                let reference = self.reference[bi].as_ref().expect("built for every block without a bound of its own");
+                super::bound::bound_growth(
+                    &b.material().law,
+                    reference,
+                    &model.nodes,
+                    u,
+                    b.cells(),
+                    &mut self.bounds[bi],
+                );
                 for (g, k0) in self.bounds[bi].iter_mut().zip(&self.initial[bi]) {
                     *g *= k0;
                 }
