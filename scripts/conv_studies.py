@@ -15,7 +15,8 @@ Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_C
 cases, default column,cylinder,ellipsoid):
 - column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
-  1,2,3,4: eight stress points per cell, so n = 6 costs about 10 min here), hex8_ps (the physically
+  1,2,3,4,6: n = 6 is the level that reaches the finest Q1/P0 oracle run's error, about 11 s on one
+  thread since the Gauss-point-vectorised kernel), hex8_ps (the physically
   stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4,6), all by DR;
   oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
@@ -63,7 +64,7 @@ def env_list(name: str, default: str) -> list[str]:
 # ----------------------------------------------------------------------------------- job lists
 def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
-    full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4")]
+    full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4,6")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
     ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))

@@ -162,12 +162,17 @@ impl Hex8Pre {
     /// γ_α (row α, one value per node a) = Γ_aα − Σ_i ∂h_a/∂X_i (X0ᵀΓ)_iα.
     #[inline(always)]
     pub fn gamma_rows(&self) -> [[f64; 8]; 4] {
-        std::array::from_fn(|al| {
-            std::array::from_fn(|a| {
-                GAMMA_ROWS[al][a]
-                    - (self.dh[0][a] * self.xg[0][al] + self.dh[1][a] * self.xg[1][al] + self.dh[2][a] * self.xg[2][al])
-            })
-        })
+        // plain loops: `std::array::from_fn` in the step was not always inlined
+        let mut g = [[0.0; 8]; 4];
+        for al in 0..4 {
+            for a in 0..8 {
+                g[al][a] = GAMMA_ROWS[al][a]
+                    - (self.dh[0][a] * self.xg[0][al]
+                        + self.dh[1][a] * self.xg[1][al]
+                        + self.dh[2][a] * self.xg[2][al]);
+            }
+        }
+        g
     }
 
     /// γ_aα, node-major (tests and diagnostics).
@@ -199,8 +204,11 @@ const GAMMA_ROWS: [[f64; 8]; 4] = {
 /// Σ_a x_a y_a over the 8 nodes, summed as a balanced tree (vectorises: the products are one
 /// vector multiply, the tree a few shuffles; a left-to-right sum would serialise).
 #[inline(always)]
-fn dot8(x: &[f64; 8], y: &[f64; 8]) -> f64 {
-    let p: [f64; 8] = std::array::from_fn(|a| x[a] * y[a]);
+pub(crate) fn dot8(x: &[f64; 8], y: &[f64; 8]) -> f64 {
+    let mut p = [0.0; 8];
+    for a in 0..8 {
+        p[a] = x[a] * y[a];
+    }
     ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))
 }
 
@@ -232,7 +240,13 @@ fn deformation_gradient(pre: &Hex8Pre, ue: &[[f64; 8]; 3]) -> Mat3 {
 /// q_αi = Σ_b γ_bα u_bi: the hourglass mode amplitudes.
 #[inline(always)]
 fn hourglass_amplitudes(g: &[[f64; 8]; 4], ue: &[[f64; 8]; 3]) -> [[f64; 3]; 4] {
-    std::array::from_fn(|al| std::array::from_fn(|i| dot8(&g[al], &ue[i])))
+    let mut q = [[0.0; 3]; 4];
+    for al in 0..4 {
+        for i in 0..3 {
+            q[al][i] = dot8(&g[al], &ue[i]);
+        }
+    }
+    q
 }
 
 /// The force kernel for a range of elements, inlined into the block layer's non-inlined
@@ -253,9 +267,12 @@ fn forces_kernel<M: Material>(
         let (pk, j) = mat.pk1_and_j(&f);
         // fe[i][a] = V0 Σ_j P_ij ∂h_a/∂X_j: three row operations per direction.
         let pv = pk * p.v0;
-        let mut fe: [[f64; 8]; 3] = std::array::from_fn(|i| {
-            std::array::from_fn(|a| pv[(i, 0)] * p.dh[0][a] + pv[(i, 1)] * p.dh[1][a] + pv[(i, 2)] * p.dh[2][a])
-        });
+        let mut fe = [[0.0; 8]; 3];
+        for i in 0..3 {
+            for a in 0..8 {
+                fe[i][a] = pv[(i, 0)] * p.dh[0][a] + pv[(i, 1)] * p.dh[1][a] + pv[(i, 2)] * p.dh[2][a];
+            }
+        }
         if p.k_hg != 0.0 {
             // f_HG = k γ γᵀ u: amplitudes q_α = γ_αᵀ u, then f_a += k Σ_α γ_aα q_α.
             let g = p.gamma_rows();

@@ -46,7 +46,7 @@
 //! ω_hg² ≤ 8 λ_max(K̂) λ_max(γᵀγ) / (ρ V0): λ_max(K̂) by Gerschgorin on its 2×2 and 1×1 blocks,
 //! λ_max(γᵀγ) by the largest absolute row sum of the 4×4 Gram matrix.
 
-use super::hex8::{uniform_gradient, GAMMA};
+use super::hex8::{dot8, uniform_gradient, GAMMA};
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::{Mat3, Vec3};
@@ -148,17 +148,17 @@ impl Hex8PsPre {
     }
 }
 
-/// Σ_a x_a y_a over the 8 nodes as a balanced tree (vectorises).
-#[inline(always)]
-fn dot8(x: &[f64; 8], y: &[f64; 8]) -> f64 {
-    let p: [f64; 8] = std::array::from_fn(|a| x[a] * y[a]);
-    ((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))
-}
-
-/// Nodal displacements as rows: ue[i][a] = u_i of node a.
+/// Nodal displacements as rows: ue[i][a] = u_i of node a. (Plain loops here and below:
+/// `std::array::from_fn` in the step was not always inlined.)
 #[inline(always)]
 fn rows(u: &[[f64; 3]; 8]) -> [[f64; 8]; 3] {
-    std::array::from_fn(|i| std::array::from_fn(|a| u[a][i]))
+    let mut r = [[0.0; 8]; 3];
+    for i in 0..3 {
+        for a in 0..8 {
+            r[i][a] = u[a][i];
+        }
+    }
+    r
 }
 
 #[inline(always)]
@@ -175,16 +175,22 @@ fn deformation_gradient(p: &Hex8PsPre, ue: &[[f64; 8]; 3]) -> Mat3 {
 /// q̃_α = F⁻¹ q_α (module docs), with F⁻¹ = cof(F)ᵀ / J.
 #[inline(always)]
 fn pulled_back_amplitudes(p: &Hex8PsPre, ue: &[[f64; 8]; 3], finv: &Mat3) -> [Vec3; 4] {
-    std::array::from_fn(|al| {
+    let mut qt = [Vec3::zeros(); 4];
+    for al in 0..4 {
         let q = Vec3::new(dot8(&p.gamma[al], &ue[0]), dot8(&p.gamma[al], &ue[1]), dot8(&p.gamma[al], &ue[2]));
-        finv * q
-    })
+        qt[al] = finv * q;
+    }
+    qt
 }
 
 /// q̂_α = R0ᵀ q̃_α: the amplitudes in the element's axes.
 #[inline(always)]
 fn local(p: &Hex8PsPre, qt: &[Vec3; 4]) -> [Vec3; 4] {
-    std::array::from_fn(|al| p.r0.tr_mul(&qt[al]))
+    let mut qh = [Vec3::zeros(); 4];
+    for al in 0..4 {
+        qh[al] = p.r0.tr_mul(&qt[al]);
+    }
+    qh
 }
 
 /// Nodal forces of one element (module docs) from the displacements of its 8 nodes, and J = det F.

@@ -146,7 +146,11 @@ impl ElementCheck {
 /// The 8 nodal displacements of a hex, gathered from the model's `u`.
 #[inline(always)]
 pub(crate) fn gather8(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {
-    std::array::from_fn(|a| u[conn[a] as usize])
+    let mut ue = [[0.0; 3]; 8];
+    for a in 0..8 {
+        ue[a] = u[conn[a] as usize];
+    }
+    ue
 }
 
 /// Energies of a configuration.
