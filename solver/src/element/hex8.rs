@@ -425,30 +425,13 @@ impl Kernel for Hex8Ui {
 /// and it is tight for isotropic A (the volumetric row gives (λ+2μ)Λ_1 + λ(Λ_2 + Λ_3)).
 /// K_HG = k (γγᵀ ⊗ I₃) is constant (TL), λ_max = k λ_max(γᵀγ) ≤ k × (largest row sum of the 4×4
 /// Gram matrix γᵀγ). By Weyl's inequality λ_max(K_e) ≤ λ_max(K_1pt) + λ_max(K_HG).
-/// A is taken by central differences of P (h = 1e-6, error ~1e-10 relative), symmetrised.
+/// A is the material's [`Material::tangent`] (closed form for neo-Hookean; central differences,
+/// error ~1e-10 relative, for the others).
 #[inline(never)]
 fn current_bound_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre], u: &[[f64; 3]], out: &mut [f64]) {
-    const H: f64 = 1e-6;
     for ((c, p), k) in conn.iter().zip(pre).zip(out.iter_mut()) {
         let f = deformation_gradient(p, &gather(c, u));
-        // a[r][s] = ∂P_r/∂F_s, r = 3i + J, s = 3j + L.
-        let mut a = [[0.0; 9]; 9];
-        for s in 0..9 {
-            let (mut fp, mut fm) = (f, f);
-            fp[(s / 3, s % 3)] += H;
-            fm[(s / 3, s % 3)] -= H;
-            let dp = (mat.pk1(&fp) - mat.pk1(&fm)) / (2.0 * H);
-            for r in 0..9 {
-                a[r][s] = dp[(r / 3, r % 3)];
-            }
-        }
-        for r in 0..9 {
-            for s in r + 1..9 {
-                let m = 0.5 * (a[r][s] + a[s][r]);
-                a[r][s] = m;
-                a[s][r] = m;
-            }
-        }
+        let a = mat.tangent(&f);
         let mut w = Mat3::zeros();
         for b in &p.dhdx() {
             for j in 0..3 {
@@ -459,29 +442,8 @@ fn current_bound_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre],
         }
         let eig = nalgebra::SymmetricEigen::new(w);
         let (q, lam) = (eig.eigenvectors, eig.eigenvalues);
-        // T = Q ⊗ Q: T_{(i'J'),(iJ)} = Q_{i'i} Q_{J'J}; A' = Tᵀ A T, in two 9×9 products.
-        let t: [[f64; 9]; 9] = std::array::from_fn(|r| std::array::from_fn(|c| q[(r / 3, c / 3)] * q[(r % 3, c % 3)]));
-        let mut at = [[0.0; 9]; 9];
-        for r in 0..9 {
-            for c in 0..9 {
-                at[r][c] = (0..9).map(|k| a[r][k] * t[k][c]).sum();
-            }
-        }
-        let mut a1 = [[0.0; 9]; 9];
-        for r in 0..9 {
-            for c in 0..9 {
-                a1[r][c] = (0..9).map(|k| t[k][r] * at[k][c]).sum();
-            }
-        }
-        // Row sums of |A'(I⊗Λ)| (entry (r, s) = A'_{rs} Λ_{s mod 3}) and of |(I⊗Λ)A'|.
-        let (mut rows_aw, mut rows_wa) = (0.0f64, 0.0f64);
-        for r in 0..9 {
-            let sum_aw: f64 = (0..9).map(|c| (a1[r][c] * lam[c % 3]).abs()).sum();
-            let sum_wa: f64 = (0..9).map(|c| (lam[r % 3] * a1[r][c]).abs()).sum();
-            rows_aw = rows_aw.max(sum_aw);
-            rows_wa = rows_wa.max(sum_wa);
-        }
-        let lam_1pt = rows_aw.min(rows_wa);
+        // T = Q ⊗ Q: T_{(i'J'),(iJ)} = Q_{i'i} Q_{J'J}; A' = Tᵀ A T
+        let lam_1pt = super::point_bound(&a, &super::kron(&q), &[lam[0], lam[1], lam[2]]);
         let mut lam_hg = 0.0;
         if p.k_hg != 0.0 {
             let g = p.gamma();
@@ -490,7 +452,7 @@ fn current_bound_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre],
                 lam_hg = f64::max(lam_hg, row);
             }
         }
-        // 1e-6 over the finite-difference error of A.
+        // 1e-6 over the finite-difference error of a differenced A.
         *k = 8.0 * (lam_1pt + p.k_hg * lam_hg / p.v0) * (1.0 + 1e-6);
     }
 }

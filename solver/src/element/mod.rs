@@ -143,6 +143,43 @@ impl ElementCheck {
     }
 }
 
+/// Q ⊗ Q as a 9 × 9 matrix.
+#[inline(always)]
+pub(crate) fn kron(q: &Mat3) -> [[f64; 9]; 9] {
+    let mut t = [[0.0; 9]; 9];
+    for (r, row) in t.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = q[(r / 3, c / 3)] * q[(r % 3, c % 3)];
+        }
+    }
+    t
+}
+
+/// The row-sum bound of one integration point's stiffness B_pᵀ A B_p for the tangent `a`, the
+/// rotation `t` = Q ⊗ Q and the eigenvalues `lam` of W = Σ_a b_a b_aᵀ = Q Λ Qᵀ: the smaller of
+/// the largest row sums of |A'(I⊗Λ)| and |(I⊗Λ)A'|, A' = Tᵀ A T (hex8's `current_bound_kernel`
+/// derives it; DR's growth measure in `integrator::bound` uses it per point).
+pub(crate) fn point_bound(a: &[[f64; 9]; 9], t: &[[f64; 9]; 9], lam: &[f64; 3]) -> f64 {
+    let mut at = [[0.0; 9]; 9];
+    for r in 0..9 {
+        for c in 0..9 {
+            at[r][c] = (0..9).map(|k| a[r][k] * t[k][c]).sum();
+        }
+    }
+    let (mut rows_aw, mut rows_wa) = (0.0f64, 0.0f64);
+    for r in 0..9 {
+        let (mut sum_aw, mut sum_wa) = (0.0, 0.0);
+        for c in 0..9 {
+            let a1: f64 = (0..9).map(|k| t[k][r] * at[k][c]).sum();
+            sum_aw += (a1 * lam[c % 3]).abs();
+            sum_wa += (lam[r % 3] * a1).abs();
+        }
+        rows_aw = rows_aw.max(sum_aw);
+        rows_wa = rows_wa.max(sum_wa);
+    }
+    rows_aw.min(rows_wa)
+}
+
 /// The 8 nodal displacements of a hex, gathered from the model's `u`.
 #[inline(always)]
 pub(crate) fn gather8(conn: &[u32; 8], u: &[[f64; 3]]) -> [[f64; 3]; 8] {

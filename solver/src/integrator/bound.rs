@@ -18,7 +18,7 @@
 //! pointwise one, and the 10 % headroom of the re-check and the growth watchdog stand behind it.
 
 use crate::element::hex8_full::DXI;
-use crate::element::{Cells, MaterialLaw};
+use crate::element::{kron, point_bound, Cells, MaterialLaw};
 use crate::material::{cofactor, j_m23, Material};
 use crate::math::Mat3;
 use rayon::prelude::*;
@@ -40,29 +40,6 @@ const HEX_CENTRE_DXI: [[[f64; 3]; 8]; 1] = {
 
 /// ∂h_a/∂ξ_k of the linear tet (constant).
 const TET_DXI: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-
-/// The row-sum bound of one point's stiffness (module docs), for the tangent `a` and the
-/// rotation `t` = Q ⊗ Q and eigenvalues `lam` of W.
-fn point_bound(a: &[[f64; 9]; 9], t: &[[f64; 9]; 9], lam: &[f64; 3]) -> f64 {
-    let mut at = [[0.0; 9]; 9];
-    for r in 0..9 {
-        for c in 0..9 {
-            at[r][c] = (0..9).map(|k| a[r][k] * t[k][c]).sum();
-        }
-    }
-    let (mut rows_aw, mut rows_wa) = (0.0f64, 0.0f64);
-    for r in 0..9 {
-        let (mut sum_aw, mut sum_wa) = (0.0, 0.0);
-        for c in 0..9 {
-            let a1: f64 = (0..9).map(|k| t[k][r] * at[k][c]).sum();
-            sum_aw += (a1 * lam[c % 3]).abs();
-            sum_wa += (lam[r % 3] * a1).abs();
-        }
-        rows_aw = rows_aw.max(sum_aw);
-        rows_wa = rows_wa.max(sum_wa);
-    }
-    rows_aw.min(rows_wa)
-}
 
 /// U = √(FᵀF) of the polar decomposition F = RU (F itself when det F ≤ 0), by Higham's scaled
 /// Newton iteration for R, X ← ½(γX + X⁻ᵀ/γ) with γ = |det X|^(−1/3) (a few iterations at DR's
@@ -114,18 +91,6 @@ fn reference_gradients<const N: usize>(x: &[[f64; 3]; N], d: &[[f64; 3]; N]) -> 
         }
     }
     Some(b)
-}
-
-/// Q ⊗ Q as a 9 × 9 matrix.
-#[inline(always)]
-fn kron(q: &Mat3) -> [[f64; 9]; 9] {
-    let mut t = [[0.0; 9]; 9];
-    for (r, row) in t.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().enumerate() {
-            *v = q[(r / 3, c / 3)] * q[(r % 3, c % 3)];
-        }
-    }
-    t
 }
 
 fn point_reference<const N: usize>(a_ref: &[[f64; 9]; 9], x: &[[f64; 3]; N], d: &[[f64; 3]; N]) -> PointRef {
