@@ -6,6 +6,11 @@
 //! F_g = I + (Σ_a u_a ⊗ ∂h_a/∂ξ(ξ_g)) J0(ξ_g)⁻¹, i.e. ∂h_a/∂X = J0⁻ᵀ ∂h_a/∂ξ: J0⁻¹ and w_g are
 //! stored per point, the natural derivatives are constants ([`DXI`]), keeping the data compact.
 //!
+//! The step's kernel works on the 8 points at once: F, cof F, J and the stress are point-minor
+//! arrays ([`Lanes`]: each operation two 4-wide vector operations), J0⁻¹ is stored point-minor, and
+//! Σ_a u_a ⊗ ∂h_a/∂ξ and its transpose (the nodal forces) are sum-factorised: along each axis,
+//! 4 edge differences interpolated bilinearly to the points (about 180 flops instead of 576 each way).
+//!
 //! Volumetric term, one constraint per element (the "centre point" of the spec): the mean
 //! dilatation J̄ = v/V0 = Σ_g w_g J_g / V0, the exact ratio of current to reference volume (the
 //! trilinear map's Jacobian is integrated exactly by 2×2×2 Gauss). Chosen over det F at ξ = 0
