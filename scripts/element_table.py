@@ -6,8 +6,9 @@ A formulation is run on a case's scene by overrides (``element_sets.<i>.formulat
 harness's ``overrides`` / ``tled run --set``); no case file is written. Every element runs with
 the case's solver settings. One exception, the same for every element and case: a DR run that the
 solver stops during loading with its own hint (``set solver.load_iterations = N``), or that ends
-unconverged at its iteration limit, is run once more with the load ramp the hint names (or 4× the
-case's); the table says so, with the first attempt's diagnosis.
+unconverged at its iteration limit, is run again with the load ramp the hint names (or 4× the
+case's), up to twice, as the studies do (scripts/study.py); the table says so, with the first
+attempt's diagnosis.
 
 Cost: the run's own ns per element-step (TLED) or per element-iteration (DR, one force
 evaluation each) and its iterations; and, measured side by side in one process, ``tled bench``'s
@@ -69,8 +70,8 @@ def retry_overrides(run: dict, case_load_iterations: int | None) -> dict | None:
     return None
 
 
-def run(case_toml: Path, scene: str | None, out_dir: Path, overrides: dict | None = None, retries: int = 1, **kw) -> dict:
-    """harness.run_solver, with up to ``retries`` retries of the module docs (default one); the
+def run(case_toml: Path, scene: str | None, out_dir: Path, overrides: dict | None = None, retries: int = 2, **kw) -> dict:
+    """harness.run_solver, with up to ``retries`` retries of the module docs (default two); the
     first attempt's status and diagnosis are kept under "first_attempt", everything the retries
     added under "retry_overrides"."""
     H.log(f"elements: tled run {case_toml.parent.name}/{scene} {overrides or ''}")

@@ -79,10 +79,10 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def run(case: Path, scene: str, out: Path, formulation: str) -> dict:
-    """element_table.run with up to two retries on the load ramp the diagnosis names; "overrides"
+    """element_table.run (up to two retries on the load ramp the diagnosis names); "overrides"
     holds what the final run had."""
     overrides = ET.formulation_overrides(formulation)
-    r = ET.run(case, scene, out, overrides, retries=2)
+    r = ET.run(case, scene, out, overrides)
     r["overrides"] = {**overrides, **(r.get("retry_overrides") or {})}
     return r
 

@@ -1,5 +1,5 @@
 """scripts/element_table.py (the elements side by side in the case reports) and the reports' pure
-functions that use it: targets as met / missed by the measured distance, orderings, the one retry
+functions that use it: targets as met / missed by the measured distance, orderings, the retries
 of a failed DR run, the tables; no solver or oracle run."""
 import numpy as np
 
