@@ -364,8 +364,8 @@ mod tests {
 
     #[test]
     fn neo_hookean_tangent_is_the_stress_derivative() {
+        // (SVK uses the difference default itself: nothing to compare)
         check_tangent(&materials().0);
-        check_tangent(&materials().1);
     }
 
     fn materials() -> (NeoHookean, StVenantKirchhoff) {

@@ -141,7 +141,7 @@ fn element_growth<M: Material, const N: usize>(
     growth
 }
 
-/// Points per element of `cells`, and their natural derivatives.
+/// Integration points per element of `cells` (the growth measure's points).
 fn points_of(cells: &Cells) -> usize {
     match cells {
         Cells::Hex8(_) => DXI.len(),
