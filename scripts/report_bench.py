@@ -3,7 +3,7 @@ at two sizes on 1 and 2 threads — the force kernel, the averaging and gather p
 TLED step and a DR iteration, in ns per element-step, with the bytes streamed, the implied
 bandwidth and the targets; then the result-file benchmark (the ``bench_io`` example: a 205,379-
 element result written and read as ASCII, binary and zlib VTU, reports/bench_io.md), whose table is
-appended to bench.md; then the brain-model figure of issue 14's target (the ellipsoid case at about
+appended to bench.md; then the brain-model figure of the speed target (the ellipsoid case at about
 30,000 hex8 elements, n_core = 24, n_shell = 5, solved by DR to the case's ε = 1e-5 m on 2 threads:
 target < 3 s), appended too and written to reports/bench_brain.json. Run alone on a quiet machine
 (the main job runs it last, by itself).
