@@ -5,7 +5,7 @@
 //! the same as V0 F S ∂h_a/∂X of docs/algorithms.md §1 without forming S), and the second
 //! Piola–Kirchhoff stress S = F⁻¹P = ∂Ψ/∂E. All are tested against finite differences of Ψ.
 
-use crate::math::Mat3;
+use crate::math::{lane, set_lane, Lanes, Mat3, Mat3Lanes};
 
 /// Elastic constants shared by all isotropic materials, from (E, ν).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,17 +60,10 @@ pub trait Material: Copy + Send + Sync + 'static {
     /// P at 8 points at once from point-minor F, cof(F) and J (`f[i][j][g]`: hex8_full's Gauss
     /// points). The default goes point by point; a material overrides it with lane arithmetic.
     #[inline(always)]
-    fn pk1_lanes(&self, f: &[[[f64; 8]; 3]; 3], cof: &[[[f64; 8]; 3]; 3], j: &[f64; 8]) -> [[[f64; 8]; 3]; 3] {
+    fn pk1_lanes(&self, f: &Mat3Lanes, cof: &Mat3Lanes, j: &Lanes) -> Mat3Lanes {
         let mut p = [[[0.0; 8]; 3]; 3];
         for g in 0..8 {
-            let fg = Mat3::from_fn(|r, c| f[r][c][g]);
-            let cg = Mat3::from_fn(|r, c| cof[r][c][g]);
-            let pg = self.pk1_with_cofactor(&fg, &cg, j[g]);
-            for r in 0..3 {
-                for c in 0..3 {
-                    p[r][c][g] = pg[(r, c)];
-                }
-            }
+            set_lane(&mut p, g, &self.pk1_with_cofactor(&lane(f, g), &lane(cof, g), j[g]));
         }
         p
     }
@@ -189,7 +182,7 @@ impl Material for NeoHookean {
         f * a + cof * b
     }
     #[inline(always)]
-    fn pk1_lanes(&self, f: &[[[f64; 8]; 3]; 3], cof: &[[[f64; 8]; 3]; 3], j: &[f64; 8]) -> [[[f64; 8]; 3]; 3] {
+    fn pk1_lanes(&self, f: &Mat3Lanes, cof: &Mat3Lanes, j: &Lanes) -> Mat3Lanes {
         let (mut a, mut b) = ([0.0; 8], [0.0; 8]);
         for g in 0..8 {
             let mut tr_c = 0.0;

@@ -11,6 +11,7 @@ use tled::element::tet4::Tet4Pre;
 use tled::element::{Block, Formulation};
 use tled::integrator::tled::{run, TledParams};
 use tled::mesh::generate::{box_hex8, hex_to_tet};
+use tled::mesh::FileIds;
 use tled::mesh::{CellKind, Mesh};
 use tled::model::{Constraints, Curve, LoadedSet, Model};
 
@@ -575,6 +576,8 @@ fn inverted_tet_is_rejected_naming_the_element() {
     let mesh = hex_to_tet(&box_hex8([0.0; 3], [0.1, 0.1, 0.1], [1, 1, 1]));
     let mut conn = mesh.blocks[0].conn.clone();
     conn.swap(4 * 2 + 1, 4 * 2 + 2);
-    let e = Block::new(Formulation::Tet4Anp, "body", &mesh.nodes, &conn, neo(brain(0.45)), 0.0, 10).err().unwrap();
+    let e = Block::new(Formulation::Tet4Anp, "body", &mesh.nodes, &conn, neo(brain(0.45)), 0.0, 10, FileIds::default())
+        .err()
+        .unwrap();
     assert!(e.mentions("element 12 (block 'body'") && e.mentions("swap nodes 1↔2"), "{e}");
 }

@@ -7,6 +7,7 @@
 use std::path::PathBuf;
 
 use tled::gpu::Gpu;
+use tled::mesh::FileIds;
 
 mod common;
 
@@ -151,12 +152,33 @@ fn mixed_model(formulation: tled::element::Formulation) -> tled::model::Model {
             soft.extend_from_slice(c);
         }
     }
-    let hex = Block::new(Formulation::Hex8Ui, "hex", &mesh.nodes, &hex_conn, spec(3000.0, 0.49), 0.075, 0).unwrap();
+    let hex = Block::new(
+        Formulation::Hex8Ui,
+        "hex",
+        &mesh.nodes,
+        &hex_conn,
+        spec(3000.0, 0.49),
+        0.075,
+        0,
+        FileIds::default(),
+    )
+    .unwrap();
     let n_hex = hex.len();
-    let soft_b = Block::new(formulation, "soft", &mesh.nodes, &soft, spec(3000.0, 0.49), 0.0, n_hex).unwrap();
+    let soft_b =
+        Block::new(formulation, "soft", &mesh.nodes, &soft, spec(3000.0, 0.49), 0.0, n_hex, FileIds::default())
+            .unwrap();
     let n_soft = soft_b.len();
-    let stiff_b =
-        Block::new(formulation, "stiff", &mesh.nodes, &stiff, spec(30000.0, 0.48), 0.0, n_hex + n_soft).unwrap();
+    let stiff_b = Block::new(
+        formulation,
+        "stiff",
+        &mesh.nodes,
+        &stiff,
+        spec(30000.0, 0.48),
+        0.0,
+        n_hex + n_soft,
+        FileIds::default(),
+    )
+    .unwrap();
     let mut cons = Constraints::default();
     for (i, x) in mesh.nodes.iter().enumerate() {
         if x[2] == 0.0 {

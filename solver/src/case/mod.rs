@@ -236,7 +236,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     let mut first = 0;
     let mut pre_errors = Collector::default();
     for es in &element_sets {
-        let result = Block::with_ids(
+        let result = Block::new(
             es.formulation,
             &es.name,
             &mesh.nodes,

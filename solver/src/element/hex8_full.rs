@@ -7,7 +7,7 @@
 //! stored per point, the natural derivatives are constants ([`DXI`]), keeping the data compact.
 //!
 //! The step's kernel works on the 8 points at once: F, cof F, J and the stress are point-minor
-//! arrays ([`Lanes`]: each operation two 4-wide vector operations), J0⁻¹ is stored point-minor, and
+//! arrays ([`crate::math::Lanes`]: each operation two 4-wide vector operations), J0⁻¹ is stored point-minor, and
 //! Σ_a u_a ⊗ ∂h_a/∂ξ and its transpose (the nodal forces) are sum-factorised: along each axis,
 //! 4 edge differences interpolated bilinearly to the points (about 180 flops instead of 576 each way).
 //!
@@ -42,7 +42,7 @@
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{von_mises, Elastic, Material};
-use crate::math::Mat3;
+use crate::math::{lane, set_lane, Mat3, Mat3Lanes};
 use crate::mesh::HEX8_NATURAL;
 
 /// 1/√3, the 2-point Gauss abscissa.
@@ -65,13 +65,6 @@ pub const DXI: [[[f64; 3]; 8]; 8] = {
     }
     d
 };
-
-/// Eight values, one per Gauss point: the force kernel works on all eight points at once, so that
-/// each operation is two 4-wide vector operations.
-pub type Lanes = [f64; 8];
-
-/// A 3×3 matrix at the 8 Gauss points: `m[i][j][g]`.
-pub type Mat3Lanes = [[Lanes; 3]; 3];
 
 /// Per-element precomputed data (TL: constant over the run). 81 f64 = 648 bytes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,12 +90,7 @@ impl Hex8FullPre {
             min_det = min_det.min(det);
             all_negative &= det < 0.0;
             w[g] = det;
-            let ji = j0.try_inverse().unwrap_or(Mat3::zeros());
-            for i in 0..3 {
-                for j in 0..3 {
-                    jinv[i][j][g] = ji[(i, j)];
-                }
-            }
+            set_lane(&mut jinv, g, &j0.try_inverse().unwrap_or(Mat3::zeros()));
         }
         if !(min_det > 0.0) {
             return Err((min_det, all_negative));
@@ -112,7 +100,7 @@ impl Hex8FullPre {
 
     /// J0(ξ_g)⁻¹.
     pub fn jinv(&self, g: usize) -> Mat3 {
-        Mat3::from_fn(|i, j| self.jinv[i][j][g])
+        lane(&self.jinv, g)
     }
 
     /// ∂h_a/∂X at Gauss point g.
@@ -278,14 +266,6 @@ fn deformation_gradient_lanes(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> Mat3Lanes 
     f
 }
 
-/// Point g of a point-minor matrix.
-#[inline(always)]
-fn lane(m: &Mat3Lanes, g: usize) -> Mat3 {
-    Mat3::new(
-        m[0][0][g], m[0][1][g], m[0][2][g], m[1][0][g], m[1][1][g], m[1][2][g], m[2][0][g], m[2][1][g], m[2][2][g],
-    )
-}
-
 /// F at the 8 Gauss points as matrices (energy and output fields; not in the step).
 fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
     let f = deformation_gradient_lanes(p, ue);
@@ -313,7 +293,7 @@ fn cofactor_lanes(f: &Mat3Lanes) -> Mat3Lanes {
 }
 
 /// Force kernel (module docs), inlined into the block layer's per-chunk functions. Every step
-/// runs on all 8 Gauss points at once (point-minor arrays, [`Lanes`]).
+/// runs on all 8 Gauss points at once (point-minor arrays, [`crate::math::Lanes`]).
 #[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
@@ -505,11 +485,7 @@ mod tests {
         let (_, q) = samples();
         let mut ql = [[[0.0; 8]; 3]; 3];
         for g in 0..8 {
-            for i in 0..3 {
-                for k in 0..3 {
-                    ql[i][k][g] = q[g][(i, k)];
-                }
-            }
+            set_lane(&mut ql, g, &q[g]);
         }
         let f = natural_scatter(&ql);
         for a in 0..8 {

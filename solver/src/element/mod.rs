@@ -759,31 +759,11 @@ fn build<K: Kernel>(
 impl Block {
     /// Precompute a block of `formulation` from flat connectivity (`cell_kind().nodes_per_cell()`
     /// node indices per cell). `hourglass_kappa` is used by hex8_ui only; `first_element` numbers
-    /// the elements globally for diagnostics. The registry of formulations: one arm each.
-    pub fn new(
-        formulation: Formulation,
-        name: &str,
-        nodes: &[[f64; 3]],
-        conn: &[usize],
-        material: MaterialSpec,
-        hourglass_kappa: f64,
-        first_element: usize,
-    ) -> crate::error::Result<Block> {
-        Block::with_ids(
-            formulation,
-            name,
-            nodes,
-            conn,
-            material,
-            hourglass_kappa,
-            first_element,
-            crate::mesh::FileIds::default(),
-        )
-    }
-
-    /// [`Block::new`] with the mesh file's ids of the cells and nodes (or none), which its errors name.
+    /// the elements globally for diagnostics, and `ids` holds the mesh file's ids of the cells and
+    /// nodes (`FileIds::default()`: none), which its errors name. The registry of formulations:
+    /// one arm each.
     #[allow(clippy::too_many_arguments)]
-    pub fn with_ids(
+    pub fn new(
         formulation: Formulation,
         name: &str,
         nodes: &[[f64; 3]],
@@ -793,14 +773,14 @@ impl Block {
         first_element: usize,
         ids: crate::mesh::FileIds<'_>,
     ) -> crate::error::Result<Block> {
-        let b = (name, nodes, conn, material, first_element, ids);
+        let (m, first) = (material, first_element);
         match formulation {
-            Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, b.0, b.1, b.2, b.3, b.4, b.5),
-            Formulation::Hex8Full => build(hex8_full::Hex8Full, b.0, b.1, b.2, b.3, b.4, b.5),
-            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps, b.0, b.1, b.2, b.3, b.4, b.5),
+            Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, name, nodes, conn, m, first, ids),
+            Formulation::Hex8Full => build(hex8_full::Hex8Full, name, nodes, conn, m, first, ids),
+            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps, name, nodes, conn, m, first, ids),
             Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp | Formulation::Tet4Vanp => {
                 let volumetric = formulation.volumetric().expect("tet formulations have a volumetric treatment");
-                build(tet4::Tet4 { volumetric }, b.0, b.1, b.2, b.3, b.4, b.5)
+                build(tet4::Tet4 { volumetric }, name, nodes, conn, m, first, ids)
             }
         }
     }
@@ -816,7 +796,7 @@ impl Block {
         let kind = formulation.cell_kind();
         let conn: Vec<usize> =
             mesh.blocks.iter().filter(|b| b.kind == kind).flat_map(|b| b.conn.iter().copied()).collect();
-        Block::new(formulation, name, &mesh.nodes, &conn, material, hourglass_kappa, 0)
+        Block::new(formulation, name, &mesh.nodes, &conn, material, hourglass_kappa, 0, crate::mesh::FileIds::default())
     }
 
     /// The concrete block, if it is `ElementBlock<K, M>`.

@@ -231,14 +231,18 @@ pub struct FictitiousMass {
     /// Scratch: bound coefficients per block (allocated once).
     bounds: Vec<Vec<f64>>,
     bound_factor: f64,
-    /// False for a block without a current-configuration bound of its own: its re-check
-    /// multiplies the initial bound by the growth of [`super::bound::bound_growth`].
-    pub current_bound: Vec<bool>,
-    /// Initial bound coefficients (times `bound_factor`) of the blocks without one of their own.
-    initial: Vec<Vec<f64>>,
-    /// The reference part of their growth measure, built once (None for blocks with a bound of
-    /// their own).
-    reference: Vec<Option<super::bound::Reference>>,
+    /// Per block: None where the block has a current-configuration bound of its own; otherwise
+    /// its re-check multiplies the initial bound by the growth of [`super::bound::bound_growth`].
+    growth: Vec<Option<Growth>>,
+}
+
+/// What the re-check of a block without a current-configuration bound of its own needs.
+#[derive(Debug, Clone)]
+struct Growth {
+    /// Initial bound coefficients (times `bound_factor`).
+    initial: Vec<f64>,
+    /// The reference part of the growth measure, built once.
+    reference: super::bound::Reference,
 }
 
 /// The first element (lowest global index) of a block with a corner check (hex8_full: see
@@ -265,11 +269,11 @@ impl FictitiousMass {
     pub fn new(model: &Model, u0: &[[f64; 3]], bound_factor: f64) -> Result<Self> {
         let mut bounds: Vec<Vec<f64>> = model.blocks.iter().map(|b| vec![0.0; b.len()]).collect();
         let mut cur: Vec<Vec<f64>> = bounds.clone();
-        let mut current_bound = Vec::with_capacity(model.blocks.len());
+        let mut own_bound = Vec::with_capacity(model.blocks.len());
         let mut am = f64::INFINITY;
         for ((b, k), kc) in model.blocks.iter().zip(bounds.iter_mut()).zip(cur.iter_mut()) {
             b.eigenvalue_bound_coefficients(k);
-            current_bound.push(b.current_eigenvalue_bound_coefficients(u0, kc));
+            own_bound.push(b.current_eigenvalue_bound_coefficients(u0, kc));
             let rho = b.material().elastic.density;
             for (e, (ke, &kce)) in k.iter_mut().zip(kc.iter()).enumerate() {
                 *ke = ke.max(kce) * bound_factor;
@@ -284,24 +288,15 @@ impl FictitiousMass {
             }
         }
         let density = bounds.iter().map(|k| k.iter().map(|ke| ke / am).collect()).collect();
-        let initial =
-            bounds.iter().zip(&current_bound).map(|(k, &own)| if own { Vec::new() } else { k.clone() }).collect();
-        let reference = model
-            .blocks
-            .iter()
-            .zip(&current_bound)
-            .map(|(b, &own)| (!own).then(|| super::bound::Reference::new(&b.material().law, &model.nodes, b.cells())))
+        let growth = (model.blocks.iter().zip(&bounds).zip(own_bound))
+            .map(|((b, k), own)| {
+                (!own).then(|| Growth {
+                    initial: k.clone(),
+                    reference: super::bound::Reference::new(&b.material().law, &model.nodes, b.cells()),
+                })
+            })
             .collect();
-        let mut fm = FictitiousMass {
-            reference,
-            am,
-            density,
-            mass: vec![0.0; model.num_nodes()],
-            bounds,
-            bound_factor,
-            current_bound,
-            initial,
-        };
+        let mut fm = FictitiousMass { am, density, mass: vec![0.0; model.num_nodes()], bounds, bound_factor, growth };
         fm.assemble(model);
         Ok(fm)
     }
@@ -318,23 +313,19 @@ impl FictitiousMass {
     pub fn recheck(&mut self, model: &Model, u: &[[f64; 3]]) -> usize {
         let mut raised = 0;
         for (bi, b) in model.blocks.iter().enumerate() {
-            let factor = if self.current_bound[bi] {
-                b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
-                self.bound_factor
-            } else {
-                let reference = self.reference[bi].as_ref().expect("built for every block without a bound of its own");
-                super::bound::bound_growth(
-                    &b.material().law,
-                    reference,
-                    &model.nodes,
-                    u,
-                    b.cells(),
-                    &mut self.bounds[bi],
-                );
-                for (g, k0) in self.bounds[bi].iter_mut().zip(&self.initial[bi]) {
-                    *g *= k0;
+            let factor = match &self.growth[bi] {
+                None => {
+                    b.current_eigenvalue_bound_coefficients(u, &mut self.bounds[bi]);
+                    self.bound_factor
                 }
-                1.0
+                Some(gr) => {
+                    let law = &b.material().law;
+                    super::bound::bound_growth(law, &gr.reference, &model.nodes, u, b.cells(), &mut self.bounds[bi]);
+                    for (g, k0) in self.bounds[bi].iter_mut().zip(&gr.initial) {
+                        *g *= k0;
+                    }
+                    1.0
+                }
             };
             for (k, rho) in self.bounds[bi].iter().zip(self.density[bi].iter_mut()) {
                 let k = k * factor;

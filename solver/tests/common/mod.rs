@@ -4,6 +4,7 @@
 use tled::element::{Block, Formulation, MaterialLaw, MaterialSpec};
 use tled::material::{Elastic, NeoHookean, StVenantKirchhoff};
 use tled::mesh::generate::box_hex8;
+use tled::mesh::FileIds;
 use tled::mesh::Mesh;
 use tled::model::{Constraints, Curve, LoadedSet, Model};
 
@@ -146,7 +147,8 @@ pub fn sets_model(
     let mut blocks = Vec::new();
     let mut first = 0;
     for (k, (f, m, conn)) in sets.iter().enumerate() {
-        let b = Block::new(*f, &format!("set{k}"), &mesh.nodes, conn, *m, 0.075, first).expect("valid mesh");
+        let b = Block::new(*f, &format!("set{k}"), &mesh.nodes, conn, *m, 0.075, first, FileIds::default())
+            .expect("valid mesh");
         first += b.len();
         blocks.push(b);
     }
