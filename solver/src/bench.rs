@@ -467,7 +467,8 @@ pub fn run_gpu(
     let mut rows = Vec::new();
     for path in cases {
         let case = crate::case::load(path, None)?;
-        let solver = if case.solver == crate::case::SolverKind::Dr {
+        // A Newton case's loop on the GPU is DR's (Newton runs on the CPU only).
+        let solver = if case.solver.is_static() {
             Solver::Dr(case.dr.clone())
         } else {
             Solver::Tled(case.tled.clone())

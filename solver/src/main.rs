@@ -152,7 +152,17 @@ fn main() -> ExitCode {
                 eprintln!("backend: GPU, {} (f32)", g.gpu.describe());
             }
             let dr = case.solver == tled::case::SolverKind::Dr;
-            if dr {
+            let newton = case.solver == tled::case::SolverKind::Newton;
+            if newton {
+                eprintln!(
+                    "{}: {} nodes, {} elements, static Newton to {:e} m in {} initial increment(s)",
+                    case.label(),
+                    case.model.num_nodes(),
+                    case.model.num_elements(),
+                    case.newton.tolerance,
+                    case.newton.increments
+                );
+            } else if dr {
                 eprintln!(
                     "{}: {} nodes, {} elements, dynamic relaxation to ε = {:e} m",
                     case.label(),
@@ -182,6 +192,33 @@ fn main() -> ExitCode {
                     b.set_message(msg.to_string());
                 }
             };
+            if newton {
+                let result = tled::run::run_newton_case(&case, &out, Some(&mut cb));
+                if let Some(b) = bar {
+                    b.finish_and_clear();
+                }
+                return match result {
+                    Ok((r, summary)) => {
+                        print_warnings(&summary);
+                        for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
+                            eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
+                        }
+                        eprintln!(
+                            "converged: {} increments, {} Newton iterations, {} factorisations ({} free DOFs), error estimate {:.3e} m < {:.1e} m, {:.2} s; wrote {}",
+                            r.increments.len(),
+                            r.iterations,
+                            r.factorisations,
+                            r.free_dofs,
+                            r.error_estimate,
+                            case.newton.tolerance,
+                            r.wall_seconds,
+                            out.display()
+                        );
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => fail(&e, e.exit_status(stop_code())),
+                };
+            }
             if dr {
                 let result = tled::run::run_dr_case_backend(&case, &out, Some(&mut cb), gpu.as_ref());
                 if let Some(b) = bar {
@@ -281,6 +318,16 @@ fn main() -> ExitCode {
                     }
                 }
                 match loaded {
+                    Ok(c) if c.solver == tled::case::SolverKind::Newton => {
+                        println!(
+                            "ok: {} ({} nodes, {} elements, static Newton to {:e} m, {} initial increment(s))",
+                            c.label(),
+                            c.model.num_nodes(),
+                            c.model.num_elements(),
+                            c.newton.tolerance,
+                            c.newton.increments
+                        );
+                    }
                     Ok(c) if c.solver == tled::case::SolverKind::Dr => {
                         println!(
                             "ok: {} ({} nodes, {} elements, dynamic relaxation to ε = {:e} m, at most {} iterations)",

@@ -15,6 +15,7 @@ use serde_json::json;
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::integrator::dr::{self, DrResult};
+use crate::integrator::newton::{self, NewtonResult};
 use crate::integrator::tled::{self, TledResult};
 use crate::io::{atomic_write, write_json};
 use crate::mesh::vtu::{write_vtu_as, Field, VtuFormat};
@@ -570,6 +571,91 @@ pub fn dr_summary_json(case: &Case, r: &DrResult, total_seconds: f64) -> serde_j
     merged(summary_head(case, "dr"), [summary, dr, contact_summary(case, r.contact.as_ref())])
 }
 
+/// Solve a case's static equilibrium by Newton ([`crate::integrator::newton`]) and write its
+/// outputs into `out_dir`: `result.vtu`, `newton_history.csv` (one row per converged load
+/// increment) and `summary.json` (last). A failed load path writes `failure.json` instead.
+pub fn run_newton_case(
+    case: &Case,
+    out_dir: &Path,
+    progress: Option<crate::integrator::Progress>,
+) -> Result<(NewtonResult, serde_json::Value)> {
+    let stage = Staging::begin(out_dir)?;
+    let t0 = Instant::now();
+    let result = match newton::run(&case.model, &case.newton, progress) {
+        Ok(r) => r,
+        Err(e) => return Err(write_failure(case, stage, "newton", e)),
+    };
+    let total = t0.elapsed().as_secs_f64();
+    let summary = merged_value(newton_summary_json(case, &result, total), backend_json(None));
+    write_fields(case, &stage.path("result.vtu"), &result.u, &result.f_int, None)?;
+    write_csv(
+        &stage.path("newton_history.csv"),
+        "increment,load_factor,iterations,factorisations,error_estimate,residual",
+        result.increments.iter().enumerate().map(|(i, s)| {
+            format!(
+                "{},{:e},{},{},{:e},{:e}",
+                i + 1,
+                s.load_factor,
+                s.iterations,
+                s.factorisations,
+                s.error_estimate,
+                s.residual
+            )
+        }),
+    )?;
+    write_summary(&stage.path("summary.json"), &summary)?;
+    stage.commit("summary.json", &[])?;
+    Ok((result, summary))
+}
+
+/// The warning of a Newton run whose equilibrium is not stable (see [`newton`]'s module docs).
+pub const UNSTABLE_EQUILIBRIUM: &str = "the tangent stiffness at this equilibrium is not positive definite: it is not a minimum of the energy (an unstable branch, e.g. past a buckling load on the symmetric path); DR or damped TLED (solver.type = \"dr\" / \"tled\") relax to a stable state instead";
+
+pub fn newton_summary_json(case: &Case, r: &NewtonResult, total_seconds: f64) -> serde_json::Value {
+    let model = &case.model;
+    let en = model.energies(&r.u);
+    let mut warnings = crate::integrator::result_warnings(model, &r.u);
+    if !r.tangent_positive_definite {
+        warnings.push(UNSTABLE_EQUILIBRIUM.to_string());
+    }
+    let summary = json!({
+        "status": "converged",
+        "converged": true,
+        "warning": serde_json::Value::Null,
+        "warnings": warnings,
+        "block_energies": block_energies(model, &r.u),
+        "reaction_forces": reactions_json(case, &r.reactions),
+        "final_strain_energy": en.strain,
+        "final_hourglass_energy": en.hourglass,
+        "hourglass_energy_share": if en.strain > 0.0 { en.hourglass / en.strain } else { 0.0 },
+        "max_abs_displacement": max_abs(&r.u),
+    });
+    let newton = json!({
+        "tolerance": case.newton.tolerance,
+        "max_iterations": case.newton.max_iterations,
+        "increments_requested": case.newton.increments,
+        "increments": r.increments.len(),
+        "cutbacks": r.cutbacks,
+        "iterations": r.iterations,
+        "factorisations": r.factorisations,
+        "lu_factorisations": r.lu_factorisations,
+        "force_passes": r.force_passes,
+        "krylov_iterations": r.krylov_iterations,
+        "final_error_estimate": r.error_estimate,
+        "final_residual": r.residual,
+        "reaction_scale": r.reaction_scale,
+        "tangent_positive_definite": r.tangent_positive_definite,
+        "free_dofs": r.free_dofs,
+        "matrix_nonzeros": r.matrix_nonzeros,
+        "wall_seconds": r.wall_seconds,
+        "assembly_seconds": r.assembly_seconds,
+        "factorisation_seconds": r.factorisation_seconds,
+        "total_seconds": total_seconds,
+        "history": r.increments,
+    });
+    merged(summary_head(case, "newton"), [summary, newton])
+}
+
 /// Final strain and hourglass energy of each element block (`summary.json` `block_energies`).
 fn block_energies(model: &crate::model::Model, u: &[[f64; 3]]) -> serde_json::Value {
     let parts = model.block_energies(u);
@@ -649,6 +735,16 @@ pub fn open_backend(backend: Backend, case: &Case) -> Result<Option<GpuHandle>> 
         Backend::Cpu => Ok(None),
         #[cfg(feature = "gpu")]
         Backend::Gpu => {
+            if case.solver == crate::case::SolverKind::Newton {
+                return Err(Error::one(
+                    crate::error::Diagnostic::new(
+                        "--backend gpu cannot run this case: solver.type = \"newton\" (a sparse direct solve) runs on the CPU only",
+                    )
+                    .in_file(&case.path)
+                    .at("solver.type")
+                    .hint("run it with --backend cpu, or with solver.type = \"dr\" on the GPU"),
+                ));
+            }
             if case.output.every > 0 {
                 return Err(Error::one(
                     crate::error::Diagnostic::new(format!(
@@ -706,6 +802,14 @@ pub fn run_case_backend(
 pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
     crate::case::limits::initial_contact(case)?;
     let t0 = std::time::Instant::now();
+    if case.solver == crate::case::SolverKind::Newton {
+        if gpu.is_some() {
+            return Err(Error::msg("solver.type = \"newton\" runs on the CPU only: run it with backend \"cpu\""));
+        }
+        let r = newton::run(&case.model, &case.newton, None)?;
+        let s = merged_value(newton_summary_json(case, &r, t0.elapsed().as_secs_f64()), backend_json(None));
+        return Ok(Solved::Newton(r, s));
+    }
     if case.solver == crate::case::SolverKind::Dr {
         let r = match gpu {
             None => crate::integrator::dr::run(&case.model, &case.dr, None),
@@ -735,6 +839,7 @@ pub fn solve_in_memory(case: &Case, gpu: Option<&GpuHandle>) -> Result<Solved> {
 pub enum Solved {
     Tled(TledResult, serde_json::Value),
     Dr(DrResult, serde_json::Value),
+    Newton(NewtonResult, serde_json::Value),
 }
 
 /// [`run_dr_case`] on the chosen backend (None: CPU).

@@ -290,11 +290,33 @@ fn dr_outcome(r: tled::integrator::dr::DrResult, summary: serde_json::Value) -> 
     }
 }
 
+fn newton_outcome(r: tled::integrator::newton::NewtonResult, summary: serde_json::Value) -> Outcome {
+    let cols = vec!["load_factor", "iterations", "factorisations", "error_estimate", "residual"];
+    let rows = r
+        .increments
+        .iter()
+        .map(|s| vec![s.load_factor, s.iterations as f64, s.factorisations as f64, s.error_estimate, s.residual])
+        .collect();
+    Outcome { status: "converged".into(), u: r.u, f_int: r.f_int, reactions: r.reactions, summary, history: (cols, rows) }
+}
+
 fn solve(
     case: &tled::case::Case,
     out: Option<&Path>,
     gpu: Option<&tled::run::GpuHandle>,
 ) -> tled::error::Result<Outcome> {
+    if case.solver == SolverKind::Newton {
+        if gpu.is_some() {
+            return Err(tled::error::Error::msg("solver.type = \"newton\" runs on the CPU only: use backend \"cpu\""));
+        }
+        return match out {
+            Some(dir) => tled::run::run_newton_case(case, dir, None).map(|(r, s)| newton_outcome(r, s)),
+            None => match tled::run::solve_in_memory(case, None)? {
+                tled::run::Solved::Newton(r, s) => Ok(newton_outcome(r, s)),
+                _ => unreachable!("a Newton case solves by Newton"),
+            },
+        };
+    }
     let dr = case.solver == SolverKind::Dr;
     match (dr, out) {
         (false, Some(dir)) => tled::run::run_case_backend(case, dir, None, gpu).map(|(r, s)| tled_outcome(r, s)),
@@ -302,6 +324,7 @@ fn solve(
         (_, None) => Ok(match tled::run::solve_in_memory(case, gpu)? {
             tled::run::Solved::Tled(r, s) => tled_outcome(r, s),
             tled::run::Solved::Dr(r, s) => dr_outcome(r, s),
+            tled::run::Solved::Newton(r, s) => newton_outcome(r, s),
         }),
     }
 }
@@ -322,12 +345,13 @@ impl PyCase {
     fn label(&self) -> String {
         self.case.label()
     }
-    /// "tled" or "dr".
+    /// "tled", "dr" or "newton".
     #[getter]
     fn solver_type(&self) -> &'static str {
         match self.case.solver {
             SolverKind::Tled => "tled",
             SolverKind::Dr => "dr",
+            SolverKind::Newton => "newton",
         }
     }
     #[getter]

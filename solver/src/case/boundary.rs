@@ -113,7 +113,7 @@ pub(super) fn validate(
                         .hint("add the component to dofs, or set it to 0"),
                     );
                 }
-                let dr = spec.solver.kind == SolverKind::Dr;
+                let dr = spec.solver.kind.is_static();
                 let curve = match (curve, duration) {
                     (CurveKind::Constant, None) => Some(Curve::Constant),
                     (CurveKind::Constant, Some(t)) => {

@@ -38,6 +38,7 @@ use scenes::{annotate, deserialize_case};
 use crate::element::{Block, Formulation, MaterialLaw, MaterialSpec as ElementMaterial};
 use crate::error::{Collector, Diagnostic, Error, Result};
 use crate::integrator::dr::{A0Mode, DrParams};
+use crate::integrator::newton::NewtonParams;
 use crate::integrator::tled::{TimeStep, TledParams};
 use crate::material::{Elastic, NeoHookean, StVenantKirchhoff};
 use crate::mesh::{self, Mesh};
@@ -96,6 +97,8 @@ pub struct Case {
     pub tled: TledParams,
     /// Dynamic-relaxation parameters (defaults unless `solver.type = "dr"`).
     pub dr: DrParams,
+    /// Newton parameters (defaults unless `solver.type = "newton"`).
+    pub newton: NewtonParams,
     /// Encoding of the result files and the TLED time series (`[output]`).
     pub output: OutputSettings,
     /// What validation found suspicious but not wrong (printed by `tled check` and `tled run`).
@@ -205,7 +208,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         None => read_mesh(&spec.mesh, file, &mut c),
     };
     let materials = materials::validate(&spec, file, &mut c);
-    let (dr, time_step) = solver::validate(&spec.solver, file, &mut c);
+    let (dr, newton, time_step) = solver::validate(&spec.solver, file, &mut c);
     let Some(mesh) = mesh else {
         // Without a mesh nothing else can be checked.
         c.finish()?;
@@ -291,6 +294,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
         model,
         tled,
         dr,
+        newton,
         output,
         warnings,
         overrides: Vec::new(),

@@ -23,10 +23,11 @@ pub(super) fn settings(spec: &CaseFile, file: &Path, c: &mut Collector) -> Outpu
         OutputFormat::Zlib => VtuFormat::Zlib,
     };
     let every = spec.output.every;
-    if every > 0 && spec.solver.kind == SolverKind::Dr {
+    if every > 0 && spec.solver.kind.is_static() {
         c.push(
             Diagnostic::new(format!(
-                "output.every = {every}: a time series (result_NNNN.vtu, result.pvd) is written by TLED runs; solver.type = \"dr\" writes its final state only"
+                "output.every = {every}: a time series (result_NNNN.vtu, result.pvd) is written by TLED runs; solver.type = \"{}\" writes its final state only",
+                spec.solver.kind.name()
             ))
             .in_file(file)
             .at("output.every")

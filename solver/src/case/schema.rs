@@ -252,6 +252,9 @@ pub enum SolverKind {
     Tled,
     /// Adaptive dynamic relaxation (steady state).
     Dr,
+    /// Static equilibrium by Newton's method with a sparse direct solve (no contact, no nodal
+    /// averaging; `integrator::newton`).
+    Newton,
 }
 
 impl SolverKind {
@@ -260,7 +263,12 @@ impl SolverKind {
         match self {
             SolverKind::Tled => "tled",
             SolverKind::Dr => "dr",
+            SolverKind::Newton => "newton",
         }
+    }
+    /// A solver of the static equilibrium (DR, Newton): load curves are pseudo time.
+    pub fn is_static(self) -> bool {
+        self != SolverKind::Tled
     }
 }
 
@@ -311,6 +319,10 @@ pub struct SolverSpec {
     pub zeta: Option<f64>,
     /// DR: consecutive iterations the estimate must stay below ε (default 10; range [1, 1e6]).
     pub hold_iterations: Option<usize>,
+    /// Newton: initial number of equal load increments, each halved on failure (default 1;
+    /// range [1, 100000]). Newton also takes `tolerance` (the estimated distance to the
+    /// solution [m], default 1e-5) and `max_iterations` (per increment, default 30).
+    pub increments: Option<usize>,
 }
 
 fn default_kappa() -> f64 {

@@ -4,9 +4,28 @@ use super::*;
 
 /// The fields that belong to one solver type: TLED needs `end_time` and must not carry DR
 /// fields; DR must not carry TLED fields. Returns the validated DR parameters (the defaults of
-/// [`DrParams::default`] for the fields not given; defaults for a TLED case).
-pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector) -> DrParams {
+/// [`DrParams::default`] for the fields not given; defaults for a TLED case), and the Newton
+/// parameters (defaults unless `type = "newton"`).
+pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector) -> (DrParams, NewtonParams) {
     let mut dr = DrParams::default();
+    let mut newton = NewtonParams::default();
+    if s.kind != SolverKind::Newton && s.increments.is_some() {
+        c.push(
+            Diagnostic::new(format!("solver.increments is a Newton field; this case has type = \"{}\"", s.kind.name()))
+                .in_file(file)
+                .at("solver.increments")
+                .hint("set solver.type = \"newton\", or remove the field (DR ramps the load over solver.load_iterations)"),
+        );
+    }
+    let tled_fields: [(&str, bool); 7] = [
+        ("end_time", s.end_time.is_some()),
+        ("dt_safety", s.dt_safety.is_some()),
+        ("dt", s.dt.is_some()),
+        ("damping", s.damping != 0.0),
+        ("allow_unstable_dt", s.allow_unstable_dt),
+        ("check_every", s.check_every != 100),
+        ("mass_scaling", s.mass_scaling.is_some()),
+    ];
     let dr_fields: [(&str, bool); 7] = [
         ("tolerance", s.tolerance.is_some()),
         ("max_iterations", s.max_iterations.is_some()),
@@ -39,16 +58,40 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
                 }
             }
         }
+        SolverKind::Newton => {
+            for (name, given) in tled_fields.iter().chain(&dr_fields[2..]) {
+                if *given {
+                    c.push(
+                        Diagnostic::new(format!(
+                            "solver.{name} is not a Newton field (type = \"newton\" takes tolerance, max_iterations and increments)"
+                        ))
+                        .in_file(file)
+                        .at(format!("solver.{name}"))
+                        .hint("remove it, or set solver.type to the solver it belongs to"),
+                    );
+                }
+            }
+            if let Some(v) = s.tolerance {
+                in_range(c, file, "solver.tolerance", v, v > 0.0 && v <= 1.0, "must be in (0, 1] m");
+                newton.tolerance = v;
+            }
+            for (name, v, lo, hi, target) in [
+                ("max_iterations", s.max_iterations, 1, 1000, &mut newton.max_iterations),
+                ("increments", s.increments, 1, 100_000, &mut newton.increments),
+            ] {
+                if let Some(v) = v {
+                    if v < lo || v > hi {
+                        c.push(
+                            Diagnostic::new(format!("solver.{name} = {v} is out of range: must be in [{lo}, {hi}]"))
+                                .in_file(file)
+                                .at(format!("solver.{name}")),
+                        );
+                    }
+                    *target = v;
+                }
+            }
+        }
         SolverKind::Dr => {
-            let tled_fields: [(&str, bool); 7] = [
-                ("end_time", s.end_time.is_some()),
-                ("dt_safety", s.dt_safety.is_some()),
-                ("dt", s.dt.is_some()),
-                ("damping", s.damping != 0.0),
-                ("allow_unstable_dt", s.allow_unstable_dt),
-                ("check_every", s.check_every != 100),
-                ("mass_scaling", s.mass_scaling.is_some()),
-            ];
             for (name, given) in tled_fields {
                 if given {
                     c.push(
@@ -102,12 +145,13 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
             }
         }
     }
-    dr
+    (dr, newton)
 }
 
-/// `[solver]`, validated: the DR parameters (defaults for a TLED case) and the TLED time step.
-pub(super) fn validate(s: &SolverSpec, file: &Path, c: &mut Collector) -> (DrParams, TimeStep) {
-    let dr = solver_kind_fields(s, file, c);
+/// `[solver]`, validated: the DR and Newton parameters (defaults where another solver is
+/// chosen) and the TLED time step.
+pub(super) fn validate(s: &SolverSpec, file: &Path, c: &mut Collector) -> (DrParams, NewtonParams, TimeStep) {
+    let (dr, newton) = solver_kind_fields(s, file, c);
     in_range(c, file, "solver.damping", s.damping, s.damping >= 0.0 && s.damping.is_finite(), "must be ≥ 0");
     in_range(
         c,
@@ -148,5 +192,5 @@ pub(super) fn validate(s: &SolverSpec, file: &Path, c: &mut Collector) -> (DrPar
     if let Some(f) = s.mass_scaling {
         in_range(c, file, "solver.mass_scaling", f, (1.0..=1000.0).contains(&f), "must be in [1, 1000] (1: off)");
     }
-    (dr, time_step)
+    (dr, newton, time_step)
 }

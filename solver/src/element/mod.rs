@@ -478,6 +478,14 @@ pub trait ElementOps: std::fmt::Debug + Send + Sync {
     /// See [`Kernel::corner_jacobian`]: the smallest corner Jacobian in `u` and its local
     /// element, for the formulations that need a corner check; None for the others.
     fn corner_jacobian(&self, nodes: &[[f64; 3]], u: &[[f64; 3]]) -> Option<(f64, usize)>;
+    /// Tangent stiffness K_e = ∂f_e/∂u_e of local element `e` in the configuration `u`, row-major
+    /// `(3·NODES)²` into `k` (row and column 3a + i: node a, component i), by forward differences
+    /// of the element's own forces, symmetrised (the forces of these formulations are the gradient
+    /// of an energy, so the exact tangent is symmetric). False, with `k` untouched, for a block
+    /// whose forces need a model-level nodal average (ANP, IANP, VANP: the element alone has no
+    /// stiffness) or for a state where a perturbed force is not finite. The static Newton solver
+    /// ([`crate::integrator::newton`]) assembles these.
+    fn element_stiffness(&self, e: usize, u: &[[f64; 3]], k: &mut [f64]) -> bool;
     /// The concrete block, for code that needs its layout (the GPU backend's upload).
     fn as_any(&self) -> &dyn std::any::Any;
     fn clone_box(&self) -> Box<dyn ElementOps>;
@@ -586,6 +594,58 @@ impl<K: Kernel, M: Material + std::fmt::Debug> ElementOps for ElementBlock<K, M>
             let r = self.range(ci);
             self.kernel.current_bounds(self.material, &self.conn[r.clone()], &self.pre[r], u, o)
         });
+        true
+    }
+    fn element_stiffness(&self, e: usize, u: &[[f64; 3]], k: &mut [f64]) -> bool {
+        if self.kernel.nodal_average().is_some() {
+            return false;
+        }
+        let n = 3 * K::NODES;
+        debug_assert_eq!(k.len(), n * n);
+        // The element alone: local node numbers 0..NODES over a local copy of its displacements.
+        let mut conn = K::Conn::default();
+        for (a, c) in conn.as_mut().iter_mut().enumerate() {
+            *c = a as u32;
+        }
+        let mut ul = [[0.0f64; 3]; 8];
+        let mut fp = [[0.0f64; 3]; 8];
+        let mut fm = [[0.0f64; 3]; 8];
+        let nodes = self.conn[e].as_ref();
+        for (a, &g) in nodes.iter().enumerate() {
+            ul[a] = u[g as usize];
+        }
+        // Forward differences, step 1e-7 of the element's size (V0^(1/3)): truncation and
+        // round-off both ~1e-8 of the force scale, so Newton converges quadratically to ~1e-8
+        // relative and at a rate ~1e-8 per iteration below; half the force calls of central ones.
+        let h = 1e-7 * K::volume(&self.pre[e]).cbrt();
+        let (pre, first) = (std::slice::from_ref(&self.pre[e]), self.first_element + e);
+        let conn = std::slice::from_ref(&conn);
+        let m = K::NODES;
+        if !self.kernel.forces(self.material, conn, pre, first, &ul[..m], &[], &mut fm[..m]).finite {
+            return false;
+        }
+        for col in 0..n {
+            let (b, j) = (col / 3, col % 3);
+            let keep = ul[b][j];
+            ul[b][j] = keep + h;
+            let cp = self.kernel.forces(self.material, conn, pre, first, &ul[..m], &[], &mut fp[..m]);
+            ul[b][j] = keep;
+            if !cp.finite {
+                return false;
+            }
+            for a in 0..m {
+                for i in 0..3 {
+                    k[(3 * a + i) * n + col] = (fp[a][i] - fm[a][i]) / h;
+                }
+            }
+        }
+        for r in 0..n {
+            for c in r + 1..n {
+                let s = 0.5 * (k[r * n + c] + k[c * n + r]);
+                k[r * n + c] = s;
+                k[c * n + r] = s;
+            }
+        }
         true
     }
     fn element_fields_into(&self, u: &[[f64; 3]], j: &mut [f64], von_mises: &mut [f64]) {

@@ -3,6 +3,7 @@
 pub mod bound;
 pub mod control;
 pub mod dr;
+pub mod newton;
 pub mod tled;
 
 use crate::element::ElementCheck;
