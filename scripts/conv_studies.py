@@ -69,13 +69,17 @@ def column_jobs() -> dict:
     ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
     ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
     mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
+    newton = [int(n) for n in env_list("CONV_COLUMN_NEWTON_LEVELS", "1,2,3,4,6")]
+    full_sets = {"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}
     form = {"hex8_ui": ({}, ui),
-            "hex8_full": ({"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}, full),
-            "hex8_ps": ({"element_sets.0.formulation": "hex8_ps"}, ps)}
-    scene: dict[str, str] = {}  # configurations run from a named scene instead of the base case
+            "hex8_full": (full_sets, full),
+            "hex8_ps": ({"element_sets.0.formulation": "hex8_ps"}, ps),
+            "hex8_full_newton": (full_sets, newton)}
+    # configurations run from a named scene instead of the base case
+    scene: dict[str, str] = {"hex8_full_newton": "newton"}
     q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
     jobs = []
-    for n in sorted(set(ui) | set(full) | set(ps)):
+    for n in sorted(set(ui) | set(full) | set(ps) | set(newton)):
         jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q1p0",
                      "extra": ORACLE_INC, "level": n, "formulation": "oracle_q1p0"})
         for f, (body, levels) in form.items():
@@ -87,7 +91,7 @@ def column_jobs() -> dict:
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "set": mesh(ref), "element": "q2q1",
                  "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
-    return {"case": "column", "levels": sorted(set(ui) | set(full) | set(ps)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
+    return {"case": "column", "levels": sorted(set(ui) | set(full) | set(ps) | set(newton)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
 
@@ -149,6 +153,7 @@ def cylinder_mesh(kind: str, level: str) -> Path:
 def cylinder_jobs() -> dict:
     levels = env_list("CONV_CYLINDER_LEVELS", "xcoarse,coarse,medium,fine")
     p2 = env_list("CONV_CYLINDER_P2P1_LEVELS", "xcoarse,coarse")
+    newton = env_list("CONV_CYLINDER_NEWTON_LEVELS", ",".join(levels))
     jobs = []
     for lv in levels + (["reference"] if "reference" not in levels else []):
         solve = lv in levels
@@ -164,6 +169,10 @@ def cylinder_jobs() -> dict:
             common = {"case": "cylinder", "level": lv, **base}
             if solve:
                 jobs.append({"kind": "tled", "threads": THREADS, "formulation": el, **common})
+            if el == "hexa" and solve and lv in newton:
+                mp = H.ROOT / "cases" / "cylinder" / "meshes" / f"hex_{lv}.vtu" if lv in ("coarse", "medium") else cylinder_mesh("hex", lv)
+                jobs.append({"kind": "tled", "threads": THREADS, "formulation": "hexa_newton", "case": "cylinder", "level": lv,
+                             "scene": "newton", "set": {"mesh.path": str(mp)}, "variant": f"hexa_newton_{lv}"})
             if el == "hexa":
                 jobs.append({"kind": "oracle", "element": "q1p0", "extra": CYL_ORACLE, "formulation": "oracle_q1p0",
                              "reference": lv == "reference", "timed": lv != "reference", **common})

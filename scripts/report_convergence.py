@@ -21,7 +21,8 @@ from scripts import report_common as R
 LABEL = {"hex8_ui": "DR hex8_ui (κ_HG 0.075)", "hex8_full": "DR Hexa (hex8_full)", "oracle_q1p0": "FEniCSx Q1/P0",
          "oracle_q2q1": "FEniCSx Q2/Q1", "oracle_p2p1": "FEniCSx P2/P1", "hexa": "DR Hexa (hex8_full)", "tet4": "DR Tet4",
          "anp": "DR ANP", "ianp": "DR IANP", "hex8_ui_k0.075": "DR hex8_ui κ_HG 0.075", "hex8_ui_k0.005": "DR hex8_ui κ_HG 0.005",
-         "hex8_ps": "DR hex8_ps (physical stabilisation, no κ_HG)"}
+         "hex8_ps": "DR hex8_ps (physical stabilisation, no κ_HG)",
+         "hex8_full_newton": "Newton Hexa (hex8_full)", "hexa_newton": "Newton Hexa (hex8_full)"}
 
 
 def ref_nodal_spacing(study: dict) -> float:

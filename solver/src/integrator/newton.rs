@@ -271,6 +271,32 @@ impl System {
     }
 }
 
+/// Scratch of the conjugate gradients (free-DOF vectors and two nodal arrays).
+#[derive(Default)]
+struct Krylov {
+    x: Vec<f64>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    w: Vec<f64>,
+    f0: Vec<[f64; 3]>,
+    up: Vec<[f64; 3]>,
+}
+
+impl Krylov {
+    fn resize(&mut self, n: usize, nodes: usize) {
+        for v in [&mut self.x, &mut self.r, &mut self.z, &mut self.p, &mut self.w] {
+            v.resize(n, 0.0);
+        }
+        self.f0.resize(nodes, [0.0; 3]);
+        self.up.resize(nodes, [0.0; 3]);
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 enum Factor {
     /// Cholesky L of the tangent under the nested-dissection ordering, over its symbolic.
     Llt(std::sync::Arc<SymbolicCholesky<usize>>, Vec<f64>),
@@ -377,6 +403,7 @@ struct Solver<'a> {
     /// refresh before the next one.
     factor: Option<Factor>,
     stale: bool,
+    krylov: Krylov,
     krylov_iterations: usize,
     /// Seconds in the conjugate gradients, and of the last assembly + factorisation.
     krylov_seconds: f64,
@@ -496,50 +523,51 @@ impl<'a> Solver<'a> {
     /// iterate, or the preconditioned residual at the first iteration) or after
     /// [`MAX_KRYLOV`] iterations. Returns the iterations taken.
     fn krylov_correction(&mut self, u: &[[f64; 3]], factor: &Factor) -> usize {
+        // The scratch vectors, allocated once per run (taken out so that `self` stays free).
+        let mut k = std::mem::take(&mut self.krylov);
         let n = self.sys.n;
-        let f0 = self.f.clone();
-        let mut b = vec![0.0; n];
-        for (i, v) in b.iter_mut().enumerate() {
-            *v = self.rhs[(i, 0)];
+        k.resize(n, u.len());
+        k.f0.copy_from_slice(&self.f);
+        for i in 0..n {
+            k.r[i] = self.rhs[(i, 0)];
+            k.x[i] = 0.0;
         }
-        let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let mut x = vec![0.0; n];
-        let mut r = b;
-        let mut z = self.precondition(factor, &r);
-        let mut p = z.clone();
-        let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+        let bnorm = dot(&k.r, &k.r).sqrt();
+        self.precondition(factor, &k.r, &mut k.z);
+        k.p.copy_from_slice(&k.z);
+        let mut rz = dot(&k.r, &k.z);
         let mut its = 0;
-        let mut up = u.to_vec();
         while its < MAX_KRYLOV {
             its += 1;
-            let w = self.directional(u, &mut up, &p, &f0);
-            let pkp: f64 = p.iter().zip(&w).map(|(a, b)| a * b).sum();
+            self.directional(u, &mut k);
+            let pkp = dot(&k.p, &k.w);
             if !(pkp > 0.0) {
                 if its == 1 {
-                    x.copy_from_slice(&z);
+                    k.x.copy_from_slice(&k.z);
                 }
                 break;
             }
             let alpha = rz / pkp;
             for i in 0..n {
-                x[i] += alpha * p[i];
-                r[i] -= alpha * w[i];
+                k.x[i] += alpha * k.p[i];
+                k.r[i] -= alpha * k.w[i];
             }
-            if r.iter().map(|v| v * v).sum::<f64>().sqrt() <= FORCING * bnorm {
+            if dot(&k.r, &k.r).sqrt() <= FORCING * bnorm {
                 break;
             }
-            z = self.precondition(factor, &r);
-            let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+            self.precondition(factor, &k.r, &mut k.z);
+            let rz_new = dot(&k.r, &k.z);
             let beta = rz_new / rz;
             rz = rz_new;
             for i in 0..n {
-                p[i] = z[i] + beta * p[i];
+                k.p[i] = k.z[i] + beta * k.p[i];
             }
         }
-        for (i, v) in x.iter().enumerate() {
-            self.rhs[(i, 0)] = *v;
+        for i in 0..n {
+            self.rhs[(i, 0)] = k.x[i];
         }
-        self.f = f0;
+        self.f.copy_from_slice(&k.f0);
+        self.krylov = k;
         its
     }
 
@@ -552,38 +580,41 @@ impl<'a> Solver<'a> {
         REFRESH_WEIGHT * krylov as f64 * per_iteration > self.last_factorisation_seconds
     }
 
-    fn precondition(&mut self, factor: &Factor, r: &[f64]) -> Vec<f64> {
+    /// z = M⁻¹ r by the factorisation.
+    fn precondition(&mut self, factor: &Factor, r: &[f64], z: &mut [f64]) {
         for (i, v) in r.iter().enumerate() {
             self.rhs[(i, 0)] = *v;
         }
         factor.solve(&mut self.rhs);
-        (0..r.len()).map(|i| self.rhs[(i, 0)]).collect()
+        for (i, v) in z.iter_mut().enumerate() {
+            *v = self.rhs[(i, 0)];
+        }
     }
 
-    /// K(u) p ≈ (F(u + h p) − F(u)) / h on the free DOFs (`f0` = F(u), `up` scratch).
-    fn directional(&mut self, u: &[[f64; 3]], up: &mut [[f64; 3]], p: &[f64], f0: &[[f64; 3]]) -> Vec<f64> {
-        let pmax = p.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    /// w = K(u) p ≈ (F(u + h p) − F(u)) / h on the free DOFs (F(u) in `k.f0`). The force pass
+    /// skips the corner check: the step h is 1e-7 of an element.
+    fn directional(&mut self, u: &[[f64; 3]], k: &mut Krylov) {
+        let pmax = k.p.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let h = if pmax > 0.0 { 1e-7 * self.length / pmax } else { 1.0 };
-        up.copy_from_slice(u);
-        for (i, ui) in up.iter_mut().enumerate() {
+        k.up.copy_from_slice(u);
+        for (i, ui) in k.up.iter_mut().enumerate() {
             for d in 0..3 {
-                let k = self.sys.free[3 * i + d];
-                if k != u32::MAX {
-                    ui[d] += h * p[k as usize];
+                let f = self.sys.free[3 * i + d];
+                if f != u32::MAX {
+                    ui[d] += h * k.p[f as usize];
                 }
             }
         }
-        self.forces(up);
-        let mut w = vec![0.0; p.len()];
-        for (i, (f, g)) in self.f.iter().zip(f0).enumerate() {
+        self.force_passes += 1;
+        self.model.internal_forces_into(&k.up, &mut self.ws, &mut self.f);
+        for (i, (f, g)) in self.f.iter().zip(&k.f0).enumerate() {
             for d in 0..3 {
-                let k = self.sys.free[3 * i + d];
-                if k != u32::MAX {
-                    w[k as usize] = (f[d] - g[d]) / h;
+                let j = self.sys.free[3 * i + d];
+                if j != u32::MAX {
+                    k.w[j as usize] = (f[d] - g[d]) / h;
                 }
             }
         }
-        w
     }
 
     /// One increment from the converged `u` (load factor `from`) to `to`; on failure `u` is
@@ -769,6 +800,7 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
         length: mean_element_size(model),
         factor: None,
         stale: false,
+        krylov: Krylov::default(),
         krylov_iterations: 0,
         krylov_seconds: 0.0,
         last_factorisation_seconds: 0.0,
