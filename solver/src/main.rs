@@ -200,9 +200,7 @@ fn main() -> ExitCode {
                 return match result {
                     Ok((r, summary)) => {
                         print_warnings(&summary);
-                        for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
-                            eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
-                        }
+                        print_reactions(&case, &r.reactions);
                         eprintln!(
                             "converged: {} increments, {} Newton iterations, {} factorisations ({} free DOFs), error estimate {:.3e} m < {:.1e} m, {:.2} s; wrote {}",
                             r.increments.len(),
@@ -227,9 +225,7 @@ fn main() -> ExitCode {
                 return match result {
                     Ok((r, summary)) => {
                         print_warnings(&summary);
-                        for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
-                            eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
-                        }
+                        print_reactions(&case, &r.reactions);
                         if let Some(c) = &r.contact {
                             eprintln!("{}", c.summary_line());
                         }
@@ -274,9 +270,7 @@ fn main() -> ExitCode {
                         r.ns_per_element_step,
                         out.display()
                     );
-                    for (s, f) in case.model.loaded_sets.iter().zip(&r.reactions) {
-                        eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
-                    }
+                    print_reactions(&case, &r.reactions);
                     if let Some(c) = &r.contact {
                         eprintln!("{}", c.summary_line());
                     }
@@ -497,6 +491,13 @@ fn bench_gpu(cases: &[PathBuf], cells: usize, steps: usize, repeats: usize, json
 fn bench_gpu(_: &[PathBuf], _: usize, _: usize, _: usize, _: Option<PathBuf>) -> ExitCode {
     eprintln!("error: --backend gpu: this tled was built without the `gpu` cargo feature");
     ExitCode::from(2)
+}
+
+/// The reaction resultant on each reported node set, one line each (stderr).
+fn print_reactions(case: &tled::case::Case, reactions: &[[f64; 3]]) {
+    for (s, f) in case.model.loaded_sets.iter().zip(reactions) {
+        eprintln!("reaction on '{}': ({:.6e}, {:.6e}, {:.6e}) N", s.name, f[0], f[1], f[2]);
+    }
 }
 
 fn print_warnings(summary: &serde_json::Value) {

@@ -75,21 +75,8 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
                 in_range(c, file, "solver.tolerance", v, v > 0.0 && v <= 1.0, "must be in (0, 1] m");
                 newton.tolerance = v;
             }
-            for (name, v, lo, hi, target) in [
-                ("max_iterations", s.max_iterations, 1, 1000, &mut newton.max_iterations),
-                ("increments", s.increments, 1, 100_000, &mut newton.increments),
-            ] {
-                if let Some(v) = v {
-                    if v < lo || v > hi {
-                        c.push(
-                            Diagnostic::new(format!("solver.{name} = {v} is out of range: must be in [{lo}, {hi}]"))
-                                .in_file(file)
-                                .at(format!("solver.{name}")),
-                        );
-                    }
-                    *target = v;
-                }
-            }
+            int_field(c, file, "max_iterations", s.max_iterations, 1, 1000, &mut newton.max_iterations);
+            int_field(c, file, "increments", s.increments, 1, 100_000, &mut newton.increments);
         }
         SolverKind::Dr => {
             for (name, given) in tled_fields {
@@ -108,22 +95,10 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
                 in_range(c, file, "solver.tolerance", v, v > 0.0 && v <= 1.0, "ε must be in (0, 1] m");
                 dr.tolerance = v;
             }
-            let mut int_field = |name: &str, v: Option<usize>, lo: usize, hi: usize, target: &mut usize| {
-                if let Some(v) = v {
-                    if v < lo || v > hi {
-                        c.push(
-                            Diagnostic::new(format!("solver.{name} = {v} is out of range: must be in [{lo}, {hi}]"))
-                                .in_file(file)
-                                .at(format!("solver.{name}")),
-                        );
-                    }
-                    *target = v;
-                }
-            };
-            int_field("max_iterations", s.max_iterations, 1, 1_000_000_000, &mut dr.max_iterations);
-            int_field("load_iterations", s.load_iterations, 0, 1_000_000_000, &mut dr.load_iterations);
-            int_field("refresh_every", s.refresh_every, 10, 100_000, &mut dr.refresh_every);
-            int_field("hold_iterations", s.hold_iterations, 1, 1_000_000, &mut dr.hold_iterations);
+            int_field(c, file, "max_iterations", s.max_iterations, 1, 1_000_000_000, &mut dr.max_iterations);
+            int_field(c, file, "load_iterations", s.load_iterations, 0, 1_000_000_000, &mut dr.load_iterations);
+            int_field(c, file, "refresh_every", s.refresh_every, 10, 100_000, &mut dr.refresh_every);
+            int_field(c, file, "hold_iterations", s.hold_iterations, 1, 1_000_000, &mut dr.hold_iterations);
             if dr.load_iterations >= dr.max_iterations {
                 c.push(
                     Diagnostic::new(format!(
@@ -146,6 +121,20 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
         }
     }
     (dr, newton)
+}
+
+/// An integer field in [lo, hi] into `target` (where given); out of range: an error naming it.
+fn int_field(c: &mut Collector, file: &Path, name: &str, v: Option<usize>, lo: usize, hi: usize, target: &mut usize) {
+    if let Some(v) = v {
+        if v < lo || v > hi {
+            c.push(
+                Diagnostic::new(format!("solver.{name} = {v} is out of range: must be in [{lo}, {hi}]"))
+                    .in_file(file)
+                    .at(format!("solver.{name}")),
+            );
+        }
+        *target = v;
+    }
 }
 
 /// `[solver]`, validated: the DR and Newton parameters (defaults where another solver is
