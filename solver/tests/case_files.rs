@@ -66,7 +66,7 @@ fn column_case_and_its_scenes_load() {
     let scenes = tled::case::scene_names(&path).unwrap();
     assert_eq!(
         scenes,
-        ["compression", "compression_nohg", "tension", "tension_nohg", "tension_ps", "tled", "tled_nohg"]
+        ["compression", "compression_nohg", "newton", "tension", "tension_nohg", "tension_ps", "tled", "tled_nohg"]
     );
     let comp = load(&path, Some("compression_nohg")).unwrap();
     assert_eq!(comp.hourglass_kappa, 0.0);

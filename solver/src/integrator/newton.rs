@@ -19,10 +19,9 @@
 //! state, under a geometric nested-dissection ordering ([`nested_dissection`]: on the cylinder's
 //! 19,725 free DOFs it factorises in 0.6 s where faer's default AMD ordering took 1.35 s). Where
 //! Cholesky finds that tangent not positive definite, sparse LU. A factorisation costs as much as
-//! tens of conjugate-gradient iterations, so it is refreshed only when that pays: when
-//! [`REFRESH_WEIGHT`] × the last correction's conjugate-gradient time exceeds the last assembly
-//! and factorisation time (both measured in the run), or after a line-search cut. It is carried
-//! from one increment to the next.
+//! tens of conjugate-gradient iterations, so it is refreshed only when a correction needed more
+//! than [`KRYLOV_REFRESH`] of them, or after a line-search cut; it is carried from one increment
+//! to the next. The rule counts iterations, not seconds: a rerun is deterministic.
 //!
 //! **Increments.** λ goes from 0 to 1 in `increments` equal steps. The first starts with a
 //! tangent predictor: the free DOFs' response to the step of the prescribed ones,
@@ -61,12 +60,17 @@ use crate::model::Model;
 
 /// Relative residual at which the conjugate gradients stop (the forcing term of the inexact
 /// Newton iteration: each correction leaves about this share of the linearised residual).
-pub const FORCING: f64 = 1e-3;
-/// The refresh rule's weight: a correction's conjugate-gradient cost is taken to recur about
-/// once more before the increment ends. Measured on the column (8,673 free DOFs) and the
-/// cylinder (19,725), weights 1 / 2 / 4 / 8 gave 1.65 / 1.23 / 1.33 / 1.45 s and
-/// 4.34 / 3.44 / 3.43 / 3.99 s.
-pub const REFRESH_WEIGHT: f64 = 2.0;
+/// Measured on the column's level 6 (8,673 free DOFs) and the cylinder's fine mesh (19,725):
+/// 1e-3 / 1e-2 / 1e-1 took 143 / 111 / 114 and 35 / 42 / 40 conjugate-gradient iterations and
+/// 6 / 5 / 5 and 4 / 3 / 3 factorisations; 1e-1 needed more Newton corrections (21 against 15).
+pub const FORCING: f64 = 1e-2;
+/// A correction that needed more conjugate-gradient iterations than this refreshes the
+/// preconditioner (assembles and factorises the tangent at the current state). On both meshes
+/// above an assembly and factorisation took as long as about 28 conjugate-gradient iterations
+/// (a back-solve and a force pass each), and a fresh factor brings the count down to one or
+/// two, so a count that recurs about once more before the increment ends pays for it at 14. A
+/// fixed count, not a measured time: a rerun takes the same path and gives the same answer.
+pub const KRYLOV_REFRESH: usize = 12;
 /// Conjugate-gradient iterations per correction at most.
 pub const MAX_KRYLOV: usize = 100;
 
@@ -405,9 +409,6 @@ struct Solver<'a> {
     stale: bool,
     krylov: Krylov,
     krylov_iterations: usize,
-    /// Seconds in the conjugate gradients, and of the last assembly + factorisation.
-    krylov_seconds: f64,
-    last_factorisation_seconds: f64,
 }
 
 /// Why an increment failed (for the cutback and, at the last halving, the diagnosis).
@@ -480,7 +481,6 @@ impl<'a> Solver<'a> {
             }
         };
         self.factorisation_seconds += t1.elapsed().as_secs_f64();
-        self.last_factorisation_seconds = t0.elapsed().as_secs_f64();
         out
     }
 
@@ -571,13 +571,10 @@ impl<'a> Solver<'a> {
         its
     }
 
-    /// Whether a fresh preconditioner pays: [`REFRESH_WEIGHT`] × the last correction's
-    /// conjugate-gradient time exceeds a tangent assembly and factorisation (as last
-    /// measured), after which they take one or two iterations. Balances the two costs whatever
-    /// the mesh and machine.
+    /// Whether a fresh preconditioner pays: the last correction needed more than
+    /// [`KRYLOV_REFRESH`] conjugate-gradient iterations (with a fresh one they take one or two).
     fn refresh_pays(&self, krylov: usize) -> bool {
-        let per_iteration = self.krylov_seconds / self.krylov_iterations.max(1) as f64;
-        REFRESH_WEIGHT * krylov as f64 * per_iteration > self.last_factorisation_seconds
+        krylov > KRYLOV_REFRESH
     }
 
     /// z = M⁻¹ r by the factorisation.
@@ -699,9 +696,7 @@ impl<'a> Solver<'a> {
             if its >= params.max_iterations {
                 return Err(Failure::Iterations(prev));
             }
-            let tk = Instant::now();
             let krylov = self.krylov_correction(u, &factor);
-            self.krylov_seconds += tk.elapsed().as_secs_f64();
             self.krylov_iterations += krylov;
             its += 1;
             *iterations += 1;
@@ -802,8 +797,6 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
         stale: false,
         krylov: Krylov::default(),
         krylov_iterations: 0,
-        krylov_seconds: 0.0,
-        last_factorisation_seconds: 0.0,
     };
     let mut u = vec![[0.0; 3]; nn];
     let dl0 = 1.0 / params.increments.max(1) as f64;
