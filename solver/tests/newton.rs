@@ -74,13 +74,14 @@ fn newton_and_dr_reach_the_same_column_equilibrium() {
     assert!(nt.factorisations < nt.iterations, "{} factorisations for {} corrections", nt.factorisations, nt.iterations);
 }
 
-/// Newton on the column compressed past its buckling load from the straight start ends on an
-/// equilibrium that need not be stable. The stability flag must agree with an independent
-/// check: where the strain energy has negative curvature along the first Euler mode
-/// (sin(πZ/L) e_x, zero at the held ends), the tangent is not positive definite; and a run
-/// flagged unstable carries the warning in its summary.
+/// Newton on the column compressed straight to 70 % of its length from the straight start ends
+/// on an equilibrium that need not be stable. Independent check of the stability flag: the
+/// smallest eigenvalue of the free-DOF tangent, formed densely by central differences of the
+/// assembled forces (1,392 DOFs) and solved by nalgebra's symmetric eigensolver. The flag must
+/// say "not positive definite" exactly when that eigenvalue is negative, and a run flagged
+/// unstable carries the warning in its summary.
 #[test]
-fn an_unstable_equilibrium_is_reported_as_such() {
+fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
     let (path, text) = case_text("column");
     let text = text.replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
     let case = tled::case::load_str_with(
@@ -93,26 +94,31 @@ fn an_unstable_equilibrium_is_reported_as_such() {
     let model = &case.model;
     let r = newton::run(model, &case.newton, None).unwrap();
     let mask = model.constraints.mask(model.num_nodes());
-    let eps = 1e-4;
-    let shifted = |s: f64| -> f64 {
-        let u: Vec<[f64; 3]> = r
-            .u
-            .iter()
-            .zip(&model.nodes)
-            .zip(&mask)
-            .map(|((u, x), m)| {
-                let v = if m[0] { 0.0 } else { (std::f64::consts::PI * x[2]).sin() };
-                [u[0] + s * eps * v, u[1], u[2]]
-            })
-            .collect();
-        model.energies(&u).strain
-    };
-    let curvature = shifted(1.0) + shifted(-1.0) - 2.0 * shifted(0.0);
-    let lateral = r.u.iter().map(|u| u[0].abs().max(u[1].abs())).fold(0.0, f64::max);
-    eprintln!("lateral {lateral:e} m, curvature {curvature:e}, positive definite {}", r.tangent_positive_definite);
-    if curvature < 0.0 {
-        assert!(!r.tangent_positive_definite, "negative curvature {curvature:e} along the Euler mode, reported stable");
+    let free: Vec<(usize, usize)> =
+        (0..model.num_nodes()).flat_map(|i| (0..3).map(move |d| (i, d))).filter(|&(i, d)| !mask[i][d]).collect();
+    let n = free.len();
+    let mut k = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut ws = model.workspace();
+    let (mut fp, mut fm) = (vec![[0.0; 3]; model.num_nodes()], vec![[0.0; 3]; model.num_nodes()]);
+    let h = 1e-7;
+    let mut u = r.u.clone();
+    for (col, &(i, d)) in free.iter().enumerate() {
+        let keep = u[i][d];
+        u[i][d] = keep + h;
+        model.internal_forces_into(&u, &mut ws, &mut fp);
+        u[i][d] = keep - h;
+        model.internal_forces_into(&u, &mut ws, &mut fm);
+        u[i][d] = keep;
+        for (row, &(a, b)) in free.iter().enumerate() {
+            k[(row, col)] = (fp[a][b] - fm[a][b]) / (2.0 * h);
+        }
     }
+    let k = 0.5 * (&k + k.transpose());
+    let eig = nalgebra::SymmetricEigen::new(k).eigenvalues;
+    let (lo, hi) = (eig.min(), eig.max());
+    eprintln!("smallest / largest tangent eigenvalue {lo:e} / {hi:e}; flag {}", r.tangent_positive_definite);
+    assert!(lo.abs() > 1e-6 * hi, "the smallest eigenvalue {lo:e} is too close to 0 to decide");
+    assert_eq!(r.tangent_positive_definite, lo > 0.0, "flag against λ_min = {lo:e}");
     let summary = tled::run::newton_summary_json(&case, &r, 0.0);
     let warned = summary["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("not positive definite"));
     assert_eq!(warned, !r.tangent_positive_definite);
