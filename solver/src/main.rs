@@ -153,32 +153,7 @@ fn main() -> ExitCode {
             }
             let dr = case.solver == tled::case::SolverKind::Dr;
             let newton = case.solver == tled::case::SolverKind::Newton;
-            if newton {
-                eprintln!(
-                    "{}: {} nodes, {} elements, static Newton to {:e} m in {} initial increment(s)",
-                    case.label(),
-                    case.model.num_nodes(),
-                    case.model.num_elements(),
-                    case.newton.tolerance,
-                    case.newton.increments
-                );
-            } else if dr {
-                eprintln!(
-                    "{}: {} nodes, {} elements, dynamic relaxation to ε = {:e} m",
-                    case.label(),
-                    case.model.num_nodes(),
-                    case.model.num_elements(),
-                    case.dr.tolerance
-                );
-            } else {
-                eprintln!(
-                    "{}: {} nodes, {} elements, end time {} s",
-                    case.label(),
-                    case.model.num_nodes(),
-                    case.model.num_elements(),
-                    case.tled.end_time
-                );
-            }
+            eprintln!("{}: {}", case.label(), describe(&case));
             let bar = if std::io::stderr().is_terminal() {
                 let b = ProgressBar::new(1000);
                 b.set_style(ProgressStyle::with_template("{bar:40} {percent:>3}% {msg} [{elapsed} < {eta}]").unwrap());
@@ -312,26 +287,7 @@ fn main() -> ExitCode {
                     }
                 }
                 match loaded {
-                    Ok(c) if c.solver == tled::case::SolverKind::Newton => {
-                        println!(
-                            "ok: {} ({} nodes, {} elements, static Newton to {:e} m, {} initial increment(s))",
-                            c.label(),
-                            c.model.num_nodes(),
-                            c.model.num_elements(),
-                            c.newton.tolerance,
-                            c.newton.increments
-                        );
-                    }
-                    Ok(c) if c.solver == tled::case::SolverKind::Dr => {
-                        println!(
-                            "ok: {} ({} nodes, {} elements, dynamic relaxation to ε = {:e} m, at most {} iterations)",
-                            c.label(),
-                            c.model.num_nodes(),
-                            c.model.num_elements(),
-                            c.dr.tolerance,
-                            c.dr.max_iterations
-                        );
-                    }
+                    Ok(c) if c.solver.is_static() => println!("ok: {} ({})", c.label(), describe(&c)),
                     Ok(c) => {
                         // The run's own Δt (the explicit solver.dt, or dt_safety × Δt_cr; mass
                         // scaling included): the case passed the check, so choose_dt succeeds.
@@ -491,6 +447,23 @@ fn bench_gpu(cases: &[PathBuf], cells: usize, steps: usize, repeats: usize, json
 fn bench_gpu(_: &[PathBuf], _: usize, _: usize, _: usize, _: Option<PathBuf>) -> ExitCode {
     eprintln!("error: --backend gpu: this tled was built without the `gpu` cargo feature");
     ExitCode::from(2)
+}
+
+/// A case's size and solver settings, as `tled run` prints them (and `tled check` for the
+/// static solvers; for TLED it prints the time step instead).
+fn describe(c: &tled::case::Case) -> String {
+    let size = format!("{} nodes, {} elements", c.model.num_nodes(), c.model.num_elements());
+    match c.solver {
+        tled::case::SolverKind::Newton => format!(
+            "{size}, static Newton to {:e} m, {} initial increment(s)",
+            c.newton.tolerance, c.newton.increments
+        ),
+        tled::case::SolverKind::Dr => format!(
+            "{size}, dynamic relaxation to ε = {:e} m, at most {} iterations",
+            c.dr.tolerance, c.dr.max_iterations
+        ),
+        tled::case::SolverKind::Tled => format!("{size}, end time {} s", c.tled.end_time),
+    }
 }
 
 /// The reaction resultant on each reported node set, one line each (stderr).

@@ -210,25 +210,8 @@ fn check_dr(model: &Model, p: &DrParams, file: &Path, c: &mut Collector) {
 /// Newton assembles element tangents: no contact, no nodal averaging (checked here so that
 /// `tled check` says so before a run).
 fn check_newton(model: &Model, file: &Path, c: &mut Collector) {
-    if model.contact.is_some() {
-        c.push(
-            Diagnostic::new("solver.type = \"newton\" does not handle contact")
-                .in_file(file)
-                .at("solver.type")
-                .hint("use solver.type = \"dr\" for scenes with [contact]"),
-        );
-    }
-    if let Some(b) = model.blocks.iter().find(|b| b.nodal_average().is_some()) {
-        c.push(
-            Diagnostic::new(format!(
-                "solver.type = \"newton\" needs element tangents, and element set '{}' ({}) averages its volumetric response over nodes",
-                b.name(),
-                b.formulation().name()
-            ))
-            .in_file(file)
-            .at("solver.type")
-            .hint("use solver.type = \"dr\" for tet4_anp, tet4_ianp and tet4_vanp, or tet4 / hex8_full with Newton"),
-        );
+    for d in crate::integrator::newton::unsupported(model) {
+        c.push(d.in_file(file).at("solver.type"));
     }
 }
 

@@ -747,25 +747,36 @@ impl<'a> Solver<'a> {
     }
 }
 
+/// What this solver cannot handle in `model`: contact, and blocks whose forces need a nodal
+/// average (no element tangent). The case layer reports these when a case is loaded
+/// (`case::limits`), [`run`] refuses them for models built otherwise.
+pub fn unsupported(model: &Model) -> Vec<Diagnostic> {
+    let mut out = Vec::new();
+    if model.contact.is_some() {
+        out.push(
+            Diagnostic::new("solver.type = \"newton\" does not handle contact")
+                .hint("use solver.type = \"dr\" for scenes with [contact]"),
+        );
+    }
+    if let Some(b) = model.blocks.iter().find(|b| b.nodal_average().is_some()) {
+        out.push(
+            Diagnostic::new(format!(
+                "solver.type = \"newton\" needs element tangents, and element set '{}' ({}) averages its volumetric response over nodes",
+                b.name(),
+                b.formulation().name()
+            ))
+            .hint("use solver.type = \"dr\" for tet4_anp, tet4_ianp and tet4_vanp, or tet4 / hex8_full with Newton"),
+        );
+    }
+    out
+}
+
 /// Solve the model's static equilibrium under its prescribed displacements (at the end of their
 /// curves). Errors: contact or nodal averaging (not supported), or a load path that fails after
 /// `max_halvings` halvings of an increment (with a diagnosis naming the element and the fix).
 pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>) -> Result<NewtonResult> {
-    if model.contact.is_some() {
-        return Err(Error::one(
-            Diagnostic::new("solver.type = \"newton\" does not handle contact")
-                .hint("use solver.type = \"dr\" for scenes with [contact]"),
-        ));
-    }
-    if let Some(b) = model.blocks.iter().find(|b| b.nodal_average().is_some()) {
-        return Err(Error::one(
-            Diagnostic::new(format!(
-                "solver.type = \"newton\" needs element stiffnesses, and block '{}' ({}) averages its volumetric response over nodes (no element tangent)",
-                b.name(),
-                b.formulation().name()
-            ))
-            .hint("use solver.type = \"dr\" for ANP, IANP and VANP blocks, or tet4 / hex8_full"),
-        ));
+    if let Some(d) = unsupported(model).into_iter().next() {
+        return Err(Error::one(d));
     }
     let t0 = Instant::now();
     let par = rayon::current_num_threads();
