@@ -638,6 +638,7 @@ pub fn newton_summary_json(case: &Case, r: &NewtonResult, total_seconds: f64) ->
         "cutbacks": r.cutbacks,
         "iterations": r.iterations,
         "factorisations": r.factorisations,
+        "ldlt_factorisations": r.ldlt_factorisations,
         "lu_factorisations": r.lu_factorisations,
         "force_passes": r.force_passes,
         "krylov_iterations": r.krylov_iterations,

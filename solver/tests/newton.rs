@@ -74,25 +74,9 @@ fn newton_and_dr_reach_the_same_column_equilibrium() {
     assert!(nt.factorisations < nt.iterations, "{} factorisations for {} corrections", nt.factorisations, nt.iterations);
 }
 
-/// Newton on the column compressed straight to 70 % of its length from the straight start ends
-/// on an equilibrium that need not be stable. Independent check of the stability flag: the
-/// smallest eigenvalue of the free-DOF tangent, formed densely by central differences of the
-/// assembled forces (1,392 DOFs) and solved by nalgebra's symmetric eigensolver. The flag must
-/// say "not positive definite" exactly when that eigenvalue is negative, and a run flagged
-/// unstable carries the warning in its summary.
-#[test]
-fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
-    let (path, text) = case_text("column");
-    let text = text.replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
-    let case = tled::case::load_str_with(
-        &text,
-        &path,
-        Some("newton"),
-        &[tled::case::Override::parse("boundary.pull_top.value=[0.0,0.0,-0.3]").unwrap()],
-    )
-    .unwrap();
-    let model = &case.model;
-    let r = newton::run(model, &case.newton, None).unwrap();
+/// The smallest and largest eigenvalue of the free-DOF tangent of `model` at `u`, formed densely
+/// by central differences of the assembled forces and solved by nalgebra's symmetric eigensolver.
+fn tangent_eigenvalue_range(model: &tled::model::Model, u: &[[f64; 3]]) -> (f64, f64) {
     let mask = model.constraints.mask(model.num_nodes());
     let free: Vec<(usize, usize)> =
         (0..model.num_nodes()).flat_map(|i| (0..3).map(move |d| (i, d))).filter(|&(i, d)| !mask[i][d]).collect();
@@ -101,7 +85,7 @@ fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
     let mut ws = model.workspace();
     let (mut fp, mut fm) = (vec![[0.0; 3]; model.num_nodes()], vec![[0.0; 3]; model.num_nodes()]);
     let h = 1e-7;
-    let mut u = r.u.clone();
+    let mut u = u.to_vec();
     for (col, &(i, d)) in free.iter().enumerate() {
         let keep = u[i][d];
         u[i][d] = keep + h;
@@ -115,14 +99,46 @@ fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
     }
     let k = 0.5 * (&k + k.transpose());
     let eig = nalgebra::SymmetricEigen::new(k).eigenvalues;
-    let (lo, hi) = (eig.min(), eig.max());
-    eprintln!("smallest / largest tangent eigenvalue {lo:e} / {hi:e}; flag {}", r.tangent_positive_definite);
-    assert!(lo.abs() > 1e-6 * hi, "the smallest eigenvalue {lo:e} is too close to 0 to decide");
-    assert_eq!(r.tangent_positive_definite, lo > 0.0, "flag against λ_min = {lo:e}");
-    let summary = tled::run::newton_summary_json(&case, &r, 0.0);
-    let warned = summary["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("not positive definite"));
-    assert_eq!(warned, !r.tangent_positive_definite);
-    assert_eq!(summary["tangent_positive_definite"].as_bool(), Some(r.tangent_positive_definite));
+    (eig.min(), eig.max())
+}
+
+/// The stability flag against an independent eigenvalue computation (1,392 free DOFs of the
+/// hex8_full column), at two states: Newton's answer to the tension scene (a stable equilibrium)
+/// and the column compressed homogeneously to 70 % of its length at constant volume (far past
+/// its buckling load: the bending modes have negative stiffness). The flag must say "positive
+/// definite" exactly when the smallest eigenvalue is positive; the run reports the flag at its
+/// answer, and a summary whose flag is false carries the warning.
+#[test]
+fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
+    let (path, text) = case_text("column");
+    let text = text.replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
+    let case = tled::case::load_str(&text, &path, Some("newton")).unwrap();
+    let model = &case.model;
+    let r = newton::run(model, &case.newton, None).unwrap();
+    assert!(r.converged());
+    assert_eq!(r.tangent_positive_definite, newton::tangent_positive_definite(model, &r.u));
+    let lateral = 1.0 / 0.7f64.sqrt() - 1.0;
+    let compressed: Vec<[f64; 3]> =
+        model.nodes.iter().map(|x| [lateral * (x[0] - 0.05), lateral * (x[1] - 0.05), -0.3 * x[2]]).collect();
+    let mut signs = Vec::new();
+    for (what, u) in [("Newton's tension answer", &r.u), ("homogeneous compression to 70 %", &compressed)] {
+        let (lo, hi) = tangent_eigenvalue_range(model, u);
+        let flag = newton::tangent_positive_definite(model, u);
+        eprintln!("{what}: smallest / largest tangent eigenvalue {lo:e} / {hi:e}; flag {flag}");
+        assert!(lo.abs() > 1e-6 * hi, "{what}: the smallest eigenvalue {lo:e} is too close to 0 to decide");
+        assert_eq!(flag, lo > 0.0, "{what}: flag against λ_min = {lo:e}");
+        signs.push(lo > 0.0);
+    }
+    assert_eq!(signs, [true, false], "one stable and one unstable state");
+    for flag in [true, false] {
+        let mut rr = r.clone();
+        rr.tangent_positive_definite = flag;
+        let summary = tled::run::newton_summary_json(&case, &rr, 0.0);
+        let warned =
+            summary["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("not positive definite"));
+        assert_eq!(warned, !flag);
+        assert_eq!(summary["tangent_positive_definite"].as_bool(), Some(flag));
+    }
 }
 
 /// What Newton cannot do is refused when the case is loaded, naming the field.

@@ -15,10 +15,15 @@
 //! **Linear solve: Newton–Krylov with a lagged factorisation.** Each correction solves
 //! K(u) δ = −F(u) by preconditioned conjugate gradients (to [`FORCING`] of the residual), the
 //! products K(u) p by forward differences of F along p (one force pass each), the preconditioner
-//! a sparse Cholesky factorisation (faer, supernodal) of the tangent assembled at some earlier
-//! state, under a geometric nested-dissection ordering ([`nested_dissection`]: on the cylinder's
-//! 19,725 free DOFs it factorises in 0.6 s where faer's default AMD ordering took 1.35 s). Where
-//! Cholesky finds that tangent not positive definite, sparse LU. A factorisation costs as much as
+//! a sparse Cholesky factorisation (faer, supernodal, in single precision: half the memory
+//! traffic of the triangular solves that dominate, the conjugate gradients staying in double) of
+//! the tangent assembled at some earlier state. Its ordering is the one with the least fill of a
+//! geometric nested dissection ([`nested_dissection`]: on the cylinder's 19,725 free DOFs it
+//! factorises in 0.6 s where faer's default AMD ordering took 1.35 s) and a banded ordering
+//! along the longest axis ([`axis_ordering`]: on the slender column 1.76 M entries in L against
+//! nested dissection's 2.76 M). Where Cholesky finds that tangent not positive definite,
+//! L D Lᵀ without pivoting on the same structure, in double precision; sparse LU only where a
+//! pivot of that vanishes. A factorisation costs as much as
 //! tens of conjugate-gradient iterations, so it is refreshed only when a correction needed more
 //! than [`KRYLOV_REFRESH`] of them, or after a line-search cut; it is carried from one increment
 //! to the next. The rule counts iterations, not seconds: a rerun is deterministic.
@@ -38,7 +43,8 @@
 //! The last increment has converged when this is below `tolerance` [m]; the intermediate ones
 //! stop at 100 × tolerance (they only have to keep the path).
 //!
-//! **Stability.** At the converged state the tangent is factorised once more by Cholesky: where
+//! **Stability.** At the converged state the tangent is factorised once more by Cholesky (in
+//! double precision): where
 //! that fails the equilibrium is not a minimum of the energy (an unstable branch, such as a
 //! column compressed past its buckling load on its symmetric path). The run still reports the
 //! equilibrium it found, with `tangent_positive_definite = false` and a warning: DR and damped
@@ -47,7 +53,7 @@
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering};
+use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering};
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Side};
@@ -122,7 +128,9 @@ pub struct NewtonResult {
     pub iterations: usize,
     /// Tangent assemblies and factorisations (the final stability check included).
     pub factorisations: usize,
-    /// Of them, by LU because Cholesky found the tangent not positive definite.
+    /// Of them, those where Cholesky found the tangent not positive definite: by L D Lᵀ
+    /// without pivoting on the same ordering, or by LU where a pivot of that vanished.
+    pub ldlt_factorisations: usize,
     pub lu_factorisations: usize,
     /// Internal force passes (residuals, predictors, line searches, Krylov products).
     pub force_passes: usize,
@@ -161,8 +169,9 @@ struct System {
     /// Per block: per element, (3·NODES)² positions into the values (u32::MAX: a prescribed row
     /// or column).
     scatter: Vec<Vec<u32>>,
-    /// The fill-reducing ordering: `perm[new] = old` free index ([`nested_dissection`]).
-    perm: Vec<usize>,
+    /// Candidate fill-reducing orderings, `perm[new] = old` free index ([`nested_dissection`],
+    /// [`axis_ordering`]); the factorisation takes the one with the least fill.
+    orderings: Vec<Vec<usize>>,
 }
 
 impl System {
@@ -234,8 +243,8 @@ impl System {
             }
             scatter.push(s);
         }
-        let mut sys = System { free, n, col_ptr, row_idx, scatter, perm: Vec::new() };
-        sys.perm = nested_dissection(model, &sys, &adj);
+        let mut sys = System { free, n, col_ptr, row_idx, scatter, orderings: Vec::new() };
+        sys.orderings = vec![nested_dissection(model, &sys, &adj), axis_ordering(model, &sys)];
         sys
     }
 
@@ -301,28 +310,64 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// The preconditioner: a factorisation of a (lagged) tangent. Cholesky and L D Lᵀ are held in
+/// single precision (half the memory traffic of a triangular solve, twice the factorisation's
+/// vector width); the conjugate gradients around them run in double precision, so the
+/// corrections are as accurate as with a double-precision factor, at a few more iterations.
 enum Factor {
-    /// Cholesky L of the tangent under the nested-dissection ordering, over its symbolic.
-    Llt(std::sync::Arc<SymbolicCholesky<usize>>, Vec<f64>),
+    /// Cholesky L under the chosen ordering, over its symbolic.
+    Llt(std::sync::Arc<SymbolicCholesky<usize>>, Vec<f32>),
+    /// L D Lᵀ without pivoting, over the same symbolic, in double precision: an indefinite
+    /// tangent (in single precision its conjugate gradients stalled on the column).
+    Ldlt(std::sync::Arc<SymbolicCholesky<usize>>, Vec<f64>),
+    /// Double-precision sparse LU: where a pivot of L D Lᵀ vanished.
     Lu(Lu<usize, f64>),
 }
 
 impl Factor {
-    fn solve(&self, rhs: &mut Mat<f64>) {
+    /// rhs ← M⁻¹ rhs (`tmp`: a single-precision copy, same shape).
+    fn solve(&self, rhs: &mut Mat<f64>, tmp: &mut Mat<f32>) {
         use faer::linalg::solvers::SolveCore;
+        let par = faer::get_global_parallelism();
         match self {
             Factor::Llt(sym, l) => {
-                let par = faer::get_global_parallelism();
-                LltRef::new(sym, l).solve_in_place_with_conj(
-                    faer::Conj::No,
-                    rhs.as_mut(),
-                    par,
-                    MemStack::new(&mut MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par))),
-                );
+                for i in 0..rhs.nrows() {
+                    tmp[(i, 0)] = rhs[(i, 0)] as f32;
+                }
+                let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f32>(1, par));
+                LltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, tmp.as_mut(), par, MemStack::new(&mut buf));
+                for i in 0..rhs.nrows() {
+                    rhs[(i, 0)] = tmp[(i, 0)] as f64;
+                }
+            }
+            Factor::Ldlt(sym, l) => {
+                let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par));
+                LdltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, rhs.as_mut(), par, MemStack::new(&mut buf));
             }
             Factor::Lu(f) => f.solve_in_place_with_conj(faer::Conj::No, rhs.as_mut()),
         }
     }
+}
+
+/// Numeric Cholesky (`ldlt` false) or L D Lᵀ without pivoting of `mat` over `sym` into `l`;
+/// false where it fails (not positive definite; a vanishing pivot) or leaves a non-finite value.
+fn numeric<T: faer::traits::RealField + Copy>(
+    sym: &SymbolicCholesky<usize>,
+    mat: SparseColMatRef<'_, usize, T>,
+    l: &mut [T],
+    ldlt: bool,
+) -> bool {
+    let par = faer::get_global_parallelism();
+    let ok = if ldlt {
+        let mut buf = MemBuffer::new(sym.factorize_numeric_ldlt_scratch::<T>(par, Default::default()));
+        sym.factorize_numeric_ldlt::<T>(l, mat, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
+            .is_ok()
+    } else {
+        let mut buf = MemBuffer::new(sym.factorize_numeric_llt_scratch::<T>(par, Default::default()));
+        sym.factorize_numeric_llt::<T>(l, mat, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
+            .is_ok()
+    };
+    ok && l.iter().all(|v| faer::traits::math_utils::is_finite(v))
 }
 
 /// A fill-reducing ordering of the free DOFs by geometric nested dissection of the nodes:
@@ -385,18 +430,50 @@ fn nested_dissection(model: &Model, sys: &System, adj: &[Vec<u32>]) -> Vec<usize
     perm
 }
 
+/// A banded ordering: the free DOFs node by node in the order of the nodes' coordinate along
+/// the longest extent of the mesh. On a slender body (the column: 6 × 6 × 60 cells) it leaves
+/// about half the fill of nested dissection, whose separators there are all cross-sections.
+fn axis_ordering(model: &Model, sys: &System) -> Vec<usize> {
+    let x = &model.nodes;
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in x {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    let axis = (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).unwrap_or(0);
+    let mut nodes: Vec<u32> = (0..x.len() as u32).collect();
+    // Stable: ties keep the mesh's node order, so the ordering is deterministic.
+    nodes.sort_by(|a, b| x[*a as usize][axis].total_cmp(&x[*b as usize][axis]));
+    let mut perm = Vec::with_capacity(sys.n);
+    for n in nodes {
+        for d in 0..3 {
+            let k = sys.free[3 * n as usize + d];
+            if k != u32::MAX {
+                perm.push(k as usize);
+            }
+        }
+    }
+    perm
+}
+
 /// The solver's state: system, factorisation caches and counters.
 struct Solver<'a> {
     model: &'a Model,
     sys: System,
     values: Vec<f64>,
+    values32: Vec<f32>,
     scratch: Vec<f64>,
     sym_llt: Option<std::sync::Arc<SymbolicCholesky<usize>>>,
     sym_lu: Option<SymbolicLu<usize>>,
     ws: crate::model::Workspace,
     f: Vec<[f64; 3]>,
     rhs: Mat<f64>,
+    rhs32: Mat<f32>,
     factorisations: usize,
+    ldlt_factorisations: usize,
     lu_factorisations: usize,
     force_passes: usize,
     assembly_seconds: f64,
@@ -409,6 +486,39 @@ struct Solver<'a> {
     stale: bool,
     krylov: Krylov,
     krylov_iterations: usize,
+}
+
+impl<'a> Solver<'a> {
+    fn new(model: &'a Model) -> Self {
+        let sys = System::new(model);
+        let nnz = sys.row_idx.len();
+        let n = sys.n;
+        let nn = model.num_nodes();
+        Solver {
+            model,
+            values: vec![0.0; nnz],
+            values32: Vec::with_capacity(nnz),
+            sys,
+            scratch: Vec::new(),
+            sym_llt: None,
+            sym_lu: None,
+            ws: model.workspace(),
+            f: vec![[0.0; 3]; nn],
+            rhs: Mat::zeros(n, 1),
+            rhs32: Mat::zeros(n, 1),
+            factorisations: 0,
+            ldlt_factorisations: 0,
+            lu_factorisations: 0,
+            force_passes: 0,
+            assembly_seconds: 0.0,
+            factorisation_seconds: 0.0,
+            length: mean_element_size(model),
+            factor: None,
+            stale: false,
+            krylov: Krylov::default(),
+            krylov_iterations: 0,
+        }
+    }
 }
 
 /// Why an increment failed (for the cutback and, at the last halving, the diagnosis).
@@ -432,8 +542,10 @@ impl<'a> Solver<'a> {
     }
 
     /// Assemble and factorise the tangent at `u`: Cholesky, else LU. None: singular, or an
-    /// element's stiffness is not finite. The bool is true for a Cholesky factor.
-    fn factorise(&mut self, u: &[[f64; 3]]) -> Option<(Factor, bool)> {
+    /// element's stiffness is not finite. The bool is true for a Cholesky factor. With
+    /// `stability`, only the double-precision Cholesky is tried (the final stability check: the
+    /// bool says whether it succeeded, the factor is not kept).
+    fn factorise(&mut self, u: &[[f64; 3]], stability: bool) -> Option<(Factor, bool)> {
         let t0 = Instant::now();
         let ok = self.sys.assemble(self.model, u, &mut self.values, &mut self.scratch);
         self.assembly_seconds += t0.elapsed().as_secs_f64();
@@ -444,37 +556,50 @@ impl<'a> Solver<'a> {
         let t1 = Instant::now();
         self.factorisations += 1;
         let pattern = self.sys.pattern();
-        let perm = &self.sys.perm;
+        let orderings = &self.sys.orderings;
         let sym = self
             .sym_llt
             .get_or_insert_with(|| {
-                let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
-                let mut inv = vec![0usize; fwd.len()];
-                for (new, &old) in fwd.iter().enumerate() {
-                    inv[old] = new;
-                }
-                let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
-                std::sync::Arc::new(
+                // The candidate ordering with the least fill (the symbolic analysis is cheap
+                // beside one numeric factorisation).
+                let symbolic = |perm: &Vec<usize>| {
+                    let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
+                    let mut inv = vec![0usize; fwd.len()];
+                    for (new, &old) in fwd.iter().enumerate() {
+                        inv[old] = new;
+                    }
+                    let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
                     factorize_symbolic_cholesky(pattern, Side::Lower, SymmetricOrdering::Custom(p.as_ref()), Default::default())
-                        .expect("symbolic Cholesky"),
-                )
+                        .expect("symbolic Cholesky")
+                };
+                let best = orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering");
+                std::sync::Arc::new(best)
             })
             .clone();
-        let mat = SparseColMatRef::new(pattern, &self.values);
-        let par = faer::get_global_parallelism();
-        let mut l = vec![0.0; sym.len_val()];
-        let numeric = sym.factorize_numeric_llt::<f64>(
-            &mut l,
-            mat,
-            Side::Lower,
-            Default::default(),
-            par,
-            MemStack::new(&mut MemBuffer::new(sym.factorize_numeric_llt_scratch::<f64>(par, Default::default()))),
-            Default::default(),
-        );
-        let out = match numeric.map(|_| ()) {
-            Ok(()) => Some((Factor::Llt(sym, l), true)),
-            Err(_) => {
+        let out = if stability {
+            // The stability check: Cholesky in double precision, whether or not it succeeds.
+            let mut l = vec![0.0f64; sym.len_val()];
+            let spd = numeric(&sym, SparseColMatRef::new(pattern, &self.values), &mut l, false);
+            Some((Factor::Llt(sym, Vec::new()), spd))
+        } else {
+            self.values32.clear();
+            self.values32.extend(self.values.iter().map(|&v| v as f32));
+            let mat32 = SparseColMatRef::new(pattern, &self.values32);
+            let mut l = vec![0.0f32; sym.len_val()];
+            let mat = SparseColMatRef::new(pattern, &self.values);
+            let mut l64 = Vec::new();
+            if numeric(&sym, mat32, &mut l, false) {
+                Some((Factor::Llt(sym, l), true))
+            } else if {
+                drop(l);
+                l64.resize(sym.len_val(), 0.0f64);
+                numeric(&sym, mat, &mut l64, true)
+            } {
+                // Not positive definite: L D Lᵀ on the same ordering and supernodes (as cheap
+                // as the Cholesky), with LU only where a pivot vanishes.
+                self.ldlt_factorisations += 1;
+                Some((Factor::Ldlt(sym, l64), false))
+            } else {
                 self.lu_factorisations += 1;
                 let sym = self.sym_lu.get_or_insert_with(|| SymbolicLu::try_new(pattern).expect("symbolic LU")).clone();
                 Lu::try_new_with_symbolic(sym, mat).ok().map(|f| (Factor::Lu(f), false))
@@ -482,6 +607,12 @@ impl<'a> Solver<'a> {
         };
         self.factorisation_seconds += t1.elapsed().as_secs_f64();
         out
+    }
+
+    /// Whether the tangent at `u` is positive definite: its Cholesky factorisation in double
+    /// precision succeeds (false too where it cannot be assembled).
+    fn positive_definite(&mut self, u: &[[f64; 3]]) -> bool {
+        matches!(self.factorise(u, true), Some((_, true)))
     }
 
     /// −F on the free DOFs into `rhs`; ‖F_free‖∞.
@@ -582,7 +713,7 @@ impl<'a> Solver<'a> {
         for (i, v) in r.iter().enumerate() {
             self.rhs[(i, 0)] = *v;
         }
-        factor.solve(&mut self.rhs);
+        factor.solve(&mut self.rhs, &mut self.rhs32);
         for (i, v) in z.iter_mut().enumerate() {
             *v = self.rhs[(i, 0)];
         }
@@ -631,7 +762,7 @@ impl<'a> Solver<'a> {
         let factorisations0 = self.factorisations;
         let mut factor = match self.factor.take() {
             Some(f) if !self.stale => f,
-            _ => self.factorise(u).ok_or(Failure::Singular)?.0,
+            _ => self.factorise(u, false).ok_or(Failure::Singular)?.0,
         };
         self.stale = false;
         let step = to - from;
@@ -678,7 +809,7 @@ impl<'a> Solver<'a> {
                 }
             }
             self.residual_rhs();
-            factor.solve(&mut self.rhs);
+            factor.solve(&mut self.rhs, &mut self.rhs32);
             for k in 0..c.len() {
                 u[c.node[k] as usize][c.dof[k] as usize] = to * prescribed[k];
             }
@@ -740,11 +871,17 @@ impl<'a> Solver<'a> {
                 growth = 0;
             }
             if self.refresh_pays(krylov) || s < 1.0 {
-                factor = self.factorise(u).ok_or(Failure::Singular)?.0;
+                factor = self.factorise(u, false).ok_or(Failure::Singular)?.0;
             }
             prev = norm;
         }
     }
+}
+
+/// Whether the free-DOF tangent of `model` at `u` (any state, equilibrium or not) is positive
+/// definite: the stability check [`run`] makes at its answer (`tangent_positive_definite`).
+pub fn tangent_positive_definite(model: &Model, u: &[[f64; 3]]) -> bool {
+    Solver::new(model).positive_definite(u)
 }
 
 /// What this solver cannot handle in `model`: contact, and blocks whose forces need a nodal
@@ -781,34 +918,11 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
     let t0 = Instant::now();
     let par = rayon::current_num_threads();
     faer::set_global_parallelism(if par > 1 { faer::Par::rayon(par) } else { faer::Par::Seq });
-    let sys = System::new(model);
-    let nnz = sys.row_idx.len();
-    let n = sys.n;
     let nn = model.num_nodes();
     let c = &model.constraints;
     // The prescribed values at the end of their curves.
     let prescribed: Vec<f64> = (0..c.len()).map(|k| c.value[k] * c.curve[k].value(f64::MAX)).collect();
-    let mut s = Solver {
-        model,
-        values: vec![0.0; nnz],
-        sys,
-        scratch: Vec::new(),
-        sym_llt: None,
-        sym_lu: None,
-        ws: model.workspace(),
-        f: vec![[0.0; 3]; nn],
-        rhs: Mat::zeros(n, 1),
-        factorisations: 0,
-        lu_factorisations: 0,
-        force_passes: 0,
-        assembly_seconds: 0.0,
-        factorisation_seconds: 0.0,
-        length: mean_element_size(model),
-        factor: None,
-        stale: false,
-        krylov: Krylov::default(),
-        krylov_iterations: 0,
-    };
+    let mut s = Solver::new(model);
     let mut u = vec![[0.0; 3]; nn];
     let dl0 = 1.0 / params.increments.max(1) as f64;
     let (mut lam, mut level, mut streak, mut cutbacks, mut iterations) = (0.0f64, 0usize, 0usize, 0usize, 0usize);
@@ -858,7 +972,7 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
         return Err(Error::one(diagnose(model, &Failure::Element(check), lam, lam, params)));
     }
     let residual = s.residual_rhs();
-    let tangent_positive_definite = matches!(s.factorise(&u), Some((_, true)));
+    let tangent_positive_definite = s.positive_definite(&u);
     let f_int = std::mem::take(&mut s.f);
     let reactions = model.reactions(&f_int);
     let reaction_scale = reactions.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -870,6 +984,7 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
         reactions,
         iterations,
         factorisations: s.factorisations,
+        ldlt_factorisations: s.ldlt_factorisations,
         lu_factorisations: s.lu_factorisations,
         force_passes: s.force_passes,
         krylov_iterations: s.krylov_iterations,
@@ -879,8 +994,8 @@ pub fn run(model: &Model, params: &NewtonParams, mut progress: Option<Progress>)
         residual,
         reaction_scale,
         tangent_positive_definite,
-        free_dofs: n,
-        matrix_nonzeros: nnz,
+        free_dofs: s.sys.n,
+        matrix_nonzeros: s.sys.row_idx.len(),
         wall_seconds: t0.elapsed().as_secs_f64(),
         assembly_seconds: s.assembly_seconds,
         factorisation_seconds: s.factorisation_seconds,
