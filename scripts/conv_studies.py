@@ -20,7 +20,11 @@ cases, default column,cylinder,ellipsoid):
   stabilised one-point hex, no κ_HG) on $CONV_COLUMN_PS_LEVELS (default 2,3,4,6), all by DR;
   oracles Q1/P0 on every
   level, Q2/Q1 (quadrature degree 4) on $CONV_COLUMN_Q2Q1_LEVELS (default 1,2,3); reference Q2/Q1 on
-  n = $CONV_COLUMN_REF (default 4; its nodes are 1/80 m apart, finer than every solver level).
+  n = $CONV_COLUMN_REF (default 6: its nodes are 1/120 m apart, finer than every solver level; about
+  110 s of serial oracle. The former default n = 4, 1/80 m, was too coarse to measure the finest
+  levels: against it Q1/P0 on n = 6 had an RMS error of 5.0e-4 m where against n = 6 it has
+  3.3e-4 m, converging at order 1.8 from n = 4, and Q2/Q1 on n = 3, of its own family, looked
+  better than it is: 2.5e-4 m against 4.1e-4 m).
 - ellipsoid (DR): (n_core, n_shell) in $CONV_ELLIPSOID_LEVELS (default 3/1,5/1,7/1,10/2,15/3), hex8_ui
   with κ_HG 0.075 (the case's) and 0.005, and hex8_ps on $CONV_ELLIPSOID_PS_LEVELS (default: the same
   levels; the case's DR settings), DR tolerance ε in 1e-4, 1e-5, 1e-6, 1e-7 m (the
@@ -67,7 +71,7 @@ def column_jobs() -> dict:
     full = [int(n) for n in env_list("CONV_COLUMN_FULL_LEVELS", "1,2,3,4,6")]
     q2 = [int(n) for n in env_list("CONV_COLUMN_Q2Q1_LEVELS", "1,2,3")]
     ps = [int(n) for n in env_list("CONV_COLUMN_PS_LEVELS", "2,3,4,6")]
-    ref = int(os.environ.get("CONV_COLUMN_REF", "4"))
+    ref = int(os.environ.get("CONV_COLUMN_REF", "6"))
     mesh = lambda n: {"mesh.cells": [n, n, 10 * n]}  # noqa: E731
     newton = [int(n) for n in env_list("CONV_COLUMN_NEWTON_LEVELS", "1,2,3,4,6")]
     full_sets = {"element_sets": [{"name": "column", "material": "tissue", "formulation": "hex8_full"}]}

@@ -97,12 +97,35 @@ pub trait Material: Copy + Send + Sync + 'static {
     }
     /// Pressure-like volumetric response for averaged-pressure elements: p(J) = U'(J).
     fn pressure(&self, j: f64) -> f64;
+    /// p'(J) = U''(J) (the element tangents of the averaged-volume formulations). The default is
+    /// a central difference of [`Material::pressure`]; the laws here override it.
+    fn pressure_derivative(&self, j: f64) -> f64 {
+        const H: f64 = 1e-6;
+        (self.pressure(j + H) - self.pressure(j - H)) / (2.0 * H)
+    }
     /// Volumetric energy U(J) per unit reference volume, with U' = [`Material::pressure`]: the
     /// part of Ψ that the averaged-volume elements (tet4_anp, tet4_ianp, hex8_full) replace by
     /// an averaged one (element::tet4, element::hex8_full).
     fn volumetric_energy(&self, j: f64) -> f64;
     /// Bulk modulus κ = U''(1) = p'(1) (IANP turns an averaged pressure into J̃ = p̃/κ + 1).
     fn bulk_modulus(&self) -> f64;
+}
+
+/// t += b ∂cof(F)/∂F, in the layout of [`Material::tangent`]:
+/// ∂C_iJ/∂F_kL = ε_ikm ε_JLn F_mn (zero where i = k or J = L).
+pub fn add_cofactor_derivative(t: &mut [[f64; 9]; 9], f: &Mat3, b: f64) {
+    // ε_ijm for i ≠ j: m = 3 − i − j, sign +1 for cyclic (i, j, m)
+    let eps = |i: usize, j: usize| -> (usize, f64) { (3 - i - j, if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 }) };
+    for (r, row) in t.iter_mut().enumerate() {
+        let (i, cap_j) = (r / 3, r % 3);
+        for (s, v) in row.iter_mut().enumerate() {
+            let (k, cap_l) = (s / 3, s % 3);
+            if i != k && cap_j != cap_l {
+                let ((m, e1), (n, e2)) = (eps(i, k), eps(cap_j, cap_l));
+                *v += b * e1 * e2 * f[(m, n)];
+            }
+        }
+    }
 }
 
 /// Cofactor matrix cof(F) = J F⁻ᵀ (no division: well defined for every F).
@@ -215,8 +238,6 @@ impl Material for NeoHookean {
         let b = self.kappa * (j - 1.0) - a * tr / (3.0 * j);
         let fc = -2.0 * a / (3.0 * j);
         let cc = self.kappa + 5.0 * a * tr / (9.0 * j * j);
-        // ε_ijm for i ≠ j: m = 3 − i − j, sign +1 for cyclic (i, j, m)
-        let eps = |i: usize, j: usize| -> (usize, f64) { (3 - i - j, if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 }) };
         let mut t = [[0.0; 9]; 9];
         for r in 0..9 {
             let (i, cap_j) = (r / 3, r % 3);
@@ -227,18 +248,18 @@ impl Material for NeoHookean {
                 if r == s {
                     v += a;
                 }
-                if i != k && cap_j != cap_l {
-                    let ((m, e1), (n, e2)) = (eps(i, k), eps(cap_j, cap_l));
-                    v += b * e1 * e2 * f[(m, n)];
-                }
                 t[r][s] = v;
             }
         }
+        add_cofactor_derivative(&mut t, f, b);
         t
     }
     #[inline(always)]
     fn pressure(&self, j: f64) -> f64 {
         self.kappa * (j - 1.0)
+    }
+    fn pressure_derivative(&self, _j: f64) -> f64 {
+        self.kappa
     }
     /// U = κ/2 (J − 1)², the volumetric term of Ψ itself.
     fn volumetric_energy(&self, j: f64) -> f64 {
@@ -279,6 +300,9 @@ impl Material for StVenantKirchhoff {
     }
     fn pressure(&self, j: f64) -> f64 {
         (self.lambda + 2.0 * self.mu / 3.0) * (j - 1.0)
+    }
+    fn pressure_derivative(&self, _j: f64) -> f64 {
+        self.bulk_modulus()
     }
     /// U = κ/2 (J − 1)², κ = λ + 2μ/3: Ψ − U is then μ |dev ε|² to first order (Ψ is not split
     /// exactly; the averaged elements stay variational with this U, see element::tet4).

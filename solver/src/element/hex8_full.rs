@@ -429,6 +429,98 @@ impl Kernel for Hex8Full {
     ) -> Energies {
         Energies { strain: energy_kernel(mat, conn, pre, u), hourglass: 0.0 }
     }
+    /// The closed-form tangent of W_e (module docs): per Gauss point, with F, C = cof F, J and
+    /// ∂h_a/∂X there, the modified elasticity tensor
+    ///   Â_g = A(F_g) − p'(J_g) C_g ⊗ C_g + (p(J̄) − p(J_g)) ∂C/∂F(F_g)
+    /// (A = ∂P/∂F of the material: the second variation of Ψ − U(J) at the point, plus the
+    /// mean-dilatation pressure times ∂²J_g), and the element's rank-one volumetric term:
+    ///   K_ab = Σ_g w_g ∂h_a/∂X · Â_g · ∂h_b/∂X + p'(J̄)/V0 v_a ⊗ v_b,   v_a = Σ_g w_g C_g ∂h_a/∂X.
+    /// About 14 000 multiply-adds per element, a quarter of the 25 force evaluations of the
+    /// difference form (tests: against those differences, for both materials).
+    fn stiffness<M: Material>(&self, mat: M, p: &Hex8FullPre, ue: &[[f64; 3]], k: &mut [f64]) -> Option<bool> {
+        debug_assert_eq!(k.len(), 24 * 24);
+        let ue: &[[f64; 3]; 8] = ue.try_into().expect("8 nodes");
+        let f = deformation_gradients(p, ue);
+        let mut cof = [Mat3::zeros(); 8];
+        let mut jg = [0.0; 8];
+        let mut dn = [[[0.0; 3]; 8]; 8];
+        let mut v = [[0.0; 3]; 8];
+        let mut vol = 0.0;
+        for g in 0..8 {
+            cof[g] = crate::material::cofactor(&f[g]);
+            jg[g] = (0..3).map(|c| f[g][(0, c)] * cof[g][(0, c)]).sum();
+            vol += p.w[g] * jg[g];
+            dn[g] = p.gradients(g);
+            for a in 0..8 {
+                for i in 0..3 {
+                    v[a][i] += p.w[g] * (0..3).map(|c| cof[g][(i, c)] * dn[g][a][c]).sum::<f64>();
+                }
+            }
+        }
+        let jbar = vol / p.v0;
+        let pbar = mat.pressure(jbar);
+        k.iter_mut().for_each(|x| *x = 0.0);
+        for g in 0..8 {
+            let mut t = mat.tangent(&f[g]);
+            let (c, dp) = (&cof[g], mat.pressure_derivative(jg[g]));
+            for r in 0..9 {
+                for s in 0..9 {
+                    t[r][s] -= dp * c[(r / 3, r % 3)] * c[(s / 3, s % 3)];
+                }
+            }
+            crate::material::add_cofactor_derivative(&mut t, &f[g], pbar - mat.pressure(jg[g]));
+            // tb[b][3i + I][j] = w_g Σ_L Â[3i + I][3j + L] ∂h_b/∂X_L
+            let d = &dn[g];
+            let mut tb = [[[0.0; 3]; 9]; 8];
+            for b in 0..8 {
+                for r in 0..9 {
+                    for j in 0..3 {
+                        tb[b][r][j] = p.w[g] * (t[r][3 * j] * d[b][0] + t[r][3 * j + 1] * d[b][1] + t[r][3 * j + 2] * d[b][2]);
+                    }
+                }
+            }
+            // K_ab[i][j] += Σ_I ∂h_a/∂X_I tb[b][3i + I][j], the upper node blocks (b ≥ a).
+            for a in 0..8 {
+                for b in a..8 {
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            let r = &tb[b];
+                            k[(3 * a + i) * 24 + 3 * b + j] +=
+                                d[a][0] * r[3 * i][j] + d[a][1] * r[3 * i + 1][j] + d[a][2] * r[3 * i + 2][j];
+                        }
+                    }
+                }
+            }
+        }
+        let rank = mat.pressure_derivative(jbar) / p.v0;
+        for a in 0..8 {
+            for b in a..8 {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        k[(3 * a + i) * 24 + 3 * b + j] += rank * v[a][i] * v[b][j];
+                    }
+                }
+            }
+        }
+        // The lower node blocks by symmetry (K_ba = K_abᵀ; the diagonal blocks are symmetric
+        // in exact arithmetic: symmetrised).
+        for a in 0..8 {
+            for b in a..8 {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        let (r, c) = (3 * a + i, 3 * b + j);
+                        if b == a && j < i {
+                            continue;
+                        }
+                        let s = if b == a { 0.5 * (k[r * 24 + c] + k[c * 24 + r]) } else { k[r * 24 + c] };
+                        k[r * 24 + c] = s;
+                        k[c * 24 + r] = s;
+                    }
+                }
+            }
+        }
+        Some(k.iter().all(|x| x.is_finite()))
+    }
     /// Characteristic length (module docs): L_e = sqrt((λ+2μ) / (2 (κ B_e + 2μ S_e))).
     fn critical_length(&self, pre: &Hex8FullPre, el: &Elastic) -> f64 {
         (el.p_modulus() / (2.0 * pre.stiffness_bound(el))).sqrt()
@@ -493,6 +585,48 @@ mod tests {
                 let dense: f64 = (0..8).map(|g| (0..3).map(|k| q[g][(i, k)] * DXI[g][a][k]).sum::<f64>()).sum();
                 assert!((f[a][i] - dense).abs() < 1e-12, "a {a} i {i}: {} vs {dense}", f[a][i]);
             }
+        }
+    }
+
+    /// The closed-form stiffness against central differences of the element's forces, on a
+    /// distorted hex under a large deformation (no symmetry to hide an index error), for both
+    /// materials, at ν = 0.49 (the volumetric terms dominate) and ν = 0.3.
+    #[test]
+    fn closed_form_stiffness_is_the_derivative_of_the_forces() {
+        use crate::material::{NeoHookean, StVenantKirchhoff};
+        let x: [[f64; 3]; 8] = std::array::from_fn(|a| {
+            let n = HEX8_NATURAL[a];
+            [0.5 * n[0] + 0.07 * n[1] * n[2], 0.6 * n[1] + 0.05 * n[0], 0.4 * n[2] + 0.08 * n[0] * n[1]]
+        });
+        let pre = Hex8FullPre::new(&x).unwrap();
+        let (ue, _) = samples();
+        let ue: [[f64; 3]; 8] = std::array::from_fn(|a| std::array::from_fn(|i| 0.15 * ue[a][i]));
+        let conn = [std::array::from_fn::<u32, 8, _>(|a| a as u32)];
+        fn check<M: Material>(mat: M, pre: &Hex8FullPre, conn: &[[u32; 8]; 1], ue: &[[f64; 3]; 8]) {
+            let mut k = vec![0.0; 576];
+            assert_eq!(Hex8Full.stiffness(mat, pre, ue, &mut k), Some(true));
+            let h = 1e-6;
+            let mut worst = 0.0f64;
+            let scale = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for col in 0..24 {
+                let (mut up, mut um) = (*ue, *ue);
+                up[col / 3][col % 3] += h;
+                um[col / 3][col % 3] -= h;
+                let (mut fp, mut fm) = ([[0.0; 3]; 8], [[0.0; 3]; 8]);
+                let pre = std::slice::from_ref(pre);
+                Hex8Full.forces(mat, conn, pre, 0, &up, &[], &mut fp);
+                Hex8Full.forces(mat, conn, pre, 0, &um, &[], &mut fm);
+                for row in 0..24 {
+                    let fd = (fp[row / 3][row % 3] - fm[row / 3][row % 3]) / (2.0 * h);
+                    worst = worst.max((k[row * 24 + col] - fd).abs());
+                }
+            }
+            assert!(worst < 1e-6 * scale, "closed form against differences: {worst:e} of {scale:e}");
+        }
+        for nu in [0.49, 0.3] {
+            let e = Elastic { youngs_modulus: 3000.0, poisson_ratio: nu, density: 1000.0 };
+            check(NeoHookean::from_elastic(&e), &pre, &conn, &ue);
+            check(StVenantKirchhoff::from_elastic(&e), &pre, &conn, &ue);
         }
     }
 }

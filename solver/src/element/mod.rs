@@ -315,6 +315,12 @@ pub trait Kernel: std::fmt::Debug + Clone + Send + Sync + 'static {
     fn hourglass_kappa(&self) -> Option<f64> {
         None
     }
+    /// The element's stiffness ∂f/∂u at its local displacements `ue`, row-major (3·NODES)²
+    /// into `k`, where the formulation has a closed form: Some(false) where a value is not
+    /// finite. None: no closed form (the block layer forms it by differences of the forces).
+    fn stiffness<M: Material>(&self, _mat: M, _pre: &Self::Pre, _ue: &[[f64; 3]], _k: &mut [f64]) -> Option<bool> {
+        None
+    }
     /// The block's connectivity by cell kind.
     fn cells(conn: &[Self::Conn]) -> Cells<'_>;
     /// For a formulation whose integration points do not see a fold at a corner (hex8_full):
@@ -479,7 +485,8 @@ pub trait ElementOps: std::fmt::Debug + Send + Sync {
     /// element, for the formulations that need a corner check; None for the others.
     fn corner_jacobian(&self, nodes: &[[f64; 3]], u: &[[f64; 3]]) -> Option<(f64, usize)>;
     /// Tangent stiffness K_e = ∂f_e/∂u_e of local element `e` in the configuration `u`, row-major
-    /// `(3·NODES)²` into `k` (row and column 3a + i: node a, component i), by forward differences
+    /// `(3·NODES)²` into `k` (row and column 3a + i: node a, component i): the kernel's closed
+    /// form where it has one ([`Kernel::stiffness`]: hex8_full), else forward differences
     /// of the element's own forces, symmetrised (the forces of these formulations are the gradient
     /// of an energy, so the exact tangent is symmetric). False, with `k` untouched, for a block
     /// whose forces need a model-level nodal average (ANP, IANP, VANP: the element alone has no
@@ -613,6 +620,9 @@ impl<K: Kernel, M: Material + std::fmt::Debug> ElementOps for ElementBlock<K, M>
         let nodes = self.conn[e].as_ref();
         for (a, &g) in nodes.iter().enumerate() {
             ul[a] = u[g as usize];
+        }
+        if let Some(ok) = self.kernel.stiffness(self.material, &self.pre[e], &ul[..K::NODES], k) {
+            return ok;
         }
         // Forward differences, step 1e-7 of the element's size (V0^(1/3)): truncation and
         // round-off both ~1e-8 of the force scale, so Newton converges quadratically to ~1e-8
