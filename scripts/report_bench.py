@@ -25,7 +25,7 @@ FORMULATIONS = "hex8_ui,hex8_full,hex8_ps,tet4,tet4_anp,tet4_ianp,tet4_vanp"
 # hexes: 27,000 and 205,379 elements; tets (6 per hex): 24,576 and 162,000
 CELLS = os.environ.get("BENCH_CELLS", "30,59")
 TET_CELLS = os.environ.get("BENCH_TET_CELLS", "16,30")
-STEPS = os.environ.get("BENCH_STEPS", "20")
+STEPS = os.environ.get("BENCH_STEPS", "10")
 REPEATS = os.environ.get("BENCH_REPEATS", "3")
 # the brain model: the ellipsoid case at about 30,000 hexes (31,104), the case's own DR settings
 BRAIN_MESH = {"mesh.n_core": 24, "mesh.n_shell": 5}
