@@ -15,6 +15,9 @@ bash scripts/setup_oracle_env.sh
 echo "[setup] building the solver (release)"
 cargo build --release --locked -q -p tled 2>&1 || cargo build --release -q -p tled
 echo "[setup] solver: $root/target/release/tled"
+# The result-file benchmark of the main job's bench report (an example of the crate): built here,
+# with the rest of the software, so that the main job times runs, not compilation (about 2 min).
+cargo build --release --locked -q -p tled --example bench_io 2>&1 || cargo build --release -q -p tled --example bench_io
 
 # Python bindings (package `tled`, native module tled._native, solver/python) into .venv:
 # maturin builds a wheel, pip installs it. Rebuilt only when the solver's or the bindings' sources
