@@ -248,6 +248,20 @@ impl System {
         sys
     }
 
+    /// The free DOFs of `nodes`, node by node in that order (a node ordering as a DOF ordering).
+    fn dof_order(&self, nodes: &[u32]) -> Vec<usize> {
+        let mut perm = Vec::with_capacity(self.n);
+        for &n in nodes {
+            for d in 0..3 {
+                let k = self.free[3 * n as usize + d];
+                if k != u32::MAX {
+                    perm.push(k as usize);
+                }
+            }
+        }
+        perm
+    }
+
     fn pattern(&self) -> SymbolicSparseColMatRef<'_, usize> {
         SymbolicSparseColMatRef::new_checked(self.n, self.n, &self.col_ptr, None, &self.row_idx)
     }
@@ -310,10 +324,11 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// The preconditioner: a factorisation of a (lagged) tangent. Cholesky and L D Lᵀ are held in
-/// single precision (half the memory traffic of a triangular solve, twice the factorisation's
-/// vector width); the conjugate gradients around them run in double precision, so the
-/// corrections are as accurate as with a double-precision factor, at a few more iterations.
+/// The preconditioner: a factorisation of a (lagged) tangent. Cholesky is held in single
+/// precision (half the memory traffic of a triangular solve, twice the factorisation's vector
+/// width); the conjugate gradients around it run in double precision, so the corrections are as
+/// accurate as with a double-precision factor (on the cylinder in as many iterations, on the
+/// column 116 against 111).
 enum Factor {
     /// Cholesky L under the chosen ordering, over its symbolic.
     Llt(std::sync::Arc<SymbolicCholesky<usize>>, Vec<f32>),
@@ -381,15 +396,7 @@ fn nested_dissection(model: &Model, sys: &System, adj: &[Vec<u32>]) -> Vec<usize
             out.extend_from_slice(nodes);
             return;
         }
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for &n in nodes.iter() {
-            for d in 0..3 {
-                lo[d] = lo[d].min(x[n as usize][d]);
-                hi[d] = hi[d].max(x[n as usize][d]);
-            }
-        }
-        let axis = (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).unwrap_or(0);
+        let axis = longest_axis(x, nodes);
         let mid = nodes.len() / 2;
         nodes.select_nth_unstable_by(mid, |a, b| x[*a as usize][axis].total_cmp(&x[*b as usize][axis]));
         // Mark the second half; the separator is the first half's nodes next to it.
@@ -418,45 +425,32 @@ fn nested_dissection(model: &Model, sys: &System, adj: &[Vec<u32>]) -> Vec<usize
     let mut order = Vec::with_capacity(nodes.len());
     let (mut mark, mut tag) = (vec![0u32; nn], 0u32);
     split(&mut nodes, &model.nodes, adj, &mut mark, &mut tag, &mut order);
-    let mut perm = Vec::with_capacity(sys.n);
-    for n in order {
-        for d in 0..3 {
-            let k = sys.free[3 * n as usize + d];
-            if k != u32::MAX {
-                perm.push(k as usize);
-            }
-        }
-    }
-    perm
+    sys.dof_order(&order)
 }
 
 /// A banded ordering: the free DOFs node by node in the order of the nodes' coordinate along
 /// the longest extent of the mesh. On a slender body (the column: 6 × 6 × 60 cells) it leaves
-/// about half the fill of nested dissection, whose separators there are all cross-sections.
+/// two thirds of the fill of nested dissection, whose separators there are all cross-sections.
 fn axis_ordering(model: &Model, sys: &System) -> Vec<usize> {
     let x = &model.nodes;
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in x {
-        for d in 0..3 {
-            lo[d] = lo[d].min(p[d]);
-            hi[d] = hi[d].max(p[d]);
-        }
-    }
-    let axis = (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).unwrap_or(0);
     let mut nodes: Vec<u32> = (0..x.len() as u32).collect();
+    let axis = longest_axis(x, &nodes);
     // Stable: ties keep the mesh's node order, so the ordering is deterministic.
     nodes.sort_by(|a, b| x[*a as usize][axis].total_cmp(&x[*b as usize][axis]));
-    let mut perm = Vec::with_capacity(sys.n);
-    for n in nodes {
+    sys.dof_order(&nodes)
+}
+
+/// The axis of the largest extent of the points `x[nodes]`.
+fn longest_axis(x: &[[f64; 3]], nodes: &[u32]) -> usize {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for &n in nodes {
         for d in 0..3 {
-            let k = sys.free[3 * n as usize + d];
-            if k != u32::MAX {
-                perm.push(k as usize);
-            }
+            lo[d] = lo[d].min(x[n as usize][d]);
+            hi[d] = hi[d].max(x[n as usize][d]);
         }
     }
-    perm
+    (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).unwrap_or(0)
 }
 
 /// The solver's state: system, factorisation caches and counters.
@@ -541,68 +535,60 @@ impl<'a> Solver<'a> {
         }
     }
 
-    /// Assemble and factorise the tangent at `u`: Cholesky, else LU. None: singular, or an
-    /// element's stiffness is not finite. The bool is true for a Cholesky factor. With
-    /// `stability`, only the double-precision Cholesky is tried (the final stability check: the
-    /// bool says whether it succeeded, the factor is not kept).
-    fn factorise(&mut self, u: &[[f64; 3]], stability: bool) -> Option<(Factor, bool)> {
+    /// Assemble the tangent at `u` into `values`, count a factorisation, and return the symbolic
+    /// Cholesky (made at the first call, with the candidate ordering of least fill: the
+    /// symbolic analysis is cheap beside one numeric factorisation). None: an element's
+    /// stiffness could not be formed.
+    fn assemble_at(&mut self, u: &[[f64; 3]]) -> Option<std::sync::Arc<SymbolicCholesky<usize>>> {
         let t0 = Instant::now();
         let ok = self.sys.assemble(self.model, u, &mut self.values, &mut self.scratch);
         self.assembly_seconds += t0.elapsed().as_secs_f64();
-
         if !ok {
             return None;
         }
-        let t1 = Instant::now();
         self.factorisations += 1;
         let pattern = self.sys.pattern();
         let orderings = &self.sys.orderings;
-        let sym = self
-            .sym_llt
-            .get_or_insert_with(|| {
-                // The candidate ordering with the least fill (the symbolic analysis is cheap
-                // beside one numeric factorisation).
-                let symbolic = |perm: &Vec<usize>| {
-                    let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
-                    let mut inv = vec![0usize; fwd.len()];
-                    for (new, &old) in fwd.iter().enumerate() {
-                        inv[old] = new;
-                    }
-                    let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
-                    factorize_symbolic_cholesky(pattern, Side::Lower, SymmetricOrdering::Custom(p.as_ref()), Default::default())
-                        .expect("symbolic Cholesky")
-                };
-                let best = orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering");
-                std::sync::Arc::new(best)
-            })
-            .clone();
-        let out = if stability {
-            // The stability check: Cholesky in double precision, whether or not it succeeds.
-            let mut l = vec![0.0f64; sym.len_val()];
-            let spd = numeric(&sym, SparseColMatRef::new(pattern, &self.values), &mut l, false);
-            Some((Factor::Llt(sym, Vec::new()), spd))
+        let sym = self.sym_llt.get_or_insert_with(|| {
+            let symbolic = |perm: &Vec<usize>| {
+                let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
+                let mut inv = vec![0usize; fwd.len()];
+                for (new, &old) in fwd.iter().enumerate() {
+                    inv[old] = new;
+                }
+                let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
+                factorize_symbolic_cholesky(pattern, Side::Lower, SymmetricOrdering::Custom(p.as_ref()), Default::default())
+                    .expect("symbolic Cholesky")
+            };
+            std::sync::Arc::new(orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering"))
+        });
+        Some(sym.clone())
+    }
+
+    /// The preconditioner at `u`: Cholesky in single precision; where the tangent is not
+    /// positive definite, L D Lᵀ without pivoting on the same ordering and supernodes (as cheap
+    /// as the Cholesky), in double precision; LU only where a pivot of that vanishes. None:
+    /// singular, or an element's stiffness could not be formed.
+    fn factorise(&mut self, u: &[[f64; 3]]) -> Option<Factor> {
+        let sym = self.assemble_at(u)?;
+        let t1 = Instant::now();
+        let pattern = self.sys.pattern();
+        self.values32.clear();
+        self.values32.extend(self.values.iter().map(|&v| v as f32));
+        let mut l = vec![0.0f32; sym.len_val()];
+        let mat = SparseColMatRef::new(pattern, &self.values);
+        let out = if numeric(&sym, SparseColMatRef::new(pattern, &self.values32), &mut l, false) {
+            Some(Factor::Llt(sym, l))
         } else {
-            self.values32.clear();
-            self.values32.extend(self.values.iter().map(|&v| v as f32));
-            let mat32 = SparseColMatRef::new(pattern, &self.values32);
-            let mut l = vec![0.0f32; sym.len_val()];
-            let mat = SparseColMatRef::new(pattern, &self.values);
-            let mut l64 = Vec::new();
-            if numeric(&sym, mat32, &mut l, false) {
-                Some((Factor::Llt(sym, l), true))
-            } else if {
-                drop(l);
-                l64.resize(sym.len_val(), 0.0f64);
-                numeric(&sym, mat, &mut l64, true)
-            } {
-                // Not positive definite: L D Lᵀ on the same ordering and supernodes (as cheap
-                // as the Cholesky), with LU only where a pivot vanishes.
+            drop(l);
+            let mut l = vec![0.0f64; sym.len_val()];
+            if numeric(&sym, mat, &mut l, true) {
                 self.ldlt_factorisations += 1;
-                Some((Factor::Ldlt(sym, l64), false))
+                Some(Factor::Ldlt(sym, l))
             } else {
                 self.lu_factorisations += 1;
                 let sym = self.sym_lu.get_or_insert_with(|| SymbolicLu::try_new(pattern).expect("symbolic LU")).clone();
-                Lu::try_new_with_symbolic(sym, mat).ok().map(|f| (Factor::Lu(f), false))
+                Lu::try_new_with_symbolic(sym, mat).ok().map(Factor::Lu)
             }
         };
         self.factorisation_seconds += t1.elapsed().as_secs_f64();
@@ -612,7 +598,12 @@ impl<'a> Solver<'a> {
     /// Whether the tangent at `u` is positive definite: its Cholesky factorisation in double
     /// precision succeeds (false too where it cannot be assembled).
     fn positive_definite(&mut self, u: &[[f64; 3]]) -> bool {
-        matches!(self.factorise(u, true), Some((_, true)))
+        let Some(sym) = self.assemble_at(u) else { return false };
+        let t1 = Instant::now();
+        let mut l = vec![0.0f64; sym.len_val()];
+        let spd = numeric(&sym, SparseColMatRef::new(self.sys.pattern(), &self.values), &mut l, false);
+        self.factorisation_seconds += t1.elapsed().as_secs_f64();
+        spd
     }
 
     /// −F on the free DOFs into `rhs`; ‖F_free‖∞.
@@ -762,7 +753,7 @@ impl<'a> Solver<'a> {
         let factorisations0 = self.factorisations;
         let mut factor = match self.factor.take() {
             Some(f) if !self.stale => f,
-            _ => self.factorise(u, false).ok_or(Failure::Singular)?.0,
+            _ => self.factorise(u).ok_or(Failure::Singular)?,
         };
         self.stale = false;
         let step = to - from;
@@ -871,7 +862,7 @@ impl<'a> Solver<'a> {
                 growth = 0;
             }
             if self.refresh_pays(krylov) || s < 1.0 {
-                factor = self.factorise(u, false).ok_or(Failure::Singular)?.0;
+                factor = self.factorise(u).ok_or(Failure::Singular)?;
             }
             prev = norm;
         }
