@@ -74,6 +74,23 @@ fn newton_and_dr_reach_the_same_column_equilibrium() {
     assert!(nt.factorisations < nt.iterations, "{} factorisations for {} corrections", nt.factorisations, nt.iterations);
 }
 
+/// The bi-material cylinder (its base case: hex8_full on the coarse hex mesh, 969 nodes, two
+/// materials, half the top face moved) by Newton and by DR: the same equilibrium within DR's
+/// tolerance. A bulky mesh (nested-dissection ordering) with a material jump, where the column
+/// test is slender (banded ordering) and of one material.
+#[test]
+fn newton_and_dr_reach_the_same_bi_material_cylinder_equilibrium() {
+    let (path, text) = case_text("cylinder");
+    let dr_case = tled::case::load_str(&text, &path, None).unwrap();
+    let newton_case = tled::case::load_str(&text, &path, Some("newton")).unwrap();
+    let dr = tled::integrator::dr::run(&dr_case.model, &dr_case.dr, None).unwrap();
+    assert!(dr.converged());
+    let nt = newton::run(&newton_case.model, &newton_case.newton, None).unwrap();
+    assert!(nt.converged() && nt.tangent_positive_definite);
+    let diff = dr.u.iter().zip(&nt.u).flat_map(|(a, b)| (0..3).map(move |d| (a[d] - b[d]).abs())).fold(0.0, f64::max);
+    assert!(diff < 5.0 * dr_case.dr.tolerance, "Newton and DR differ by {diff:e} m");
+}
+
 /// The smallest and largest eigenvalue of the free-DOF tangent of `model` at `u`, formed densely
 /// by central differences of the assembled forces and solved by nalgebra's symmetric eigensolver.
 fn tangent_eigenvalue_range(model: &tled::model::Model, u: &[[f64; 3]]) -> (f64, f64) {
