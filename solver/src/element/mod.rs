@@ -609,21 +609,20 @@ impl<K: Kernel, M: Material + std::fmt::Debug> ElementOps for ElementBlock<K, M>
         }
         let n = 3 * K::NODES;
         debug_assert_eq!(k.len(), n * n);
-        // The element alone: local node numbers 0..NODES over a local copy of its displacements.
-        let mut conn = K::Conn::default();
-        for (a, c) in conn.as_mut().iter_mut().enumerate() {
-            *c = a as u32;
-        }
         let mut ul = [[0.0f64; 3]; 8];
-        let mut fp = [[0.0f64; 3]; 8];
-        let mut fm = [[0.0f64; 3]; 8];
-        let nodes = self.conn[e].as_ref();
-        for (a, &g) in nodes.iter().enumerate() {
+        for (a, &g) in self.conn[e].as_ref().iter().enumerate() {
             ul[a] = u[g as usize];
         }
         if let Some(ok) = self.kernel.stiffness(self.material, &self.pre[e], &ul[..K::NODES], k) {
             return ok;
         }
+        // The element alone: local node numbers 0..NODES over the local copy of its displacements.
+        let mut conn = K::Conn::default();
+        for (a, c) in conn.as_mut().iter_mut().enumerate() {
+            *c = a as u32;
+        }
+        let mut fp = [[0.0f64; 3]; 8];
+        let mut fm = [[0.0f64; 3]; 8];
         // Forward differences, step 1e-7 of the element's size (V0^(1/3)): truncation and
         // round-off both ~1e-8 of the force scale, so Newton converges quadratically to ~1e-8
         // relative and at a rate ~1e-8 per iteration below; half the force calls of central ones.

@@ -340,8 +340,9 @@ enum Factor {
 }
 
 impl Factor {
-    /// rhs ← M⁻¹ rhs (`tmp`: a single-precision copy, same shape).
-    fn solve(&self, rhs: &mut Mat<f64>, tmp: &mut Mat<f32>) {
+    /// rhs ← M⁻¹ rhs (`tmp`: a single-precision copy, same shape; `mem`: the triangular
+    /// solves' scratch, [`solve_scratch`] of the factor's symbolic).
+    fn solve(&self, rhs: &mut Mat<f64>, tmp: &mut Mat<f32>, mem: &mut MemBuffer) {
         use faer::linalg::solvers::SolveCore;
         let par = faer::get_global_parallelism();
         match self {
@@ -349,19 +350,24 @@ impl Factor {
                 for i in 0..rhs.nrows() {
                     tmp[(i, 0)] = rhs[(i, 0)] as f32;
                 }
-                let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f32>(1, par));
-                LltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, tmp.as_mut(), par, MemStack::new(&mut buf));
+                LltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, tmp.as_mut(), par, MemStack::new(mem));
                 for i in 0..rhs.nrows() {
                     rhs[(i, 0)] = tmp[(i, 0)] as f64;
                 }
             }
             Factor::Ldlt(sym, l) => {
-                let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par));
-                LdltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, rhs.as_mut(), par, MemStack::new(&mut buf));
+                LdltRef::new(sym, l).solve_in_place_with_conj(faer::Conj::No, rhs.as_mut(), par, MemStack::new(mem));
             }
             Factor::Lu(f) => f.solve_in_place_with_conj(faer::Conj::No, rhs.as_mut()),
         }
     }
+}
+
+/// The scratch of one triangular solve with a factor over `sym`, in either precision: allocated
+/// once per run, not per conjugate-gradient iteration.
+fn solve_scratch(sym: &SymbolicCholesky<usize>) -> MemBuffer {
+    let par = faer::get_global_parallelism();
+    MemBuffer::new(sym.solve_in_place_scratch::<f32>(1, par).or(sym.solve_in_place_scratch::<f64>(1, par)))
 }
 
 /// Numeric Cholesky (`ldlt` false) or L D Lᵀ without pivoting of `mat` over `sym` into `l`;
@@ -466,6 +472,8 @@ struct Solver<'a> {
     f: Vec<[f64; 3]>,
     rhs: Mat<f64>,
     rhs32: Mat<f32>,
+    /// The triangular solves' scratch ([`solve_scratch`]), made with the symbolic factorisation.
+    solve_mem: MemBuffer,
     factorisations: usize,
     ldlt_factorisations: usize,
     lu_factorisations: usize,
@@ -500,6 +508,7 @@ impl<'a> Solver<'a> {
             f: vec![[0.0; 3]; nn],
             rhs: Mat::zeros(n, 1),
             rhs32: Mat::zeros(n, 1),
+            solve_mem: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             factorisations: 0,
             ldlt_factorisations: 0,
             lu_factorisations: 0,
@@ -549,6 +558,7 @@ impl<'a> Solver<'a> {
         self.factorisations += 1;
         let pattern = self.sys.pattern();
         let orderings = &self.sys.orderings;
+        let fresh = self.sym_llt.is_none();
         let sym = self.sym_llt.get_or_insert_with(|| {
             let symbolic = |perm: &Vec<usize>| {
                 let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
@@ -561,8 +571,12 @@ impl<'a> Solver<'a> {
                     .expect("symbolic Cholesky")
             };
             std::sync::Arc::new(orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering"))
-        });
-        Some(sym.clone())
+        })
+        .clone();
+        if fresh {
+            self.solve_mem = solve_scratch(&sym);
+        }
+        Some(sym)
     }
 
     /// The preconditioner at `u`: Cholesky in single precision; where the tangent is not
@@ -704,7 +718,7 @@ impl<'a> Solver<'a> {
         for (i, v) in r.iter().enumerate() {
             self.rhs[(i, 0)] = *v;
         }
-        factor.solve(&mut self.rhs, &mut self.rhs32);
+        factor.solve(&mut self.rhs, &mut self.rhs32, &mut self.solve_mem);
         for (i, v) in z.iter_mut().enumerate() {
             *v = self.rhs[(i, 0)];
         }
@@ -800,7 +814,7 @@ impl<'a> Solver<'a> {
                 }
             }
             self.residual_rhs();
-            factor.solve(&mut self.rhs, &mut self.rhs32);
+            factor.solve(&mut self.rhs, &mut self.rhs32, &mut self.solve_mem);
             for k in 0..c.len() {
                 u[c.node[k] as usize][c.dof[k] as usize] = to * prescribed[k];
             }
