@@ -8,6 +8,13 @@ bash scripts/setup.sh
 # The GPU parity tests (solver/tests/gpu.rs) must find an adapter (lavapipe) in CI, not skip.
 export TLED_REQUIRE_GPU=1
 echo "[test] Rust tests"
+# The test build needs about 1.4 GB beside the release build (a CI machine once ran out of disk
+# linking, which shows as a linker "Bus error"): say so before, not after, a failed link.
+avail_kb="$(df -Pk . | awk 'NR == 2 {print $4}')"
+echo "[test] free disk before the test build: $((avail_kb / 1024)) MB"
+if [ "$avail_kb" -lt 2500000 ]; then
+  echo "[test] warning: under 2.5 GB free; the Rust test build may run out of disk" >&2
+fi
 # the bindings crate (solver/python) builds for the interpreter setup.sh built them for (no pyo3 rebuild)
 export PYO3_PYTHON="$root/.venv/bin/python"
 if cargo nextest --version >/dev/null 2>&1; then

@@ -3,8 +3,7 @@
 //! linearised operator is non-symmetric), which is what lets their motion grow again once the
 //! transient has decayed; tet4_vanp averages √κ (J − 1) instead and is variational everywhere.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use nalgebra::DMatrix;
 use tled::element::Formulation;

@@ -4,8 +4,7 @@
 //! against the true error, the not-converged status, the watchdog, thread determinism, and the
 //! DR fields of case files.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use tled::integrator::dr::{self, A0Mode, DrParams, DrResult, FictitiousMass};
 use tled::integrator::Status;

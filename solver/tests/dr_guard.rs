@@ -4,8 +4,7 @@
 //! converges to the closed form, or stops with a diagnosis whose fix works; a short A0 refresh
 //! window must not give a false "converged".
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use tled::integrator::dr::{self, DrParams, DrResult};
 use tled::model::Model;
@@ -112,7 +111,7 @@ fn a_short_refresh_window_never_gives_a_false_convergence() {
     }
 }
 
-/// Outcomes over load_iterations (`cargo nextest run --test dr_guard --run-ignored all -E 'test(sweep)' --no-capture`).
+/// Outcomes over load_iterations (`cargo nextest run -p tled --test suite --run-ignored all -E 'test(/^dr_guard::.*sweep/)' --no-capture`).
 #[test]
 #[ignore]
 fn sweep() {

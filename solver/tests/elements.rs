@@ -3,8 +3,7 @@
 //! of the energy, ANP ≡ IANP on one material, locking, mixed hex/tet meshes, the critical time
 //! step against a power iteration, the homogeneous uniaxial stretch, and case files.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use tled::element::tet4::Tet4Pre;

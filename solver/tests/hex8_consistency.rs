@@ -1,8 +1,7 @@
 //! Consistency tests of the under-integrated hex8 with hourglass control: patch test on a
 //! distorted mesh, rigid rotation, and the conservativeness of the critical time step.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use tled::element::hex8::{centre_point_gradient, uniform_gradient, Hex8Pre};

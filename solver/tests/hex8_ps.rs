@@ -4,8 +4,7 @@
 //! coarse-mesh bending that is its point, against Timoshenko's closed form, and objectivity of the
 //! stabilisation in a deformed, rotated state.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use nalgebra::{Rotation3, Vector3};
 use tled::element::Formulation;

@@ -2,9 +2,7 @@
 //! element module written out with nalgebra, one element at a time), and their determinism:
 //! bit-identical on 1 and 2 threads and between the portable and the wide-vector builds.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use nalgebra::{Matrix3, Vector3};
 use tled::element::{hex8::Hex8Ui, hex8_full::Hex8Full, hex8_ps::Hex8Ps, tet4::Tet4, Block, ElementBlock, Formulation};
 use tled::material::{cofactor, Material, NeoHookean, StVenantKirchhoff};

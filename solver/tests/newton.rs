@@ -2,8 +2,7 @@
 //! the same discrete problem as DR (the same element kernels), to its tolerance, and refuse what
 //! it cannot solve with a message that names the field.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use tled::integrator::newton::{self, NewtonParams};
 

@@ -1,8 +1,7 @@
 //! Stability features: mass scaling, and the diagnoses that keep stiff and
 //! extreme runs from finishing "ok" with a wrong answer.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use std::path::PathBuf;
 use tled::case::load_str;

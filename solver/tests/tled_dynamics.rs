@@ -1,8 +1,7 @@
 //! TLED integrator tests: homogeneous uniaxial stretch against the closed form, energy
 //! conservation when undamped, the stable/unstable time step, determinism across thread counts.
 
-mod common;
-use common::*;
+use crate::common::*;
 
 use tled::integrator::tled::{run, TimeStep, TledParams};
 use tled::mesh::generate::box_hex8;
