@@ -208,12 +208,10 @@ impl Material for NeoHookean {
     fn pk1_lanes(&self, f: &Mat3Lanes, cof: &Mat3Lanes, j: &Lanes) -> Mat3Lanes {
         let (mut a, mut b) = ([0.0; 8], [0.0; 8]);
         for g in 0..8 {
-            let mut tr_c = 0.0;
-            for r in 0..3 {
-                for c in 0..3 {
-                    tr_c += f[r][c][g] * f[r][c][g];
-                }
-            }
+            // tr C summed as nalgebra's `norm_squared` sums F (column by column, each column
+            // (F_0c² + F_1c²) + F_2c²), so that each lane is bit-identical to `pk1_with_cofactor`
+            let col = |c: usize| f[0][c][g] * f[0][c][g] + f[1][c][g] * f[1][c][g] + f[2][c][g] * f[2][c][g];
+            let tr_c = (col(0) + col(1)) + col(2);
             a[g] = self.mu * j_m23(j[g]);
             b[g] = self.kappa * (j[g] - 1.0) - a[g] * tr_c / (3.0 * j[g]);
         }

@@ -210,3 +210,49 @@ fn element_block_built_directly_matches_the_registry() {
     use tled::element::ElementOps;
     assert_eq!(direct.energies(&u, &[]), model.blocks[0].energies(&u, &[]));
 }
+
+/// The tet4 kernels take the elements in groups and evaluate the stress of a group with the
+/// elements as lanes: an element's forces must not depend on its place in a group or on the
+/// group being full. The same elements in another order (rotated by 3, the first 2 left out, so
+/// each lands 5 lanes over and the block ends mid-group) give each element the same forces,
+/// bit for bit, for every tet formulation and both laws (the averaged ones with the same nodal
+/// values: they are per node, so independent of the element order).
+#[test]
+fn grouped_tet4_forces_do_not_depend_on_the_place_in_a_group() {
+    for (name, f) in Formulation::ALL.into_iter().filter(|(_, f)| f.cell_kind() == tled::mesh::CellKind::Tet4) {
+        for svk_law in [false, true] {
+            let (model, u) = setup(f, svk_law);
+            let b = &model.blocks[0];
+            let nodal: Vec<f64> = if b.nodal_average().is_some() {
+                (0..model.num_nodes()).map(|n| 1.0 + 0.01 * (n as f64).sin()).collect()
+            } else {
+                vec![]
+            };
+            let forces = |block: &Block| {
+                let mut slots = vec![[0.0; 3]; block.len() * 4];
+                let mut checks = vec![tled::element::ElementCheck::NONE; block.num_chunks()];
+                assert!(block.forces_into(&u, &nodal, &mut slots, &mut checks).ok());
+                slots
+            };
+            let all = forces(b);
+            let n = b.len();
+            assert!((n - 2) % 8 != 0, "{name}: the subset must end mid-group");
+            let order: Vec<usize> = (0..n).map(|k| (k + 3) % n).skip(2).collect();
+            let conn: Vec<usize> = order.iter().flat_map(|&e| b.element_nodes(e).iter().map(|&i| i as usize)).collect();
+            let m = if svk_law { svk(brain(0.45)) } else { neo(brain(0.45)) };
+            let moved = Block::new(f, "moved", &model.nodes, &conn, m, 0.075, 0, Default::default()).unwrap();
+            let got = forces(&moved);
+            for (k, &e) in order.iter().enumerate() {
+                for a in 0..4 {
+                    let (x, y) = (got[4 * k + a], all[4 * e + a]);
+                    assert!(
+                        x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
+                        "{name} svk={svk_law}: element {e} node {a} in lane {} (was {}): {x:?} vs {y:?}",
+                        k % 8,
+                        e % 8
+                    );
+                }
+            }
+        }
+    }
+}

@@ -42,7 +42,7 @@
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{von_mises, Elastic, Material};
-use crate::math::{lane, set_lane, Mat3, Mat3Lanes};
+use crate::math::{cofactor_lanes, det_lanes, lane, set_lane, Mat3, Mat3Lanes};
 use crate::mesh::HEX8_NATURAL;
 
 /// 1/√3, the 2-point Gauss abscissa.
@@ -276,22 +276,6 @@ fn deformation_gradients(p: &Hex8FullPre, ue: &[[f64; 3]; 8]) -> [Mat3; 8] {
     fs
 }
 
-/// cof(F) at the 8 points: cof_ij = F_(i+1)(j+1) F_(i+2)(j+2) − F_(i+1)(j+2) F_(i+2)(j+1).
-#[inline(always)]
-fn cofactor_lanes(f: &Mat3Lanes) -> Mat3Lanes {
-    let mut c = [[[0.0; 8]; 3]; 3];
-    for i in 0..3 {
-        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
-        for j in 0..3 {
-            let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
-            for g in 0..8 {
-                c[i][j][g] = f[i1][j1][g] * f[i2][j2][g] - f[i1][j2][g] * f[i2][j1][g];
-            }
-        }
-    }
-    c
-}
-
 /// Force kernel (module docs), inlined into the block layer's per-chunk functions. Every step
 /// runs on all 8 Gauss points at once (point-minor arrays, [`crate::math::Lanes`]).
 #[inline(always)]
@@ -307,11 +291,7 @@ fn forces_kernel<M: Material>(
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
         let f = deformation_gradient_lanes(p, &super::gather8(c, u));
         let cof = cofactor_lanes(&f);
-        // J = row 0 of F · row 0 of cof(F)
-        let mut js = [0.0; 8];
-        for g in 0..8 {
-            js[g] = f[0][0][g] * cof[0][0][g] + f[0][1][g] * cof[0][1][g] + f[0][2][g] * cof[0][2][g];
-        }
+        let js = det_lanes(&f, &cof);
         let mut vol = 0.0;
         for g in 0..8 {
             vol += p.w[g] * js[g];

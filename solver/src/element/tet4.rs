@@ -81,8 +81,8 @@
 //! see the test `critical_time_step_is_conservative` in tests/elements.rs for meshes).
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
-use crate::material::{cofactor, von_mises, Elastic, Material};
-use crate::math::Mat3;
+use crate::material::{von_mises, Elastic, Material};
+use crate::math::{cofactor_lanes, det_lanes, lane, set_lane, Mat3, Mat3Lanes, IDENTITY_LANES};
 
 /// How a tet block takes its volumetric response.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -177,7 +177,18 @@ fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
     check.note(e, j, fe.iter().flatten().all(|v| v.is_finite()));
 }
 
-/// Plain tet4 force kernel, inlined into the block layer's per-chunk functions.
+/// Elements per group of the force kernels: the material law runs on a group at once, one element
+/// per lane ([`crate::math::Lanes`]).
+const GROUP: usize = 8;
+
+/// Plain tet4 force kernel, inlined into the block layer's per-chunk functions. The elements go
+/// in groups of [`GROUP`]: F of each, then the stress of the whole group with the elements as
+/// lanes, then each element's nodal forces. A tet's F and forces are a few dozen operations; its
+/// stress is a chain of dependent ones (J^(−2/3) by four Newton steps above all), which one
+/// element at a time left the core waiting on; as lanes the chain runs once per group, and
+/// vectorised. Each lane's arithmetic is the law's scalar `pk1_and_j` (`Material::pk1_lanes`
+/// matches it bit for bit for the neo-Hookean law), so a result does not depend on where an
+/// element falls in a group; lanes past the end of the range hold F = I and are discarded.
 #[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
@@ -188,18 +199,34 @@ fn forces_kernel<M: Material>(
     out: &mut [[f64; 3]],
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
-    for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let f = deformation_gradient(p, c, u);
-        let (pk, j) = mat.pk1_and_j(&f);
-        let fe = nodal_forces(p, &pk);
-        out[4 * e..4 * e + 4].copy_from_slice(&fe);
-        note(&mut check, first + e, j, &fe);
+    for (k, (cg, pg)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).enumerate() {
+        let f = group_deformation_gradients(cg, pg, u);
+        let cof = cofactor_lanes(&f);
+        let js = det_lanes(&f, &cof);
+        let pk = mat.pk1_lanes(&f, &cof, &js);
+        for (l, p) in pg.iter().enumerate() {
+            let e = k * GROUP + l;
+            let fe = nodal_forces(p, &lane(&pk, l));
+            out[4 * e..4 * e + 4].copy_from_slice(&fe);
+            note(&mut check, first + e, js[l], &fe);
+        }
     }
     check
 }
 
+/// F of a group of up to [`GROUP`] elements as lanes; lanes past the group's end hold F = I.
+#[inline(always)]
+fn group_deformation_gradients(cg: &[[u32; 4]], pg: &[Tet4Pre], u: &[[f64; 3]]) -> Mat3Lanes {
+    let mut f = IDENTITY_LANES;
+    for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
+        set_lane(&mut f, l, &deformation_gradient(p, c, u));
+    }
+    f
+}
+
 /// Averaged-volume (ANP/IANP) force kernel: P̂ = P(F) + (p(J̃) − p(J)) cof(F) with
-/// J̃ = scale · ¼ Σ_a nodal[a] + shift ((1, 0) for ANP's nodal J_a; (1/κ, 1) for IANP's p_a).
+/// J̃ = scale · ¼ Σ_a nodal[a] + shift ((1, 0) for ANP's nodal J_a; (1/κ, 1) for IANP's p_a),
+/// in groups as [`forces_kernel`].
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn averaged_forces_kernel<M: Material>(
@@ -214,15 +241,30 @@ fn averaged_forces_kernel<M: Material>(
     out: &mut [[f64; 3]],
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
-    for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let f = deformation_gradient(p, c, u);
-        let (pk, j) = mat.pk1_and_j(&f);
-        let mean = 0.25 * (nodal[c[0] as usize] + nodal[c[1] as usize] + nodal[c[2] as usize] + nodal[c[3] as usize]);
-        let jt = scale * mean + shift;
-        let pk = pk + cofactor(&f) * (mat.pressure(jt) - mat.pressure(j));
-        let fe = nodal_forces(p, &pk);
-        out[4 * e..4 * e + 4].copy_from_slice(&fe);
-        note(&mut check, first + e, j, &fe);
+    for (k, (cg, pg)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).enumerate() {
+        let f = group_deformation_gradients(cg, pg, u);
+        let cof = cofactor_lanes(&f);
+        let js = det_lanes(&f, &cof);
+        let mut pk = mat.pk1_lanes(&f, &cof, &js);
+        let mut dp = [0.0; GROUP];
+        for (l, c) in cg.iter().enumerate() {
+            let mean = 0.25 * (nodal[c[0] as usize] + nodal[c[1] as usize] + nodal[c[2] as usize] + nodal[c[3] as usize]);
+            let jt = scale * mean + shift;
+            dp[l] = mat.pressure(jt) - mat.pressure(js[l]);
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                for l in 0..GROUP {
+                    pk[i][j][l] += cof[i][j][l] * dp[l];
+                }
+            }
+        }
+        for (l, p) in pg.iter().enumerate() {
+            let e = k * GROUP + l;
+            let fe = nodal_forces(p, &lane(&pk, l));
+            out[4 * e..4 * e + 4].copy_from_slice(&fe);
+            note(&mut check, first + e, js[l], &fe);
+        }
     }
     check
 }
