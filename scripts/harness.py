@@ -238,9 +238,11 @@ def run_oracle(problem_dir: Path, element: str, extra: list[str] | None = None, 
     out.parent.mkdir(parents=True, exist_ok=True)
     # one solve per cache entry even when reports run side by side (run_reports.py --parallel):
     # the second process waits on the lock and then reads the first one's result
+    solved = False
     with open(out.parent / f".{tag}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if force or not (out / "result.json").exists():
+            solved = True
             log(f"oracle {element} on {problem_dir} -> {out}")
             cmd, env = oracle_cmd(problem_dir, element, out, extra, ranks)
             p = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -252,6 +254,9 @@ def run_oracle(problem_dir: Path, element: str, extra: list[str] | None = None, 
     res["u"] = np.load(out / "displacement.npy")
     res["dir"] = str(out)
     res["input_hash"] = key
+    # whether this call solved (False: the cache held the result, or another process solved it
+    # while this one waited on the lock): a caller that times the solve must know which
+    res["solved_here"] = solved
     return res
 
 

@@ -205,12 +205,18 @@ def execute(job: dict) -> dict:
     elif job["kind"] == "oracle":
         cached = H.RUNS / "oracle_cache" / H.oracle_key(d) / "-".join([job["element"], *(a.strip("-") for a in job.get("extra") or [])])
         # a timed job needs the CPU time of its own solve: a cached result without it is solved again
-        pre = (cached / "result.json").exists()
-        force = job.get("timed", True) and pre and not (cached / "cpu.json").exists()
+        timed = job.get("timed", True)
+        force = timed and (cached / "result.json").exists() and not (cached / "cpu.json").exists()
         c0 = _cpu()
         res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
-        ran = force or not pre
-        if ran and job.get("timed", True):
+        if timed and not res["solved_here"] and not (Path(res["dir"]) / "cpu.json").exists():
+            # another process (a report running beside this study) solved it while this job
+            # waited on the cache lock: this job's CPU time is the wait, not the solve (a coarse
+            # cylinder oracle once read 0.149 s CPU for 3.5 s wall). Solve again, timed.
+            H.log(f"study: oracle {job['element']} on {d} was solved by another process; solving again to time it")
+            c0 = _cpu()
+            res = H.run_oracle(d, job["element"], job.get("extra"), force=True)
+        if res["solved_here"] and timed:
             R.write_json_atomic(Path(res["dir"]) / "cpu.json", {"cpu_seconds": _cpu() - c0, "cpu_clock": CPU_CLOCK, "loadavg": os.getloadavg()[0],
                                                                 "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")})
         cj = Path(res["dir"]) / "cpu.json"
