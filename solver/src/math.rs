@@ -4,8 +4,9 @@ pub type Real = f64;
 pub type Vec3 = nalgebra::Vector3<f64>;
 pub type Mat3 = nalgebra::Matrix3<f64>;
 
-/// Eight values, one per point of a group computed at once (hex8_full's Gauss points): each
-/// operation on them is two 4-wide vector operations.
+/// Eight values, one per point of a group computed at once (hex8_full's Gauss points, or the
+/// elements of a group of the tet4 kernels): each operation on them is two 4-wide vector
+/// operations.
 pub type Lanes = [f64; 8];
 
 /// A 3×3 matrix at 8 points, point-minor: `m[i][j][g]`.
