@@ -203,17 +203,15 @@ def execute(job: dict) -> dict:
     if job["kind"] == "tled":
         res = _run_tled(job)
     elif job["kind"] == "oracle":
-        cached = H.RUNS / "oracle_cache" / H.oracle_key(d) / "-".join([job["element"], *(a.strip("-") for a in job.get("extra") or [])])
-        # a timed job needs the CPU time of its own solve: a cached result without it is solved again
+        # a timed job needs the CPU time of its own solve. When this call did not solve (the cache
+        # held the result without a timing, or another process, a report running beside the
+        # study, solved it while this job waited on the cache lock: a coarse cylinder oracle once
+        # read 0.149 s CPU for 3.5 s wall) and no timing is on record, solve again, timed.
         timed = job.get("timed", True)
-        force = timed and (cached / "result.json").exists() and not (cached / "cpu.json").exists()
         c0 = _cpu()
-        res = H.run_oracle(d, job["element"], job.get("extra"), force=force)
+        res = H.run_oracle(d, job["element"], job.get("extra"))
         if timed and not res["solved_here"] and not (Path(res["dir"]) / "cpu.json").exists():
-            # another process (a report running beside this study) solved it while this job
-            # waited on the cache lock: this job's CPU time is the wait, not the solve (a coarse
-            # cylinder oracle once read 0.149 s CPU for 3.5 s wall). Solve again, timed.
-            H.log(f"study: oracle {job['element']} on {d} was solved by another process; solving again to time it")
+            H.log(f"study: oracle {job['element']} on {d} has no timing of its own solve; solving again to time it")
             c0 = _cpu()
             res = H.run_oracle(d, job["element"], job.get("extra"), force=True)
         if res["solved_here"] and timed:

@@ -239,8 +239,7 @@ fn grouped_tet4_forces_do_not_depend_on_the_place_in_a_group() {
             assert!((n - 2) % 8 != 0, "{name}: the subset must end mid-group");
             let order: Vec<usize> = (0..n).map(|k| (k + 3) % n).skip(2).collect();
             let conn: Vec<usize> = order.iter().flat_map(|&e| b.element_nodes(e).iter().map(|&i| i as usize)).collect();
-            let m = if svk_law { svk(brain(0.45)) } else { neo(brain(0.45)) };
-            let moved = Block::new(f, "moved", &model.nodes, &conn, m, 0.075, 0, Default::default()).unwrap();
+            let moved = Block::new(f, "moved", &model.nodes, &conn, *b.material(), 0.075, 0, Default::default()).unwrap();
             let got = forces(&moved);
             for (k, &e) in order.iter().enumerate() {
                 for a in 0..4 {

@@ -1,6 +1,6 @@
 //! The solver's integration tests, one file per subject (tests/README.md lists them), linked into
 //! one test binary: a binary per file linked the whole crate with wgpu and faer nineteen times
-//! (3.5 GB of test binaries; a CI machine ran out of disk linking them). nextest still runs each
+//! (3.5 GB of test binaries; a CI run's linker died with SIGBUS writing them, as on a full disk). nextest still runs each
 //! test in its own process: `cargo nextest run -p tled --test suite -E 'test(/^dr_guard::/)'`
 //! selects one file's tests.
 

@@ -82,7 +82,7 @@
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{von_mises, Elastic, Material};
-use crate::math::{cofactor_lanes, det_lanes, lane, set_lane, Mat3, Mat3Lanes, IDENTITY_LANES};
+use crate::math::{cofactor_lanes, det_lanes, lane, set_lane, Mat3, IDENTITY_LANES};
 
 /// How a tet block takes its volumetric response.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -181,17 +181,21 @@ fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
 /// per lane ([`crate::math::Lanes`]).
 const GROUP: usize = 8;
 
-/// Plain tet4 force kernel, inlined into the block layer's per-chunk functions. The elements go
-/// in groups of [`GROUP`]: F of each, then the stress of the whole group with the elements as
-/// lanes, then each element's nodal forces. A tet's F and forces are a few dozen operations; its
-/// stress is a chain of dependent ones (J^(−2/3) by four Newton steps above all), which one
-/// element at a time left the core waiting on; as lanes the chain runs once per group, and
-/// vectorised. Each lane's arithmetic is the law's scalar `pk1_and_j` (`Material::pk1_lanes`
+/// Force kernel of the tet formulations, inlined into the block layer's per-chunk functions. The
+/// elements go in groups of [`GROUP`]: F of each, then the stress of the whole group with the
+/// elements as lanes, then each element's nodal forces. A tet's F and forces are a few dozen
+/// operations; its stress is a chain of dependent ones (J^(−2/3) by four Newton steps above all),
+/// which one element at a time left the core waiting on; as lanes the chain runs once per group,
+/// and vectorised. Each lane's arithmetic is the law's scalar `pk1_and_j` (`Material::pk1_lanes`
 /// matches it bit for bit for the neo-Hookean law), so a result does not depend on where an
 /// element falls in a group; lanes past the end of the range hold F = I and are discarded.
+///
+/// `averaged` = (scale, shift, nodal) for ANP/IANP/VANP: P̂ = P(F) + (p(J̃) − p(J)) cof(F) with
+/// J̃ = scale · ¼ Σ_a nodal[a] + shift ((1, 0) for ANP's nodal J_a; (1/κ, 1) for IANP's p_a).
 #[inline(always)]
 fn forces_kernel<M: Material>(
     mat: M,
+    averaged: Option<(f64, f64, &[f64])>,
     conn: &[[u32; 4]],
     pre: &[Tet4Pre],
     first: usize,
@@ -200,62 +204,25 @@ fn forces_kernel<M: Material>(
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
     for (k, (cg, pg)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).enumerate() {
-        let f = group_deformation_gradients(cg, pg, u);
-        let cof = cofactor_lanes(&f);
-        let js = det_lanes(&f, &cof);
-        let pk = mat.pk1_lanes(&f, &cof, &js);
-        for (l, p) in pg.iter().enumerate() {
-            let e = k * GROUP + l;
-            let fe = nodal_forces(p, &lane(&pk, l));
-            out[4 * e..4 * e + 4].copy_from_slice(&fe);
-            note(&mut check, first + e, js[l], &fe);
+        let mut f = IDENTITY_LANES;
+        for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
+            set_lane(&mut f, l, &deformation_gradient(p, c, u));
         }
-    }
-    check
-}
-
-/// F of a group of up to [`GROUP`] elements as lanes; lanes past the group's end hold F = I.
-#[inline(always)]
-fn group_deformation_gradients(cg: &[[u32; 4]], pg: &[Tet4Pre], u: &[[f64; 3]]) -> Mat3Lanes {
-    let mut f = IDENTITY_LANES;
-    for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
-        set_lane(&mut f, l, &deformation_gradient(p, c, u));
-    }
-    f
-}
-
-/// Averaged-volume (ANP/IANP) force kernel: P̂ = P(F) + (p(J̃) − p(J)) cof(F) with
-/// J̃ = scale · ¼ Σ_a nodal[a] + shift ((1, 0) for ANP's nodal J_a; (1/κ, 1) for IANP's p_a),
-/// in groups as [`forces_kernel`].
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn averaged_forces_kernel<M: Material>(
-    mat: M,
-    scale: f64,
-    shift: f64,
-    conn: &[[u32; 4]],
-    pre: &[Tet4Pre],
-    first: usize,
-    nodal: &[f64],
-    u: &[[f64; 3]],
-    out: &mut [[f64; 3]],
-) -> ElementCheck {
-    let mut check = ElementCheck::NONE;
-    for (k, (cg, pg)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).enumerate() {
-        let f = group_deformation_gradients(cg, pg, u);
         let cof = cofactor_lanes(&f);
         let js = det_lanes(&f, &cof);
         let mut pk = mat.pk1_lanes(&f, &cof, &js);
-        let mut dp = [0.0; GROUP];
-        for (l, c) in cg.iter().enumerate() {
-            let mean = 0.25 * (nodal[c[0] as usize] + nodal[c[1] as usize] + nodal[c[2] as usize] + nodal[c[3] as usize]);
-            let jt = scale * mean + shift;
-            dp[l] = mat.pressure(jt) - mat.pressure(js[l]);
-        }
-        for i in 0..3 {
-            for j in 0..3 {
-                for l in 0..GROUP {
-                    pk[i][j][l] += cof[i][j][l] * dp[l];
+        if let Some((scale, shift, nodal)) = averaged {
+            let mut dp = [0.0; GROUP];
+            for (l, c) in cg.iter().enumerate() {
+                let mean =
+                    0.25 * (nodal[c[0] as usize] + nodal[c[1] as usize] + nodal[c[2] as usize] + nodal[c[3] as usize]);
+                dp[l] = mat.pressure(scale * mean + shift) - mat.pressure(js[l]);
+            }
+            for i in 0..3 {
+                for j in 0..3 {
+                    for l in 0..GROUP {
+                        pk[i][j][l] += cof[i][j][l] * dp[l];
+                    }
                 }
             }
         }
@@ -361,8 +328,8 @@ impl Kernel for Tet4 {
         out: &mut [[f64; 3]],
     ) -> ElementCheck {
         match self.average_map(&mat) {
-            None => forces_kernel(mat, conn, pre, first, u, out),
-            Some((s, t)) => averaged_forces_kernel(mat, s, t, conn, pre, first, nodal, u, out),
+            None => forces_kernel(mat, None, conn, pre, first, u, out),
+            Some((s, t)) => forces_kernel(mat, Some((s, t, nodal)), conn, pre, first, u, out),
         }
     }
     /// Strain energy (module docs); `nodal` as for [`Kernel::forces`].
