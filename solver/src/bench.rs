@@ -282,7 +282,8 @@ pub fn target_and_peer(formulation: Formulation, elements: usize) -> (Option<f64
 fn target_summary(table: &serde_json::Value) -> String {
     let rows: Vec<&serde_json::Value> = table["rows"].as_array().map(|r| r.iter().collect()).unwrap_or_default();
     let find = |f: &str, n: u64, t: u64| {
-        rows.iter().find(|r| r["formulation"] == f && r["cells"].as_u64() == Some(n) && r["threads"].as_u64() == Some(t))
+        rows.iter()
+            .find(|r| r["formulation"] == f && r["cells"].as_u64() == Some(n) && r["threads"].as_u64() == Some(t))
     };
     let verdict = |ok: bool| if ok { "met" } else { "missed" };
     let mut s = String::from(
@@ -302,7 +303,8 @@ fn target_summary(table: &serde_json::Value) -> String {
             .ok()
             .and_then(|v| v.first().copied())
             .and_then(|form| target_and_peer(form, elements as usize).0);
-        let speedup = find(f, n, 1).and_then(|one| one["tled_step_ns_per_element_step"].as_f64()).map(|one| one / step2);
+        let speedup =
+            find(f, n, 1).and_then(|one| one["tled_step_ns_per_element_step"].as_f64()).map(|one| one / step2);
         let dr = two["dr_over_tled"].as_f64().unwrap_or(f64::NAN);
         s.push_str(&format!(
             "| {f} | {elements} | {step2:.1} | {} | {} | {} | {} | {dr:.2} | {} |\n",
@@ -468,11 +470,8 @@ pub fn run_gpu(
     for path in cases {
         let case = crate::case::load(path, None)?;
         // A Newton case's loop on the GPU is DR's (Newton runs on the CPU only).
-        let solver = if case.solver.is_static() {
-            Solver::Dr(case.dr.clone())
-        } else {
-            Solver::Tled(case.tled.clone())
-        };
+        let solver =
+            if case.solver.is_static() { Solver::Dr(case.dr.clone()) } else { Solver::Tled(case.tled.clone()) };
         rows.push(gpu_row(&gpu, &case.label(), &case.model, solver, iterations, repeats));
     }
     let block = block_model(n);

@@ -102,7 +102,8 @@ enum Command {
 }
 
 fn parse_override(s: &str) -> Result<tled::case::Override, String> {
-    tled::case::Override::parse(s).map_err(|e| e.diagnostics.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("; "))
+    tled::case::Override::parse(s)
+        .map_err(|e| e.diagnostics.iter().map(|d| d.message.clone()).collect::<Vec<_>>().join("; "))
 }
 
 fn fail(e: &tled::error::Error, code: u8) -> ExitCode {
@@ -454,10 +455,9 @@ fn bench_gpu(_: &[PathBuf], _: usize, _: usize, _: usize, _: Option<PathBuf>) ->
 fn describe(c: &tled::case::Case) -> String {
     let size = format!("{} nodes, {} elements", c.model.num_nodes(), c.model.num_elements());
     match c.solver {
-        tled::case::SolverKind::Newton => format!(
-            "{size}, static Newton to {:e} m, {} initial increment(s)",
-            c.newton.tolerance, c.newton.increments
-        ),
+        tled::case::SolverKind::Newton => {
+            format!("{size}, static Newton to {:e} m, {} initial increment(s)", c.newton.tolerance, c.newton.increments)
+        }
         tled::case::SolverKind::Dr => format!(
             "{size}, dynamic relaxation to ε = {:e} m, at most {} iterations",
             c.dr.tolerance, c.dr.max_iterations

@@ -78,21 +78,13 @@ pub fn write_mesh(case: &Case, vtu_path: &Path) -> Result<()> {
         .map_err(|e| io_err(vtu_path, e))?;
     let json_path = vtu_path.with_extension("json");
     let name = vtu_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    write_json(&json_path, &case.problem_json(&name))
-        .map_err(|e| io_err(&json_path, e))
+    write_json(&json_path, &case.problem_json(&name)).map_err(|e| io_err(&json_path, e))
 }
 
 /// Every output either solver writes under a fixed name (besides the time series, see
 /// [`is_series`]): a run's set replaces all of them, so nothing stale remains.
-const OUTPUTS: [&str; 7] = [
-    "result.vtu",
-    "summary.json",
-    "energy.csv",
-    "failure.json",
-    "dr_history.csv",
-    "not_converged.vtu",
-    "result.pvd",
-];
+const OUTPUTS: [&str; 7] =
+    ["result.vtu", "summary.json", "energy.csv", "failure.json", "dr_history.csv", "not_converged.vtu", "result.pvd"];
 
 /// Name of time-series file `k` (`output.every`).
 fn series_name(k: usize) -> String {
@@ -109,11 +101,8 @@ fn is_series(name: &str) -> bool {
 /// The time-series files a previous run left in `dir`.
 fn series_in(dir: &Path) -> Result<Vec<String>> {
     let entries = std::fs::read_dir(dir).map_err(|e| io_err(dir, e))?;
-    let mut names: Vec<String> = entries
-        .flatten()
-        .filter_map(|e| e.file_name().to_str().map(str::to_string))
-        .filter(|n| is_series(n))
-        .collect();
+    let mut names: Vec<String> =
+        entries.flatten().filter_map(|e| e.file_name().to_str().map(str::to_string)).filter(|n| is_series(n)).collect();
     names.sort();
     Ok(names)
 }
@@ -169,11 +158,8 @@ impl Staging {
     /// the failure are dropped with the staging directory). Renames within one directory tree:
     /// nothing here can run out of space.
     fn commit(self, marker: &str, series: &[String]) -> Result<()> {
-        let staged: Vec<&str> = OUTPUTS
-            .into_iter()
-            .filter(|n| self.path(n).is_file())
-            .chain(series.iter().map(String::as_str))
-            .collect();
+        let staged: Vec<&str> =
+            OUTPUTS.into_iter().filter(|n| self.path(n).is_file()).chain(series.iter().map(String::as_str)).collect();
         let old_series = series_in(&self.out)?;
         // The fixed names, this set's series and the previous one's, each once (sorted).
         let targets: std::collections::BTreeSet<&str> =
@@ -232,8 +218,9 @@ fn write_failure(case: &Case, stage: Staging, solver: &str, mut e: Error) -> Err
         "date": timestamp(),
     });
     let p = stage.path("failure.json");
-    let written =
-        write_json(&p, &failure).map_err(|w| io_err(&stage.out.join("failure.json"), w)).and_then(|()| stage.commit("failure.json", &[]));
+    let written = write_json(&p, &failure)
+        .map_err(|w| io_err(&stage.out.join("failure.json"), w))
+        .and_then(|()| stage.commit("failure.json", &[]));
     if let Err(w) = written {
         e.diagnostics.extend(w.diagnostics);
     }

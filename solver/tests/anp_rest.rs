@@ -72,15 +72,15 @@ fn asymmetry(k: &DMatrix<f64>) -> f64 {
 fn anp_and_ianp_are_not_variational_across_materials_and_vanp_is() {
     let mesh = tet_mesh(3);
     let mut rng = Lcg(3);
-    let u: Vec<[f64; 3]> =
-        mesh.nodes.iter().map(|x| [0.002 * rng.next(), 0.002 * rng.next(), -0.05 * x[2] + 0.002 * rng.next()]).collect();
+    let u: Vec<[f64; 3]> = mesh
+        .nodes
+        .iter()
+        .map(|x| [0.002 * rng.next(), 0.002 * rng.next(), -0.05 * x[2] + 0.002 * rng.next()])
+        .collect();
     for f in AVERAGED {
         let model = bi_material(&mesh, f, bottom_fixed(&mesh));
-        let u: Vec<[f64; 3]> = u
-            .iter()
-            .zip(&mesh.nodes)
-            .map(|(v, x)| if x[2].abs() < 1e-12 { [0.0; 3] } else { *v })
-            .collect();
+        let u: Vec<[f64; 3]> =
+            u.iter().zip(&mesh.nodes).map(|(v, x)| if x[2].abs() < 1e-12 { [0.0; 3] } else { *v }).collect();
         let (k0, k1) = (scaled_tangent(&model, &vec![[0.0; 3]; mesh.num_nodes()]), scaled_tangent(&model, &u));
         let (a0, a1) = (asymmetry(&k0), asymmetry(&k1));
         // Eigenvalues λ of M⁻¹K (free motion ~ exp(±i√λ t)): complex λ grow while they oscillate.
@@ -209,9 +209,13 @@ fn damped_averaged_runs_come_to_rest_without_regrowth() {
         let end = *ratio.last().unwrap();
         // The lowest KE/SE after the load is held, and whether it rose by 100× from there.
         let after: Vec<f64> = r.history.iter().zip(&ratio).filter(|(s, _)| s.time > 1.0).map(|(_, q)| *q).collect();
-        let (lo_at, lo) = after.iter().enumerate().fold((0, f64::INFINITY), |a, (i, &q)| if q < a.1 { (i, q) } else { a });
+        let (lo_at, lo) =
+            after.iter().enumerate().fold((0, f64::INFINITY), |a, (i, &q)| if q < a.1 { (i, q) } else { a });
         let regrowth = after[lo_at..].iter().copied().fold(0.0, f64::max) / lo;
-        eprintln!("{:>9}, α = 20/s: KE/SE at the end {end:.2e}, lowest {lo:.2e}, regrowth from there ×{regrowth:.2e}", f.name());
+        eprintln!(
+            "{:>9}, α = 20/s: KE/SE at the end {end:.2e}, lowest {lo:.2e}, regrowth from there ×{regrowth:.2e}",
+            f.name()
+        );
         if f == Formulation::Tet4Vanp {
             assert!(end < 1e-8, "tet4_vanp not at rest: KE/SE = {end:e}");
             assert!(regrowth < 100.0, "tet4_vanp: kinetic energy grew again ×{regrowth:e}");
@@ -272,8 +276,11 @@ fn the_whole_stress_form_has_no_potential_even_on_one_material() {
     let mat = tled::material::NeoHookean::from_elastic(&e);
     let anp = single_model(&mesh, Formulation::Tet4Anp, neo(e), Constraints::default(), vec![]);
     let mut rng = Lcg(12);
-    let u: Vec<[f64; 3]> =
-        mesh.nodes.iter().map(|x| [0.003 * rng.next() + 0.1 * x[1], 0.003 * rng.next(), 0.003 * rng.next() - 0.1 * x[2]]).collect();
+    let u: Vec<[f64; 3]> = mesh
+        .nodes
+        .iter()
+        .map(|x| [0.003 * rng.next() + 0.1 * x[1], 0.003 * rng.next(), 0.003 * rng.next() - 0.1 * x[2]])
+        .collect();
     let tangent = |force: &dyn Fn(&[[f64; 3]]) -> Vec<[f64; 3]>| {
         let m = 3 * u.len();
         let h = 1e-7;

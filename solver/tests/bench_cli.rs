@@ -82,16 +82,32 @@ fn tet_cells_size_the_tet_blocks() {
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("bench.json");
     let (code, err) = tled(&[
-        "bench", "--formulation", "hex8_ui,tet4", "--cells", "2", "--tet-cells", "1", "--steps", "1", "--repeats", "1",
-        "--threads", "1", "--json", out.to_str().unwrap(),
+        "bench",
+        "--formulation",
+        "hex8_ui,tet4",
+        "--cells",
+        "2",
+        "--tet-cells",
+        "1",
+        "--steps",
+        "1",
+        "--repeats",
+        "1",
+        "--threads",
+        "1",
+        "--json",
+        out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let rows = v["rows"].as_array().unwrap();
-    let elements: Vec<(String, u64)> =
-        rows.iter().map(|r| (r["formulation"].as_str().unwrap().to_string(), r["elements"].as_u64().unwrap())).collect();
+    let elements: Vec<(String, u64)> = rows
+        .iter()
+        .map(|r| (r["formulation"].as_str().unwrap().to_string(), r["elements"].as_u64().unwrap()))
+        .collect();
     assert_eq!(elements, [("hex8_ui".to_string(), 8), ("tet4".to_string(), 6)]);
-    let (code, err) = tled(&["bench", "--cells", "2", "--tet-cells", "0", "--steps", "1", "--repeats", "1", "--threads", "1"]);
+    let (code, err) =
+        tled(&["bench", "--cells", "2", "--tet-cells", "0", "--steps", "1", "--repeats", "1", "--threads", "1"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--tet-cells 0"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();

@@ -185,7 +185,11 @@ fn constant_curve_with_a_duration_is_an_error() {
         .replace("duration = 1.0\n", "curve = \"constant\"\n")
         .replace("type = \"tled\"\nend_time = 1.0", "type = \"dr\"");
     let c = load_str(&dr, &file(), None).unwrap();
-    assert!(c.warnings.iter().any(|w| w.contains("boundary.pull") && w.contains("first iteration")), "{:?}", c.warnings);
+    assert!(
+        c.warnings.iter().any(|w| w.contains("boundary.pull") && w.contains("first iteration")),
+        "{:?}",
+        c.warnings
+    );
 }
 
 #[test]
@@ -269,23 +273,33 @@ fn cli_set_on_run_check_and_mesh() {
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["end_time"], 0.02);
     assert_eq!(summary["overrides"][0], "materials.soft.youngs_modulus=12000");
     let mesh = dir.join("mesh.vtu");
     let st = tled()
-        .args(["mesh", case.to_str().unwrap(), "--out", mesh.to_str().unwrap(), "--set", "materials.soft.youngs_modulus=12000"])
+        .args([
+            "mesh",
+            case.to_str().unwrap(),
+            "--out",
+            mesh.to_str().unwrap(),
+            "--set",
+            "materials.soft.youngs_modulus=12000",
+        ])
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let problem: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(mesh.with_extension("json")).unwrap()).unwrap();
+    let problem: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(mesh.with_extension("json")).unwrap()).unwrap();
     assert_eq!(problem["element_sets"][0]["material"]["E"], 12000.0);
     // a bad override: exit status 2, naming the key and the value, for check as for run
     let st = tled().args(["check", case.to_str().unwrap(), "--set", "solver.end_time=-1"]).output().unwrap();
     let err = String::from_utf8_lossy(&st.stderr);
     assert_eq!(st.status.code(), Some(2), "{err}");
     assert!(err.contains("solver.end_time") && err.contains("-1"), "{err}");
-    let st = tled().args(["run", case.to_str().unwrap(), "--out", out.to_str().unwrap(), "--set", "oops"]).output().unwrap();
+    let st =
+        tled().args(["run", case.to_str().unwrap(), "--out", out.to_str().unwrap(), "--set", "oops"]).output().unwrap();
     assert_eq!(st.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&st.stderr).contains("KEY.PATH=VALUE"));
 }
@@ -321,7 +335,8 @@ fn summary_keys_are_documented_and_versioned() {
         let out = case.parent().unwrap().join("out");
         let st = tled().args(["run", case.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
         assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
         let version = s["schema_version"].as_u64().expect("summary.json has a schema_version");
         assert!(doc.contains(&format!("schema_version = {version}")), "docs/summary.md documents version {version}");
         for key in s.as_object().unwrap().keys() {

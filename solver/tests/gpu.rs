@@ -9,7 +9,6 @@ use std::path::PathBuf;
 use tled::gpu::Gpu;
 use tled::mesh::FileIds;
 
-
 fn case_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("cases").join(name).join("case.toml")
 }
@@ -119,8 +118,13 @@ fn unsupported_features_are_refused_by_name() {
         (tled::element::Formulation::Hex8Ps, mesh.clone()),
         (tled::element::Formulation::Tet4Vanp, tled::mesh::generate::hex_to_tet(&mesh)),
     ] {
-        let model =
-            crate::common::single_model(&m, f, crate::common::neo(crate::common::brain(0.49)), tled::model::Constraints::default(), vec![]);
+        let model = crate::common::single_model(
+            &m,
+            f,
+            crate::common::neo(crate::common::brain(0.49)),
+            tled::model::Constraints::default(),
+            vec![],
+        );
         let why = tled::gpu::unsupported(&model).expect("CPU only");
         assert!(why.contains(&format!("formulation {} is not implemented", f.name())), "{why}");
     }

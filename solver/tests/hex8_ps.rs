@@ -79,7 +79,11 @@ fn stabilisation_is_objective_in_a_deformed_state() {
         .iter()
         .map(|x| {
             let bend = 0.3 * x[0] * x[2] * 10.0;
-            [bend + 0.002 * rng.next(), 0.002 * rng.next() - 0.05 * x[1], -0.5 * x[0] * x[0] * 10.0 + 0.002 * rng.next()]
+            [
+                bend + 0.002 * rng.next(),
+                0.002 * rng.next() - 0.05 * x[1],
+                -0.5 * x[0] * x[0] * 10.0 + 0.002 * rng.next(),
+            ]
         })
         .collect();
     let r = Rotation3::from_euler_angles(0.7, -0.4, 1.9);

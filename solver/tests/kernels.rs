@@ -181,19 +181,36 @@ fn kernels_match_the_reference_formulas() {
     }
 }
 
+/// Forces and the element check (smallest J and its element) of every element. The wide-vector
+/// build of hex8_ui is explicit AVX2 code, the portable one plain Rust: both laws, so that the
+/// material's lane form (neo-Hookean) and the default one (Saint Venant–Kirchhoff) are covered.
 #[test]
 fn kernels_are_bit_identical_on_1_and_2_threads_and_both_builds() {
     for (name, f) in Formulation::ALL {
-        let (model, u) = setup(f, false);
-        assert!(model.blocks[0].num_chunks() > 1, "{name}: the test needs several chunks");
-        let one = in_pool(1, || slots(&model, &u));
-        let two = in_pool(2, || slots(&model, &u));
-        tled::element::set_wide_vectors(false);
-        let portable = in_pool(2, || slots(&model, &u));
-        tled::element::set_wide_vectors(true);
-        let bits = |s: &[[f64; 3]]| s.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert!(bits(&one) == bits(&two), "{name}: 1 vs 2 threads differ");
-        assert!(bits(&one) == bits(&portable), "{name}: the portable and the wide-vector builds differ");
+        for svk_law in [false, true] {
+            let (model, u) = setup(f, svk_law);
+            assert!(model.blocks[0].num_chunks() > 1, "{name}: the test needs several chunks");
+            let run = || {
+                let mut ws = model.workspace();
+                let mut f = vec![[0.0; 3]; model.num_nodes()];
+                let check = model.internal_forces_into(&u, &mut ws, &mut f);
+                assert!(check.ok());
+                (ws.slots, check.min_j.to_bits(), check.element)
+            };
+            let one = in_pool(1, run);
+            let two = in_pool(2, run);
+            tled::element::set_wide_vectors(false);
+            let portable = in_pool(2, run);
+            tled::element::set_wide_vectors(true);
+            let bits = |s: &(Vec<[f64; 3]>, u64, usize)| {
+                (s.0.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>(), s.1, s.2)
+            };
+            assert!(bits(&one) == bits(&two), "{name} svk={svk_law}: 1 vs 2 threads differ");
+            assert!(
+                bits(&one) == bits(&portable),
+                "{name} svk={svk_law}: the portable and the wide-vector builds differ"
+            );
+        }
     }
 }
 
@@ -211,15 +228,17 @@ fn element_block_built_directly_matches_the_registry() {
     assert_eq!(direct.energies(&u, &[]), model.blocks[0].energies(&u, &[]));
 }
 
-/// The tet4 kernels take the elements in groups and evaluate the stress of a group with the
-/// elements as lanes: an element's forces must not depend on its place in a group or on the
-/// group being full. The same elements in another order (rotated by 3, the first 2 left out, so
-/// each lands 5 lanes over and the block ends mid-group) give each element the same forces,
-/// bit for bit, for every tet formulation and both laws (the averaged ones with the same nodal
-/// values: they are per node, so independent of the element order).
+/// The tet4 kernels and hex8_ui's AVX2 kernel take the elements in groups of 8 and evaluate the
+/// stress of a group with the elements as lanes: an element's forces must not depend on its
+/// place in a group or on the group being full. The same elements in another order (rotated by
+/// 3, the first 2 left out, so each lands 5 lanes over and the block ends mid-group) give each
+/// element the same forces, bit for bit, for every tet formulation and hex8_ui and both laws (the
+/// averaged ones with the same nodal values: they are per node, so independent of the element
+/// order).
 #[test]
-fn grouped_tet4_forces_do_not_depend_on_the_place_in_a_group() {
-    for (name, f) in Formulation::ALL.into_iter().filter(|(_, f)| f.cell_kind() == tled::mesh::CellKind::Tet4) {
+fn grouped_forces_do_not_depend_on_the_place_in_a_group() {
+    let grouped = |f: Formulation| f.cell_kind() == tled::mesh::CellKind::Tet4 || f == Formulation::Hex8Ui;
+    for (name, f) in Formulation::ALL.into_iter().filter(|(_, f)| grouped(*f)) {
         for svk_law in [false, true] {
             let (model, u) = setup(f, svk_law);
             let b = &model.blocks[0];
@@ -228,8 +247,9 @@ fn grouped_tet4_forces_do_not_depend_on_the_place_in_a_group() {
             } else {
                 vec![]
             };
+            let nodes = b.nodes_per_element();
             let forces = |block: &Block| {
-                let mut slots = vec![[0.0; 3]; block.len() * 4];
+                let mut slots = vec![[0.0; 3]; block.len() * nodes];
                 let mut checks = vec![tled::element::ElementCheck::NONE; block.num_chunks()];
                 assert!(block.forces_into(&u, &nodal, &mut slots, &mut checks).ok());
                 slots
@@ -239,11 +259,12 @@ fn grouped_tet4_forces_do_not_depend_on_the_place_in_a_group() {
             assert!((n - 2) % 8 != 0, "{name}: the subset must end mid-group");
             let order: Vec<usize> = (0..n).map(|k| (k + 3) % n).skip(2).collect();
             let conn: Vec<usize> = order.iter().flat_map(|&e| b.element_nodes(e).iter().map(|&i| i as usize)).collect();
-            let moved = Block::new(f, "moved", &model.nodes, &conn, *b.material(), 0.075, 0, Default::default()).unwrap();
+            let moved =
+                Block::new(f, "moved", &model.nodes, &conn, *b.material(), 0.075, 0, Default::default()).unwrap();
             let got = forces(&moved);
             for (k, &e) in order.iter().enumerate() {
-                for a in 0..4 {
-                    let (x, y) = (got[4 * k + a], all[4 * e + a]);
+                for a in 0..nodes {
+                    let (x, y) = (got[nodes * k + a], all[nodes * e + a]);
                     assert!(
                         x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
                         "{name} svk={svk_law}: element {e} node {a} in lane {} (was {}): {x:?} vs {y:?}",

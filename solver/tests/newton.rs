@@ -47,7 +47,12 @@ fn newton_reaches_the_closed_form_of_a_near_incompressible_cube_compressed_to_ha
     let got = r.reactions[top][2];
     assert!((got - exact).abs() <= 1e-6 * exact.abs(), "reaction {got} N against the closed form {exact} N");
     assert!(r.tangent_positive_definite, "uniaxial compression of a cube is a stable state");
-    assert!(r.residual <= 1e-6 * r.reaction_scale, "residual {:e} N against reactions {:e} N", r.residual, r.reaction_scale);
+    assert!(
+        r.residual <= 1e-6 * r.reaction_scale,
+        "residual {:e} N against reactions {:e} N",
+        r.residual,
+        r.reaction_scale
+    );
 }
 
 /// The column's tension scene (hex8_full, 3 × 3 × 30, top moved (0.5, 0, 0.3) m: large rotation)
@@ -56,9 +61,13 @@ fn newton_reaches_the_closed_form_of_a_near_incompressible_cube_compressed_to_ha
 fn newton_and_dr_reach_the_same_column_equilibrium() {
     let (path, text) = case_text("column");
     let text = text.replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
-    let dr_case =
-        tled::case::load_str_with(&text, &path, None, &[tled::case::Override::parse("solver.load_iterations=2000").unwrap()])
-            .unwrap();
+    let dr_case = tled::case::load_str_with(
+        &text,
+        &path,
+        None,
+        &[tled::case::Override::parse("solver.load_iterations=2000").unwrap()],
+    )
+    .unwrap();
     let newton_case = tled::case::load_str(&text, &path, Some("newton")).unwrap();
     assert_eq!(newton_case.solver, tled::case::SolverKind::Newton);
     let dr = tled::integrator::dr::run(&dr_case.model, &dr_case.dr, None).unwrap();
@@ -70,7 +79,12 @@ fn newton_and_dr_reach_the_same_column_equilibrium() {
     assert!(nt.tangent_positive_definite);
     // The Krylov corrections and the lagged factorisations were used: fewer factorisations
     // than corrections.
-    assert!(nt.factorisations < nt.iterations, "{} factorisations for {} corrections", nt.factorisations, nt.iterations);
+    assert!(
+        nt.factorisations < nt.iterations,
+        "{} factorisations for {} corrections",
+        nt.factorisations,
+        nt.iterations
+    );
 }
 
 /// The bi-material cylinder (its base case: hex8_full on the coarse hex mesh, 969 nodes, two
@@ -150,8 +164,11 @@ fn the_stability_flag_agrees_with_the_smallest_eigenvalue_of_the_tangent() {
         let mut rr = r.clone();
         rr.tangent_positive_definite = flag;
         let summary = tled::run::newton_summary_json(&case, &rr, 0.0);
-        let warned =
-            summary["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("not positive definite"));
+        let warned = summary["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("not positive definite"));
         assert_eq!(warned, !flag);
         assert_eq!(summary["tangent_positive_definite"].as_bool(), Some(flag));
     }
@@ -170,9 +187,10 @@ fn newton_refuses_dr_fields_and_nodal_averaging_by_name() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("solver.load_iterations") && err.contains("not a Newton field"), "{err}");
-    let err = tled::case::load_str_with(&text, &path, None, &[tled::case::Override::parse("solver.increments=4").unwrap()])
-        .unwrap_err()
-        .to_string();
+    let err =
+        tled::case::load_str_with(&text, &path, None, &[tled::case::Override::parse("solver.increments=4").unwrap()])
+            .unwrap_err()
+            .to_string();
     assert!(err.contains("solver.increments is a Newton field"), "{err}");
     let text = r#"
 name = "anp_box"
@@ -208,4 +226,3 @@ type = "newton"
     let err = tled::case::load_str(text, std::path::Path::new("anp_box.toml"), None).unwrap_err().to_string();
     assert!(err.contains("averages its volumetric response"), "{err}");
 }
-

@@ -297,7 +297,14 @@ fn newton_outcome(r: tled::integrator::newton::NewtonResult, summary: serde_json
         .iter()
         .map(|s| vec![s.load_factor, s.iterations as f64, s.factorisations as f64, s.error_estimate, s.residual])
         .collect();
-    Outcome { status: "converged".into(), u: r.u, f_int: r.f_int, reactions: r.reactions, summary, history: (cols, rows) }
+    Outcome {
+        status: "converged".into(),
+        u: r.u,
+        f_int: r.f_int,
+        reactions: r.reactions,
+        summary,
+        history: (cols, rows),
+    }
 }
 
 fn solve(

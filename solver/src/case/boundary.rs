@@ -50,7 +50,14 @@ pub fn open_rigid_modes(nodes: &[[f64; 3]], prescribed: impl IntoIterator<Item =
         count += 1;
     }
     let eig = nalgebra::SymmetricEigen::new(a);
-    let names = ["translation along x", "translation along y", "translation along z", "rotation about x", "rotation about y", "rotation about z"];
+    let names = [
+        "translation along x",
+        "translation along y",
+        "translation along z",
+        "rotation about x",
+        "rotation about y",
+        "rotation about z",
+    ];
     let threshold = 1e-10 * (count.max(1) as f64);
     let mut open = Vec::new();
     for (i, &l) in eig.eigenvalues.iter().enumerate() {
@@ -201,8 +208,7 @@ pub(super) fn validate(
 
 /// The boundary conditions as given, by name (for the problem description).
 pub(super) fn resolved(spec: &CaseFile) -> Vec<BoundaryCondition> {
-    spec
-        .boundary
+    spec.boundary
         .iter()
         .map(|(name, bc)| match bc {
             BoundarySpec::Fixed { set, dofs } => BoundaryCondition {

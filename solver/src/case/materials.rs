@@ -2,7 +2,12 @@
 
 use super::*;
 
-pub(super) fn material_of(name: &str, m: &schema::MaterialSpec, file: &Path, c: &mut Collector) -> Option<ElementMaterial> {
+pub(super) fn material_of(
+    name: &str,
+    m: &schema::MaterialSpec,
+    file: &Path,
+    c: &mut Collector,
+) -> Option<ElementMaterial> {
     let before = c.diagnostics.len();
     let f = |k: &str| format!("materials.{name}.{k}");
     in_range(

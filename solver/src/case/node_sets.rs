@@ -2,7 +2,13 @@
 
 use super::*;
 
-pub(super) fn select_nodes(name: &str, s: &NodeSetSpec, mesh: &Mesh, file: &Path, c: &mut Collector) -> Option<Vec<usize>> {
+pub(super) fn select_nodes(
+    name: &str,
+    s: &NodeSetSpec,
+    mesh: &Mesh,
+    file: &Path,
+    c: &mut Collector,
+) -> Option<Vec<usize>> {
     let field = format!("node_sets.{name}");
     if s.plane.is_none() && s.bbox.is_none() && s.mesh_set.is_none() && s.ids.is_none() && s.nearest.is_none() {
         c.push(
@@ -123,12 +129,7 @@ pub(super) fn nearest_node(
         return None;
     }
     let dist = |x: &[f64; 3]| (0..3).map(|d| (x[d] - p[d]).powi(2)).sum::<f64>().sqrt();
-    let (best, d) = mesh
-        .nodes
-        .iter()
-        .enumerate()
-        .map(|(i, x)| (i, dist(x)))
-        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let (best, d) = mesh.nodes.iter().enumerate().map(|(i, x)| (i, dist(x))).min_by(|a, b| a.1.total_cmp(&b.1))?;
     if d > tol {
         c.push(
             Diagnostic::new(format!(

@@ -16,7 +16,13 @@ pub(super) fn merge(base: &mut toml::Table, over: &toml::Table) {
 
 /// A diagnostic for a problem the TOML parser or serde found: `path` the field, `line` where the
 /// base file has it (absent for merged text), `scene` the scene being merged.
-pub(super) fn parse_diagnostic(file: &Path, scene: Option<&str>, path: String, msg: String, line: Option<usize>) -> Diagnostic {
+pub(super) fn parse_diagnostic(
+    file: &Path,
+    scene: Option<&str>,
+    path: String,
+    msg: String,
+    line: Option<usize>,
+) -> Diagnostic {
     let hint = hint_for_serde_message(&msg);
     let mut loc = if path.is_empty() || path == "." { String::new() } else { path };
     if let Some(l) = line {
@@ -41,8 +47,14 @@ pub(super) fn first_line(m: &str) -> String {
 
 /// Parse a case file, check every scene it defines (a typo in any scene is an error whichever
 /// scene runs), then merge the chosen scene and apply the overrides.
-pub(super) fn deserialize_case(text: &str, file: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<CaseFile> {
-    let report = |path: String, msg: String, line: Option<usize>| Error::one(parse_diagnostic(file, None, path, msg, line));
+pub(super) fn deserialize_case(
+    text: &str,
+    file: &Path,
+    scene: Option<&str>,
+    overrides: &[Override],
+) -> Result<CaseFile> {
+    let report =
+        |path: String, msg: String, line: Option<usize>| Error::one(parse_diagnostic(file, None, path, msg, line));
     let de = toml::Deserializer::parse(text).map_err(|e| {
         let line = e.span().map(|s| line_of(text, s.start));
         report(String::new(), e.message().trim().to_string(), line)
@@ -66,7 +78,12 @@ pub(super) fn deserialize_case(text: &str, file: &Path, scene: Option<&str>, ove
 }
 
 /// The case with `scene` merged in and `overrides` applied, deserialized.
-pub(super) fn merged_spec(table: &toml::Table, file: &Path, scene: Option<&str>, overrides: &[Override]) -> Result<CaseFile> {
+pub(super) fn merged_spec(
+    table: &toml::Table,
+    file: &Path,
+    scene: Option<&str>,
+    overrides: &[Override],
+) -> Result<CaseFile> {
     let mut table = table.clone();
     if let Some(name) = scene {
         merge_scene(&mut table, file, name)?;

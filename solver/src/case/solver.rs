@@ -14,7 +14,9 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
             Diagnostic::new(format!("solver.increments is a Newton field; this case has type = \"{}\"", s.kind.name()))
                 .in_file(file)
                 .at("solver.increments")
-                .hint("set solver.type = \"newton\", or remove the field (DR ramps the load over solver.load_iterations)"),
+                .hint(
+                    "set solver.type = \"newton\", or remove the field (DR ramps the load over solver.load_iterations)",
+                ),
         );
     }
     let tled_fields: [(&str, bool); 7] = [
@@ -164,14 +166,7 @@ pub(super) fn validate(s: &SolverSpec, file: &Path, c: &mut Collector) -> (DrPar
         (safety, None) => {
             let sf = safety.unwrap_or(0.9);
             let ok = sf > 0.0 && (sf <= 1.0 || s.allow_unstable_dt) && sf.is_finite();
-            in_range(
-                c,
-                file,
-                "solver.dt_safety",
-                sf,
-                ok,
-                "must be in (0, 1] (above 1 only with allow_unstable_dt)",
-            );
+            in_range(c, file, "solver.dt_safety", sf, ok, "must be in (0, 1] (above 1 only with allow_unstable_dt)");
             TimeStep::Safety(sf)
         }
     };

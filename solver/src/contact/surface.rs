@@ -130,10 +130,14 @@ impl MasterSurface {
         if s.closed {
             // A closed surface folded flat (two sheets back to back) has no inside: refused, as
             // its orientation (and so the contact side) would be arbitrary.
-            let area: f64 = s.triangles.iter().map(|t| {
-                let [a, b, c] = t.map(|v| s.vertices[v as usize]);
-                0.5 * norm(cross(sub(b, a), sub(c, a)))
-            }).sum();
+            let area: f64 = s
+                .triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|v| s.vertices[v as usize]);
+                    0.5 * norm(cross(sub(b, a), sub(c, a)))
+                })
+                .sum();
             let vol = s.signed_volume();
             if !(vol.abs() > 1e-9 * area.powf(1.5)) {
                 return Err(format!(

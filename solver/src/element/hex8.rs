@@ -20,7 +20,7 @@
 //! ω² ≈ 12 c²/h² (see the test `courant_length_is_conservative`).
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
-use crate::material::{von_mises, Elastic, Material};
+use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
@@ -249,6 +249,10 @@ fn hourglass_amplitudes(g: &[[f64; 8]; 4], ue: &[[f64; 8]; 3]) -> [[f64; 3]; 4] 
     q
 }
 
+/// Elements per group of the AVX2 kernel's stress: one element per lane ([`crate::math::Lanes`]).
+#[cfg(target_arch = "x86_64")]
+const GROUP: usize = 8;
+
 /// The force kernel for a range of elements, inlined into the block layer's non-inlined
 /// per-chunk functions (one portable, one with wide vectors: [`super::chunk_forces`]).
 #[inline(always)]
@@ -264,7 +268,11 @@ fn forces_kernel<M: Material>(
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
         let ue = gather(c, u);
         let f = deformation_gradient(p, &ue);
-        let (pk, j) = mat.pk1_and_j(&f);
+        // P and J as the AVX2 kernel's lanes form them (`cofactor_lanes`, `det_lanes`, then
+        // `pk1_lanes`, which is `pk1_with_cofactor` per lane), so that both give the same J too.
+        let cof = cofactor(&f);
+        let j = f[(0, 0)] * cof[(0, 0)] + f[(0, 1)] * cof[(0, 1)] + f[(0, 2)] * cof[(0, 2)];
+        let pk = mat.pk1_with_cofactor(&f, &cof, j);
         // fe[i][a] = V0 Σ_j P_ij ∂h_a/∂X_j: three row operations per direction.
         let pv = pk * p.v0;
         let mut fe = [[0.0; 8]; 3];
@@ -295,6 +303,216 @@ fn forces_kernel<M: Material>(
         check.note(first + e, j, finite);
     }
     check
+}
+
+/// The force kernel in explicit AVX2 code, for [`Kernel::forces_avx2`]. A row of 8 node values
+/// is two 4-wide vectors (nodes 0–3, 4–7); the sums over the nodes (the 9 entries of F, the 12
+/// hourglass amplitudes) are reduced four at a time by shuffles; u is gathered and the forces
+/// written out by 4×4 transposes. Left to the compiler, this kernel stayed in scalar and 2-wide
+/// code (no 256-bit register in its AVX2 build). Every operation is [`forces_kernel`]'s, in the
+/// same order, without fused multiply-add: the two give the same forces bit for bit (the test
+/// `kernels::hex8_ui_avx2_kernel_matches_the_portable_one`).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Hex8Pre, GAMMA_ROWS, GROUP};
+    use crate::element::ElementCheck;
+    use crate::material::Material;
+    use crate::math::{cofactor_lanes, det_lanes, lane, IDENTITY_LANES};
+    use std::arch::x86_64::*;
+
+    /// A row of 8 node values: nodes 0–3 and 4–7.
+    type Row = [__m256d; 2];
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn row(r: &[f64; 8]) -> Row {
+        // SAFETY: both loads read inside the 8 values of `r`.
+        unsafe { [_mm256_loadu_pd(r.as_ptr()), _mm256_loadu_pd(r.as_ptr().add(4))] }
+    }
+
+    /// The products x_a y_a of two rows, nodes a and a + 4 added: dot8's first level.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn half_sum(x: &Row, y: &Row) -> __m256d {
+        _mm256_add_pd(_mm256_mul_pd(x[0], y[0]), _mm256_mul_pd(x[1], y[1]))
+    }
+
+    /// [Σa, Σb, Σc, Σd] from four half sums s, each as dot8's tree: (s0 + s2) + (s1 + s3).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn reduce4(a: __m256d, b: __m256d, c: __m256d, d: __m256d) -> __m256d {
+        // [a0 + a2, a1 + a3, b0 + b2, b1 + b3], and the same for c, d
+        let ab = _mm256_add_pd(_mm256_permute2f128_pd::<0x20>(a, b), _mm256_permute2f128_pd::<0x31>(a, b));
+        let cd = _mm256_add_pd(_mm256_permute2f128_pd::<0x20>(c, d), _mm256_permute2f128_pd::<0x31>(c, d));
+        // [Σa, Σc, Σb, Σd] → [Σa, Σb, Σc, Σd]
+        _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_hadd_pd(ab, cd))
+    }
+
+    /// One node's u as [x, y, z, 0] (the fourth value is not read).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn node(v: &[f64; 3]) -> __m256d {
+        // SAFETY: the mask reads only the 3 values of `v`.
+        unsafe { _mm256_maskload_pd(v.as_ptr(), _mm256_setr_epi64x(-1, -1, -1, 0)) }
+    }
+
+    /// Rows u_x, u_y, u_z of the element's 8 nodes.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn gather(c: &[u32; 8], u: &[[f64; 3]]) -> [Row; 3] {
+        let mut r = [[_mm256_setzero_pd(); 2]; 3];
+        for h in 0..2 {
+            let n: [__m256d; 4] = std::array::from_fn(|k| node(&u[c[4 * h + k] as usize]));
+            // [x0 x1 z0 z1], [y0 y1 · ·], [x2 x3 z2 z3], [y2 y3 · ·]
+            let (a, b) = (_mm256_unpacklo_pd(n[0], n[1]), _mm256_unpackhi_pd(n[0], n[1]));
+            let (c, d) = (_mm256_unpacklo_pd(n[2], n[3]), _mm256_unpackhi_pd(n[2], n[3]));
+            r[0][h] = _mm256_permute2f128_pd::<0x20>(a, c);
+            r[1][h] = _mm256_permute2f128_pd::<0x20>(b, d);
+            r[2][h] = _mm256_permute2f128_pd::<0x31>(a, c);
+        }
+        r
+    }
+
+    /// Write rows f_x, f_y, f_z of 8 nodes as the nodes' 3-vectors.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn scatter(fe: &[Row; 3], out: &mut [[f64; 3]; 8]) {
+        for h in 0..2 {
+            let (x, y, z) = (fe[0][h], fe[1][h], fe[2][h]);
+            let t0 = _mm256_unpacklo_pd(x, y); // [x0 y0 x2 y2]
+            let t1 = _mm256_unpackhi_pd(x, y); // [x1 y1 x3 y3]
+            let w = _mm256_unpacklo_pd(z, t1); // [z0 x1 z2 x3]
+            let v = _mm256_unpackhi_pd(t1, z); // [y1 z1 y3 z3]
+            let p = out[4 * h..4 * h + 4].as_mut_ptr() as *mut f64;
+            // SAFETY: the three stores write the 12 values of the 4 nodes' 3-vectors.
+            unsafe {
+                _mm256_storeu_pd(p, _mm256_permute2f128_pd::<0x20>(t0, w));
+                _mm256_storeu_pd(p.add(4), _mm256_permute2f128_pd::<0x30>(v, t0));
+                _mm256_storeu_pd(p.add(8), _mm256_permute2f128_pd::<0x31>(w, v));
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn madd3(b: [__m256d; 3], r: [&Row; 3], h: usize) -> __m256d {
+        _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(b[0], r[0][h]), _mm256_mul_pd(b[1], r[1][h])),
+            _mm256_mul_pd(b[2], r[2][h]),
+        )
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn forces_kernel<M: Material>(
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        first: usize,
+        u: &[[f64; 3]],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        let mut check = ElementCheck::NONE;
+        let zero = _mm256_setzero_pd();
+        for (k, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate()
+        {
+            // F of each element of the group, as a lane of f (lanes past the range: F = I).
+            let mut ues = [[[zero; 2]; 3]; GROUP];
+            let mut f = IDENTITY_LANES;
+            for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
+                let ue = gather(c, u);
+                let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
+                let mut d = [0.0; 12];
+                let r = [
+                    reduce4(
+                        half_sum(&ue[0], &dh[0]),
+                        half_sum(&ue[0], &dh[1]),
+                        half_sum(&ue[0], &dh[2]),
+                        half_sum(&ue[1], &dh[0]),
+                    ),
+                    reduce4(
+                        half_sum(&ue[1], &dh[1]),
+                        half_sum(&ue[1], &dh[2]),
+                        half_sum(&ue[2], &dh[0]),
+                        half_sum(&ue[2], &dh[1]),
+                    ),
+                    reduce4(half_sum(&ue[2], &dh[2]), zero, zero, zero),
+                ];
+                for (q, v) in r.iter().enumerate() {
+                    // SAFETY: 4 values into d[4q..4q + 4].
+                    unsafe { _mm256_storeu_pd(d[4 * q..].as_mut_ptr(), *v) };
+                }
+                // F_ij = δ_ij + Σ_a u_ai ∂h_a/∂X_j (`f` starts as the identity).
+                for i in 0..3 {
+                    for j in 0..3 {
+                        f[i][j][l] += d[3 * i + j];
+                    }
+                }
+                ues[l] = ue;
+            }
+            // The stress of the group, one element per lane.
+            let cof = cofactor_lanes(&f);
+            let js = det_lanes(&f, &cof);
+            let pks = mat.pk1_lanes(&f, &cof, &js);
+            for (l, (p, o)) in pg.iter().zip(og.chunks_exact_mut(8)).enumerate() {
+                let ue = ues[l];
+                let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
+                let pk = lane(&pks, l);
+                let pv = pk * p.v0;
+                let dr = [&dh[0], &dh[1], &dh[2]];
+                let mut fe = [[zero; 2]; 3];
+                for i in 0..3 {
+                    let b = [_mm256_set1_pd(pv[(i, 0)]), _mm256_set1_pd(pv[(i, 1)]), _mm256_set1_pd(pv[(i, 2)])];
+                    fe[i] = [madd3(b, dr, 0), madd3(b, dr, 1)];
+                }
+                if p.k_hg != 0.0 {
+                    let mut g = [[zero; 2]; 4];
+                    for al in 0..4 {
+                        let gr = row(&GAMMA_ROWS[al]);
+                        let b = [_mm256_set1_pd(p.xg[0][al]), _mm256_set1_pd(p.xg[1][al]), _mm256_set1_pd(p.xg[2][al])];
+                        g[al] = [_mm256_sub_pd(gr[0], madd3(b, dr, 0)), _mm256_sub_pd(gr[1], madd3(b, dr, 1))];
+                    }
+                    let k = _mm256_set1_pd(p.k_hg);
+                    for i in 0..3 {
+                        let q = _mm256_mul_pd(
+                            k,
+                            reduce4(
+                                half_sum(&g[0], &ue[i]),
+                                half_sum(&g[1], &ue[i]),
+                                half_sum(&g[2], &ue[i]),
+                                half_sum(&g[3], &ue[i]),
+                            ),
+                        );
+                        let qs = [
+                            _mm256_permute4x64_pd::<0x00>(q),
+                            _mm256_permute4x64_pd::<0x55>(q),
+                            _mm256_permute4x64_pd::<0xAA>(q),
+                            _mm256_permute4x64_pd::<0xFF>(q),
+                        ];
+                        for h in 0..2 {
+                            let s = _mm256_add_pd(
+                                _mm256_add_pd(
+                                    _mm256_add_pd(_mm256_mul_pd(qs[0], g[0][h]), _mm256_mul_pd(qs[1], g[1][h])),
+                                    _mm256_mul_pd(qs[2], g[2][h]),
+                                ),
+                                _mm256_mul_pd(qs[3], g[3][h]),
+                            );
+                            fe[i][h] = _mm256_add_pd(fe[i][h], s);
+                        }
+                    }
+                }
+                // One finiteness test per element: a NaN or infinity anywhere makes a lane of the
+                // sum non-finite, and v − v is then NaN.
+                let v = _mm256_add_pd(
+                    _mm256_add_pd(_mm256_add_pd(fe[0][0], fe[0][1]), _mm256_add_pd(fe[1][0], fe[1][1])),
+                    _mm256_add_pd(fe[2][0], fe[2][1]),
+                );
+                let finite = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(_mm256_sub_pd(v, v), zero)) == 0xF;
+                scatter(&fe, o.try_into().expect("8 nodes"));
+                check.note(first + k * GROUP + l, js[l], finite);
+            }
+        }
+        check
+    }
 }
 
 impl Kernel for Hex8Ui {
@@ -330,6 +548,21 @@ impl Kernel for Hex8Ui {
         out: &mut [[f64; 3]],
     ) -> ElementCheck {
         forces_kernel(mat, conn, pre, first, u, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn forces_avx2<M: Material>(
+        &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        first: usize,
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        // SAFETY: the caller runs this only on a CPU with AVX2.
+        unsafe { avx2::forces_kernel(mat, conn, pre, first, u, out) }
     }
 
     /// Strain energy Σ V0 Ψ(F) + hourglass energy Σ ½ k Σ_α |q_α|².

@@ -455,7 +455,8 @@ impl Kernel for Hex8Full {
             for b in 0..8 {
                 for r in 0..9 {
                     for j in 0..3 {
-                        tb[b][r][j] = p.w[g] * (t[r][3 * j] * d[b][0] + t[r][3 * j + 1] * d[b][1] + t[r][3 * j + 2] * d[b][2]);
+                        tb[b][r][j] =
+                            p.w[g] * (t[r][3 * j] * d[b][0] + t[r][3 * j + 1] * d[b][1] + t[r][3 * j + 2] * d[b][2]);
                     }
                 }
             }

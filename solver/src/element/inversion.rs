@@ -7,8 +7,8 @@
 //! coordinates, the displacements and the connectivity, so it serves every hex formulation.
 //! J at a corner is det(∂x/∂ξ) / det(∂X/∂ξ) there (det F of the map at that corner).
 
-use crate::mesh::HEX8_NATURAL;
 use crate::math::Mat3;
+use crate::mesh::HEX8_NATURAL;
 use rayon::prelude::*;
 
 /// ∂h_b/∂ξ_k at the corner ξ = HEX8_NATURAL[a]: CORNER_DXI[a][b][k].
@@ -111,9 +111,8 @@ mod tests {
         u[6] = [0.0, 0.0, -1.3];
         assert!(hex8_min_corner_jacobian(&x, &u) < 0.0);
         // the volume (the centre's J) is still positive
-        let centre = Mat3::from_fn(|i, k| {
-            (0..8).map(|b| (x[b][i] + u[b][i]) * HEX8_NATURAL[b][k] / 8.0).sum::<f64>() * 2.0
-        });
+        let centre =
+            Mat3::from_fn(|i, k| (0..8).map(|b| (x[b][i] + u[b][i]) * HEX8_NATURAL[b][k] / 8.0).sum::<f64>() * 2.0);
         assert!(centre.determinant() > 0.0);
         let nodes: Vec<[f64; 3]> = x.to_vec();
         let (j, e) = hex8_min_corner_jacobian_of(&nodes, &u, &[[0, 1, 2, 3, 4, 5, 6, 7]]);

@@ -271,6 +271,27 @@ pub trait Kernel: std::fmt::Debug + Clone + Send + Sync + 'static {
         nodal: &[f64],
         out: &mut [[f64; 3]],
     ) -> ElementCheck;
+    /// [`Kernel::forces`] as the AVX2 per-chunk function runs it: the same results, bit for bit.
+    /// The default is `forces` itself (compiled there with 4-wide vectors); a kernel the
+    /// compiler does not vectorise well overrides it with explicit vector code.
+    ///
+    /// # Safety
+    /// Only called when the CPU has AVX2 ([`wide_vectors`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn forces_avx2<M: Material>(
+        &self,
+        mat: M,
+        conn: &[Self::Conn],
+        pre: &[Self::Pre],
+        first: usize,
+        u: &[[f64; 3]],
+        nodal: &[f64],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        self.forces(mat, conn, pre, first, u, nodal, out)
+    }
     /// Strain (and hourglass) energy of a range of elements.
     fn energies<M: Material>(
         &self,
@@ -747,7 +768,8 @@ unsafe fn chunk_forces_avx2<K: Kernel, M: Material>(
     nodal: &[f64],
     out: &mut [[f64; 3]],
 ) -> ElementCheck {
-    kernel.forces(mat, conn, pre, first, u, nodal, out)
+    // SAFETY: as in `chunk_forces`.
+    unsafe { kernel.forces_avx2(mat, conn, pre, first, u, nodal, out) }
 }
 
 /// [`chunk_forces`] for pass 1 of the averaged formulations.

@@ -35,7 +35,9 @@ pub enum Decision {
     Converged,
     /// Geometric sign-alternating growth: multiply every density by `factor` and restart the
     /// motion from rest at the current displacement.
-    Watchdog { factor: f64 },
+    Watchdog {
+        factor: f64,
+    },
     /// The estimate is not finite: stop with a diagnosis.
     NonFinite,
 }
@@ -260,7 +262,13 @@ mod tests {
     use super::*;
 
     fn ctl(load: usize) -> DrControl {
-        let p = DrParams { tolerance: 1e-6, hold_iterations: 3, refresh_every: 10, load_iterations: load, ..Default::default() };
+        let p = DrParams {
+            tolerance: 1e-6,
+            hold_iterations: 3,
+            refresh_every: 10,
+            load_iterations: load,
+            ..Default::default()
+        };
         DrControl::new(&p, 1000.0, load).unwrap()
     }
 

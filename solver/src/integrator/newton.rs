@@ -53,7 +53,9 @@
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Mat, Side};
@@ -381,12 +383,28 @@ fn numeric<T: faer::traits::RealField + Copy>(
     let par = faer::get_global_parallelism();
     let ok = if ldlt {
         let mut buf = MemBuffer::new(sym.factorize_numeric_ldlt_scratch::<T>(par, Default::default()));
-        sym.factorize_numeric_ldlt::<T>(l, mat, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
-            .is_ok()
+        sym.factorize_numeric_ldlt::<T>(
+            l,
+            mat,
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .is_ok()
     } else {
         let mut buf = MemBuffer::new(sym.factorize_numeric_llt_scratch::<T>(par, Default::default()));
-        sym.factorize_numeric_llt::<T>(l, mat, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
-            .is_ok()
+        sym.factorize_numeric_llt::<T>(
+            l,
+            mat,
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .is_ok()
     };
     ok && l.iter().all(|v| faer::traits::math_utils::is_finite(v))
 }
@@ -427,7 +445,8 @@ fn nested_dissection(model: &Model, sys: &System, adj: &[Vec<u32>]) -> Vec<usize
         out.extend_from_slice(&sep);
     }
     let nn = model.num_nodes();
-    let mut nodes: Vec<u32> = (0..nn as u32).filter(|&n| (0..3).any(|d| sys.free[3 * n as usize + d] != u32::MAX)).collect();
+    let mut nodes: Vec<u32> =
+        (0..nn as u32).filter(|&n| (0..3).any(|d| sys.free[3 * n as usize + d] != u32::MAX)).collect();
     let mut order = Vec::with_capacity(nodes.len());
     let (mut mark, mut tag) = (vec![0u32; nn], 0u32);
     split(&mut nodes, &model.nodes, adj, &mut mark, &mut tag, &mut order);
@@ -559,20 +578,27 @@ impl<'a> Solver<'a> {
         let pattern = self.sys.pattern();
         let orderings = &self.sys.orderings;
         let fresh = self.sym_llt.is_none();
-        let sym = self.sym_llt.get_or_insert_with(|| {
-            let symbolic = |perm: &Vec<usize>| {
-                let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
-                let mut inv = vec![0usize; fwd.len()];
-                for (new, &old) in fwd.iter().enumerate() {
-                    inv[old] = new;
-                }
-                let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
-                factorize_symbolic_cholesky(pattern, Side::Lower, SymmetricOrdering::Custom(p.as_ref()), Default::default())
+        let sym = self
+            .sym_llt
+            .get_or_insert_with(|| {
+                let symbolic = |perm: &Vec<usize>| {
+                    let fwd: Box<[usize]> = perm.clone().into_boxed_slice();
+                    let mut inv = vec![0usize; fwd.len()];
+                    for (new, &old) in fwd.iter().enumerate() {
+                        inv[old] = new;
+                    }
+                    let p = faer::perm::Perm::new_checked(fwd, inv.into_boxed_slice(), perm.len());
+                    factorize_symbolic_cholesky(
+                        pattern,
+                        Side::Lower,
+                        SymmetricOrdering::Custom(p.as_ref()),
+                        Default::default(),
+                    )
                     .expect("symbolic Cholesky")
-            };
-            std::sync::Arc::new(orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering"))
-        })
-        .clone();
+                };
+                std::sync::Arc::new(orderings.iter().map(symbolic).min_by_key(|s| s.len_val()).expect("an ordering"))
+            })
+            .clone();
         if fresh {
             self.solve_mem = solve_scratch(&sym);
         }
@@ -1044,7 +1070,8 @@ mod tests {
     #[test]
     fn the_assembled_tangent_is_the_derivative_of_the_forces() {
         let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../cases/extreme/case.toml");
-        let text = std::fs::read_to_string(&path).unwrap().replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
+        let text =
+            std::fs::read_to_string(&path).unwrap().replace("formulation = \"hex8_ui\"", "formulation = \"hex8_full\"");
         let model = crate::case::load_str(&text, &path, None).unwrap().model;
         let sys = System::new(&model);
         let nn = model.num_nodes();
@@ -1078,8 +1105,10 @@ mod tests {
         let h = 1e-6;
         let mut ws = model.workspace();
         let (mut fp, mut fm) = (vec![[0.0; 3]; nn], vec![[0.0; 3]; nn]);
-        let up: Vec<[f64; 3]> = u.iter().zip(&v).map(|(a, b)| [a[0] + h * b[0], a[1] + h * b[1], a[2] + h * b[2]]).collect();
-        let um: Vec<[f64; 3]> = u.iter().zip(&v).map(|(a, b)| [a[0] - h * b[0], a[1] - h * b[1], a[2] - h * b[2]]).collect();
+        let up: Vec<[f64; 3]> =
+            u.iter().zip(&v).map(|(a, b)| [a[0] + h * b[0], a[1] + h * b[1], a[2] + h * b[2]]).collect();
+        let um: Vec<[f64; 3]> =
+            u.iter().zip(&v).map(|(a, b)| [a[0] - h * b[0], a[1] - h * b[1], a[2] - h * b[2]]).collect();
         model.internal_forces_into(&up, &mut ws, &mut fp);
         model.internal_forces_into(&um, &mut ws, &mut fm);
         let (mut err, mut scale) = (0.0f64, 0.0f64);
