@@ -317,7 +317,7 @@ mod avx2 {
     use super::{Hex8Pre, GAMMA_ROWS, GROUP};
     use crate::element::ElementCheck;
     use crate::material::Material;
-    use crate::math::{cofactor_lanes, det_lanes, lane, IDENTITY_LANES};
+    use crate::math::{cofactor_lanes, det_lanes, lane, Mat3Lanes, IDENTITY_LANES};
     use std::arch::x86_64::*;
 
     /// A row of 8 node values: nodes 0–3 and 4–7.
@@ -402,6 +402,61 @@ mod avx2 {
         )
     }
 
+    /// The rows of u of each element of a group and F of each as a lane (lanes past the range:
+    /// F = I): F_ij = δ_ij + Σ_a u_ai ∂h_a/∂X_j, each sum as dot8's tree.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn group_deformation(cg: &[[u32; 8]], pg: &[Hex8Pre], u: &[[f64; 3]]) -> ([[Row; 3]; GROUP], Mat3Lanes) {
+        let zero = _mm256_setzero_pd();
+        let mut ues = [[[zero; 2]; 3]; GROUP];
+        let mut f = IDENTITY_LANES;
+        for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
+            let ue = gather(c, u);
+            let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
+            let mut d = [0.0; 12];
+            let r = [
+                reduce4(
+                    half_sum(&ue[0], &dh[0]),
+                    half_sum(&ue[0], &dh[1]),
+                    half_sum(&ue[0], &dh[2]),
+                    half_sum(&ue[1], &dh[0]),
+                ),
+                reduce4(
+                    half_sum(&ue[1], &dh[1]),
+                    half_sum(&ue[1], &dh[2]),
+                    half_sum(&ue[2], &dh[0]),
+                    half_sum(&ue[2], &dh[1]),
+                ),
+                reduce4(half_sum(&ue[2], &dh[2]), zero, zero, zero),
+            ];
+            for (q, v) in r.iter().enumerate() {
+                // SAFETY: 4 values into d[4q..4q + 4].
+                unsafe { _mm256_storeu_pd(d[4 * q..].as_mut_ptr(), *v) };
+            }
+            for i in 0..3 {
+                for j in 0..3 {
+                    f[i][j][l] += d[3 * i + j];
+                }
+            }
+            ues[l] = ue;
+        }
+        (ues, f)
+    }
+
+    /// Whether every force of an element is finite (a NaN or infinity anywhere makes a lane of
+    /// the sum non-finite, and v − v is then NaN), then the forces written out.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn finite_and_scatter(fe: &[Row; 3], out: &mut [[f64; 3]]) -> bool {
+        let v = _mm256_add_pd(
+            _mm256_add_pd(_mm256_add_pd(fe[0][0], fe[0][1]), _mm256_add_pd(fe[1][0], fe[1][1])),
+            _mm256_add_pd(fe[2][0], fe[2][1]),
+        );
+        let z = _mm256_sub_pd(v, v);
+        scatter(fe, out.try_into().expect("8 nodes"));
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(z, _mm256_setzero_pd())) == 0xF
+    }
+
     #[target_feature(enable = "avx2")]
     pub(super) fn forces_kernel<M: Material>(
         mat: M,
@@ -415,40 +470,7 @@ mod avx2 {
         let zero = _mm256_setzero_pd();
         for (k, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate()
         {
-            // F of each element of the group, as a lane of f (lanes past the range: F = I).
-            let mut ues = [[[zero; 2]; 3]; GROUP];
-            let mut f = IDENTITY_LANES;
-            for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
-                let ue = gather(c, u);
-                let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
-                let mut d = [0.0; 12];
-                let r = [
-                    reduce4(
-                        half_sum(&ue[0], &dh[0]),
-                        half_sum(&ue[0], &dh[1]),
-                        half_sum(&ue[0], &dh[2]),
-                        half_sum(&ue[1], &dh[0]),
-                    ),
-                    reduce4(
-                        half_sum(&ue[1], &dh[1]),
-                        half_sum(&ue[1], &dh[2]),
-                        half_sum(&ue[2], &dh[0]),
-                        half_sum(&ue[2], &dh[1]),
-                    ),
-                    reduce4(half_sum(&ue[2], &dh[2]), zero, zero, zero),
-                ];
-                for (q, v) in r.iter().enumerate() {
-                    // SAFETY: 4 values into d[4q..4q + 4].
-                    unsafe { _mm256_storeu_pd(d[4 * q..].as_mut_ptr(), *v) };
-                }
-                // F_ij = δ_ij + Σ_a u_ai ∂h_a/∂X_j (`f` starts as the identity).
-                for i in 0..3 {
-                    for j in 0..3 {
-                        f[i][j][l] += d[3 * i + j];
-                    }
-                }
-                ues[l] = ue;
-            }
+            let (ues, f) = group_deformation(cg, pg, u);
             // The stress of the group, one element per lane.
             let cof = cofactor_lanes(&f);
             let js = det_lanes(&f, &cof);
@@ -500,14 +522,7 @@ mod avx2 {
                         }
                     }
                 }
-                // One finiteness test per element: a NaN or infinity anywhere makes a lane of the
-                // sum non-finite, and v − v is then NaN.
-                let v = _mm256_add_pd(
-                    _mm256_add_pd(_mm256_add_pd(fe[0][0], fe[0][1]), _mm256_add_pd(fe[1][0], fe[1][1])),
-                    _mm256_add_pd(fe[2][0], fe[2][1]),
-                );
-                let finite = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(_mm256_sub_pd(v, v), zero)) == 0xF;
-                scatter(&fe, o.try_into().expect("8 nodes"));
+                let finite = finite_and_scatter(&fe, o);
                 check.note(first + k * GROUP + l, js[l], finite);
             }
         }
