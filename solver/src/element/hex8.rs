@@ -402,14 +402,19 @@ mod avx2 {
         )
     }
 
-    /// The rows of u of each element of a group and F of each as a lane (lanes past the range:
-    /// F = I): F_ij = δ_ij + Σ_a u_ai ∂h_a/∂X_j, each sum as dot8's tree.
+    /// The rows of u of each element of a group (`ues`) and F of each as a lane of `f` (lanes
+    /// past the range: F = I): F_ij = δ_ij + Σ_a u_ai ∂h_a/∂X_j, each sum as dot8's tree. Written
+    /// in place: returned by value, the 2 KB of lanes were copied (memcpy) for every group.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn group_deformation(cg: &[[u32; 8]], pg: &[Hex8Pre], u: &[[f64; 3]]) -> ([[Row; 3]; GROUP], Mat3Lanes) {
+    fn group_deformation(
+        cg: &[[u32; 8]],
+        pg: &[Hex8Pre],
+        u: &[[f64; 3]],
+        ues: &mut [[Row; 3]; GROUP],
+        f: &mut Mat3Lanes,
+    ) {
         let zero = _mm256_setzero_pd();
-        let mut ues = [[[zero; 2]; 3]; GROUP];
-        let mut f = IDENTITY_LANES;
         for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
             let ue = gather(c, u);
             let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
@@ -435,12 +440,18 @@ mod avx2 {
             }
             for i in 0..3 {
                 for j in 0..3 {
-                    f[i][j][l] += d[3 * i + j];
+                    f[i][j][l] = IDENTITY_LANES[i][j][l] + d[3 * i + j];
                 }
             }
             ues[l] = ue;
         }
-        (ues, f)
+        for l in cg.len()..GROUP {
+            for i in 0..3 {
+                for j in 0..3 {
+                    f[i][j][l] = IDENTITY_LANES[i][j][l];
+                }
+            }
+        }
     }
 
     /// Whether every force of an element is finite (a NaN or infinity anywhere makes a lane of
@@ -468,9 +479,11 @@ mod avx2 {
     ) -> ElementCheck {
         let mut check = ElementCheck::NONE;
         let zero = _mm256_setzero_pd();
+        let mut ues = [[[zero; 2]; 3]; GROUP];
+        let mut f = IDENTITY_LANES;
         for (k, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate()
         {
-            let (ues, f) = group_deformation(cg, pg, u);
+            group_deformation(cg, pg, u, &mut ues, &mut f);
             // The stress of the group, one element per lane.
             let cof = cofactor_lanes(&f);
             let js = det_lanes(&f, &cof);
