@@ -308,10 +308,14 @@ fn forces_kernel<M: Material>(
 /// The force kernel in explicit AVX2 code, for [`Kernel::forces_avx2`]. A row of 8 node values
 /// is two 4-wide vectors (nodes 0–3, 4–7); the sums over the nodes (the 9 entries of F, the 12
 /// hourglass amplitudes) are reduced four at a time by shuffles; u is gathered and the forces
-/// written out by 4×4 transposes. Left to the compiler, this kernel stayed in scalar and 2-wide
-/// code (no 256-bit register in its AVX2 build). Every operation is [`forces_kernel`]'s, in the
-/// same order, without fused multiply-add: the two give the same forces bit for bit (the test
-/// `kernels::hex8_ui_avx2_kernel_matches_the_portable_one`).
+/// written out by 4×4 transposes. The elements go in groups of [`GROUP`]: F of each, then the
+/// stress of the group with the elements as lanes (one element at a time, the J^(−2/3) chain of
+/// dependent multiplies was 30 % of the kernel's samples), then each element's forces. Left to
+/// the compiler, the one-element-at-a-time kernel stayed in scalar and 2-wide code (no 256-bit
+/// register in its AVX2 build). Every operation is [`forces_kernel`]'s, in the same order,
+/// without fused multiply-add, so the two give the same forces and J bit for bit, wherever an
+/// element falls in a group (tests `kernels::kernels_are_bit_identical_on_1_and_2_threads_and_both_builds`
+/// and `kernels::grouped_forces_do_not_depend_on_the_place_in_a_group`).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{Hex8Pre, GAMMA_ROWS, GROUP};

@@ -728,10 +728,10 @@ pub fn wide_vectors() -> bool {
 }
 
 /// The per-chunk force function: one non-inlined function per (kernel, material), called by
-/// both the serial and the parallel path (PERFORMANCE.md: a kernel inlined into the rayon
-/// closure made 2 threads slower than 1), with the kernel inlined into it. With `wide` it runs
-/// the copy compiled for AVX2 (the portable build targets SSE2, two f64 per vector: the
-/// node-minor rows of 8 values take half the instructions with four); without it, the portable one.
+/// both the serial and the parallel path (a kernel inlined into the rayon closure was measured to
+/// make 2 threads slower than 1), with the kernel inlined into it. With `wide` it runs
+/// [`Kernel::forces_avx2`] compiled for AVX2 (four f64 per vector; explicit vector code for
+/// hex8_ui); without it, the portable build (SSE2, two f64 per vector).
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 pub fn chunk_forces<K: Kernel, M: Material>(
