@@ -46,10 +46,14 @@ pub trait Material: Copy + Send + Sync + 'static {
     fn energy(&self, f: &Mat3) -> f64;
     /// First Piola–Kirchhoff stress P = ∂Ψ/∂F.
     fn pk1(&self, f: &Mat3) -> Mat3;
-    /// P and J = det F together (kernels need both; materials that form J anyway override this).
+    /// P and J = det F together (kernels need both): J from the cofactor ([`det_from_cofactor`]),
+    /// P from [`Material::pk1_with_cofactor`]. This is each lane of [`Material::pk1_lanes`] with
+    /// `cofactor_lanes` and `det_lanes`, so the one-element and the grouped kernels agree bit for bit.
     #[inline(always)]
     fn pk1_and_j(&self, f: &Mat3) -> (Mat3, f64) {
-        (self.pk1(f), f.determinant())
+        let cof = cofactor(f);
+        let j = det_from_cofactor(f, &cof);
+        (self.pk1_with_cofactor(f, &cof, j), j)
     }
     /// P, given cof(F) and J = det F that the kernel has already formed (a material whose stress
     /// is written with the cofactor overrides this to reuse them).
@@ -128,6 +132,13 @@ pub fn add_cofactor_derivative(t: &mut [[f64; 9]; 9], f: &Mat3, b: f64) {
     }
 }
 
+/// J = det F as row 0 of F · row 0 of cof(F) (the kernels' one form of it; `det_lanes` is the
+/// same per lane).
+#[inline(always)]
+pub fn det_from_cofactor(f: &Mat3, cof: &Mat3) -> f64 {
+    f[(0, 0)] * cof[(0, 0)] + f[(0, 1)] * cof[(0, 1)] + f[(0, 2)] * cof[(0, 2)]
+}
+
 /// Cofactor matrix cof(F) = J F⁻ᵀ (no division: well defined for every F).
 #[inline(always)]
 pub fn cofactor(f: &Mat3) -> Mat3 {
@@ -190,13 +201,6 @@ impl Material for NeoHookean {
         self.pk1_and_j(f).0
     }
     #[inline(always)]
-    fn pk1_and_j(&self, f: &Mat3) -> (Mat3, f64) {
-        let cof = cofactor(f);
-        // J = row 0 of F · row 0 of cof(F).
-        let j = f[(0, 0)] * cof[(0, 0)] + f[(0, 1)] * cof[(0, 1)] + f[(0, 2)] * cof[(0, 2)];
-        (self.pk1_with_cofactor(f, &cof, j), j)
-    }
-    #[inline(always)]
     fn pk1_with_cofactor(&self, f: &Mat3, cof: &Mat3, j: f64) -> Mat3 {
         let tr_c = f.norm_squared();
         let a = self.mu * j_m23(j);
@@ -230,7 +234,7 @@ impl Material for NeoHookean {
     /// A = a I ⊗ I − (2a/3J)(F ⊗ C + C ⊗ F) + (κ + 5a tr(FᵀF)/(9J²)) C ⊗ C + b ∂C/∂F.
     fn tangent(&self, f: &Mat3) -> [[f64; 9]; 9] {
         let c = cofactor(f);
-        let j = f[(0, 0)] * c[(0, 0)] + f[(0, 1)] * c[(0, 1)] + f[(0, 2)] * c[(0, 2)];
+        let j = det_from_cofactor(f, &c);
         let tr = f.norm_squared();
         let a = self.mu * j_m23(j);
         let b = self.kappa * (j - 1.0) - a * tr / (3.0 * j);

@@ -5,8 +5,8 @@ pub type Vec3 = nalgebra::Vector3<f64>;
 pub type Mat3 = nalgebra::Matrix3<f64>;
 
 /// Eight values, one per point of a group computed at once (hex8_full's Gauss points, or the
-/// elements of a group of the tet4 kernels): each operation on them is two 4-wide vector
-/// operations.
+/// elements of a group of the tet4 kernels and of hex8_ui's AVX2 kernel): each operation on them
+/// is two 4-wide vector operations.
 pub type Lanes = [f64; 8];
 
 /// A 3×3 matrix at 8 points, point-minor: `m[i][j][g]`.
@@ -38,7 +38,8 @@ pub fn cofactor_lanes(f: &Mat3Lanes) -> Mat3Lanes {
     c
 }
 
-/// J = det F at the 8 points, as row 0 of F · row 0 of cof(F).
+/// J = det F at the 8 points, as row 0 of F · row 0 of cof(F) ([`crate::material::det_from_cofactor`]
+/// per lane).
 #[inline(always)]
 pub fn det_lanes(f: &Mat3Lanes, cof: &Mat3Lanes) -> Lanes {
     let mut j = [0.0; 8];

@@ -20,7 +20,7 @@
 //! ω² ≈ 12 c²/h² (see the test `courant_length_is_conservative`).
 
 use super::{ElementCheck, Energies, Formulation, Kernel};
-use crate::material::{cofactor, von_mises, Elastic, Material};
+use crate::material::{von_mises, Elastic, Material};
 use crate::math::Mat3;
 use crate::mesh::HEX8_NATURAL;
 
@@ -268,11 +268,7 @@ fn forces_kernel<M: Material>(
     for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
         let ue = gather(c, u);
         let f = deformation_gradient(p, &ue);
-        // P and J as the AVX2 kernel's lanes form them (`cofactor_lanes`, `det_lanes`, then
-        // `pk1_lanes`, which is `pk1_with_cofactor` per lane), so that both give the same J too.
-        let cof = cofactor(&f);
-        let j = f[(0, 0)] * cof[(0, 0)] + f[(0, 1)] * cof[(0, 1)] + f[(0, 2)] * cof[(0, 2)];
-        let pk = mat.pk1_with_cofactor(&f, &cof, j);
+        let (pk, j) = mat.pk1_and_j(&f);
         // fe[i][a] = V0 Σ_j P_ij ∂h_a/∂X_j: three row operations per direction.
         let pv = pk * p.v0;
         let mut fe = [[0.0; 8]; 3];
@@ -510,10 +506,10 @@ mod avx2 {
                         let b = [_mm256_set1_pd(p.xg[0][al]), _mm256_set1_pd(p.xg[1][al]), _mm256_set1_pd(p.xg[2][al])];
                         g[al] = [_mm256_sub_pd(gr[0], madd3(b, dr, 0)), _mm256_sub_pd(gr[1], madd3(b, dr, 1))];
                     }
-                    let k = _mm256_set1_pd(p.k_hg);
+                    let kh = _mm256_set1_pd(p.k_hg);
                     for i in 0..3 {
                         let q = _mm256_mul_pd(
-                            k,
+                            kh,
                             reduce4(
                                 half_sum(&g[0], &ue[i]),
                                 half_sum(&g[1], &ue[i]),

@@ -187,7 +187,7 @@ const GROUP: usize = 8;
 /// operations; its stress is a chain of dependent ones (J^(−2/3) by four Newton steps above all),
 /// which one element at a time left the core waiting on; as lanes the chain runs once per group,
 /// and vectorised. Each lane's arithmetic is the law's scalar `pk1_and_j` (`Material::pk1_lanes`
-/// matches it bit for bit for the neo-Hookean law), so a result does not depend on where an
+/// matches it bit for bit, for every law), so a result does not depend on where an
 /// element falls in a group; lanes past the end of the range hold F = I and are discarded.
 ///
 /// `averaged` = (scale, shift, nodal) for ANP/IANP/VANP: P̂ = P(F) + (p(J̃) − p(J)) cof(F) with
