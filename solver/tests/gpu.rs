@@ -91,6 +91,40 @@ fn coarse_ellipsoid_dr_matches_the_cpu() {
     assert!(it_rel < 0.05, "iteration counts differ by {:.1} %", 100.0 * it_rel);
 }
 
+/// hex8_ps on the device (gpu/hex8_ps.wgsl, f32) against the CPU's f64 kernel: the coarse
+/// ellipsoid indentation by DR and the column's damped TLED scene, both with the case's element
+/// set switched to hex8_ps.
+#[test]
+fn hex8_ps_matches_the_cpu() {
+    let Some(gpu) = gpu("hex8_ps_matches_the_cpu") else { return };
+    let ps = [tled::case::Override::new("element_sets.0.formulation", toml::Value::String("hex8_ps".into()))];
+    let case = tled::case::load_with(&case_path("ellipsoid"), Some("coarse"), &ps).expect("ellipsoid case");
+    assert_eq!(case.model.blocks[0].formulation(), tled::element::Formulation::Hex8Ps);
+    let cpu = tled::integrator::dr::run(&case.model, &case.dr, None).expect("CPU run");
+    let dev = tled::gpu::dr_run(&gpu, &case.model, &case.dr, None).expect("GPU run");
+    assert!(cpu.converged() && dev.converged(), "both converge (cpu {:?}, gpu {:?})", cpu.status, dev.status);
+    let rel = max_diff(&cpu.u, &dev.u) / 0.02;
+    let it_rel = (dev.iterations as f64 - cpu.iterations as f64).abs() / cpu.iterations as f64;
+    eprintln!(
+        "coarse ellipsoid, hex8_ps: iterations cpu {} gpu {}, max nodal |u_gpu − u_cpu| / 2 cm = {rel:.3e}",
+        cpu.iterations, dev.iterations
+    );
+    // The bounds of coarse_ellipsoid_dr_matches_the_cpu (hex8_ui), for the same reasons.
+    assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation");
+    assert!(it_rel < 0.05, "iteration counts differ by {:.1} %", 100.0 * it_rel);
+
+    let case = tled::case::load_with(&case_path("column"), Some("tled"), &ps).expect("column case");
+    assert_eq!(case.model.blocks[0].formulation(), tled::element::Formulation::Hex8Ps);
+    let cpu = tled::integrator::tled::run(&case.model, &case.tled, None).expect("CPU run");
+    let dev = tled::gpu::tled_run(&gpu, &case.model, &case.tled, None).expect("GPU run");
+    assert_eq!(cpu.steps, dev.steps);
+    let imposed = (0.5f64 * 0.5 + 0.3 * 0.3).sqrt();
+    let rel = max_diff(&cpu.u, &dev.u) / imposed;
+    eprintln!("column TLED, hex8_ps: {} steps, max nodal |u_gpu − u_cpu| / |imposed| = {rel:.3e}", cpu.steps);
+    // The bound of column_tled_matches_the_cpu (hex8_ui).
+    assert!(rel < 1e-5, "GPU vs CPU difference {rel:e} of the imposed displacement");
+}
+
 #[test]
 fn the_gpu_backend_is_deterministic() {
     let Some(gpu) = gpu("the_gpu_backend_is_deterministic") else { return };
@@ -112,12 +146,9 @@ fn unsupported_features_are_refused_by_name() {
     assert!(why.contains("hex8_full"), "{why}");
     let column = tled::case::load(&case_path("column"), None).expect("column case");
     assert_eq!(tled::gpu::unsupported(&column.model), None);
-    // The CPU-only formulations (hex8_ps, tet4_vanp), by name.
+    // The CPU-only formulation (tet4_vanp), by name.
     let mesh = tled::mesh::generate::box_hex8([0.0; 3], [0.1, 0.1, 0.1], [2, 2, 2]);
-    for (f, m) in [
-        (tled::element::Formulation::Hex8Ps, mesh.clone()),
-        (tled::element::Formulation::Tet4Vanp, tled::mesh::generate::hex_to_tet(&mesh)),
-    ] {
+    for (f, m) in [(tled::element::Formulation::Tet4Vanp, tled::mesh::generate::hex_to_tet(&mesh))] {
         let model = crate::common::single_model(
             &m,
             f,

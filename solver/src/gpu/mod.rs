@@ -1,11 +1,11 @@
 //! GPU backend (wgpu compute shaders, WGSL): the whole TLED step or DR iteration on the device
-//! (docs/algorithms.md §6), for models of hex8_ui (with or without hourglass control), tet4, tet4_anp
-//! and tet4_ianp blocks (mixed) with neo-Hookean materials.
+//! (docs/algorithms.md §6), for models of hex8_ui (with or without hourglass control), hex8_ps,
+//! tet4, tet4_anp and tet4_ianp blocks (mixed) with neo-Hookean materials.
 //!
 //! Per iteration, all on the device and recorded into one command buffer per batch:
 //! 0. `average.wgsl` (only with ANP/IANP blocks): each averaged tet's V0 J or V0 p, then per node
 //!    their sum through the average's node → value incidence, times 1/ΣV0;
-//! 1. `hex8.wgsl`, `tet4.wgsl`: per-element nodal forces into the element's own slots (one
+//! 1. `hex8.wgsl`, `hex8_ps.wgsl`, `tet4.wgsl`: per-element nodal forces into the element's own slots (one
 //!    dispatch per block, one thread per element);
 //! 2. `update.wgsl`: per node, the gather of its slots through the model's node → slot
 //!    incidence (CSR, fixed order: no atomics, deterministic), the displacement update (TLED
@@ -32,7 +32,7 @@
 //! f64 forces of the device's final displacement).
 //!
 //! Precision: f32 on the device (as the reference's CUDA code). SHADER_F64 is not used yet.
-//! Unsupported (refused, naming the feature): hex8_full, St Venant–Kirchhoff,
+//! Unsupported (refused, naming the feature): hex8_full, tet4_vanp, St Venant–Kirchhoff,
 //! more than 16 distinct load curves, meshes whose buffers exceed the adapter's binding limit.
 
 use std::borrow::Cow;
@@ -40,7 +40,7 @@ use std::time::Instant;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::element::{hex8::Hex8Ui, tet4::Tet4, ElementCheck, Formulation, MaterialLaw};
+use crate::element::{hex8::Hex8Ui, hex8_ps::Hex8Ps, tet4::Tet4, ElementCheck, Formulation, MaterialLaw};
 use crate::error::{Diagnostic, Error, Result};
 use crate::integrator::dr::{self, DrParams, DrResult, FictitiousMass, MassReport};
 use crate::integrator::tled::{choose_dt, EnergySample, TledParams, TledResult};
@@ -50,6 +50,7 @@ use crate::model::{Curve, Model};
 
 const COMMON: &str = include_str!("common.wgsl");
 const HEX8: &str = include_str!("hex8.wgsl");
+const HEX8_PS: &str = include_str!("hex8_ps.wgsl");
 const UPDATE: &str = include_str!("update.wgsl");
 const REDUCE: &str = include_str!("reduce.wgsl");
 const CONTROL: &str = include_str!("control.wgsl");
@@ -117,9 +118,12 @@ pub fn unsupported(model: &Model) -> Option<String> {
     }
     for b in &model.blocks {
         let f = b.formulation();
-        if !matches!(f, Formulation::Hex8Ui | Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp) {
+        if !matches!(
+            f,
+            Formulation::Hex8Ui | Formulation::Hex8Ps | Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp
+        ) {
             return Some(format!(
-                "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui, tet4, tet4_anp, tet4_ianp)",
+                "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui, hex8_ps, tet4, tet4_anp, tet4_ianp)",
                 b.name(),
                 f.name()
             ));
@@ -217,6 +221,14 @@ fn grid(count: usize, wg: u32, max_dim: u32) -> (u32, u32) {
     (x as u32, groups.div_ceil(x) as u32)
 }
 
+/// Which force shader runs a block.
+#[derive(Clone, Copy, Debug)]
+enum ForceKernel {
+    Hex8,
+    Hex8Ps,
+    Tet4,
+}
+
 /// Device buffers, pipelines and bind groups of one run (created once; nothing in the loop).
 struct DeviceRun<'g> {
     gpu: &'g Gpu,
@@ -226,7 +238,7 @@ struct DeviceRun<'g> {
     nodes_buf: wgpu::Buffer,
     ctrl_buf: wgpu::Buffer,
     staging: wgpu::Buffer,
-    pipelines: [wgpu::ComputePipeline; 7],
+    pipelines: [wgpu::ComputePipeline; 8],
     /// Per iteration, in order: (pipeline index, bind group, workgroup grid).
     passes: Vec<(usize, wgpu::BindGroup, (u32, u32))>,
     params: Params,
@@ -247,11 +259,12 @@ impl<'g> DeviceRun<'g> {
         let n = model.num_nodes();
         let ne = model.num_elements();
         let dev = &gpu.device;
-        // Element data per kernel: hex8_ui (10 vec4 per element, element::hex8::Hex8Pre in f32)
-        // and tet4 (4 vec4), each block one dispatch with its own BlockU.
+        // Element data per kernel: hex8_ui (10 vec4 per element, element::hex8::Hex8Pre in f32),
+        // hex8_ps (23 vec4, element::hex8_ps::Hex8PsPre) and tet4 (4 vec4), each block one
+        // dispatch with its own BlockU.
         let (mut hconn, mut hpre, mut tconn, mut tpre) = (Vec::new(), Vec::<f32>::new(), Vec::new(), Vec::<f32>::new());
-        // (is_tet, BlockU) per block
-        let mut blocks_u: Vec<(bool, BlockU)> = Vec::new();
+        let (mut pconn, mut ppre) = (Vec::new(), Vec::<f32>::new());
+        let mut blocks_u: Vec<(ForceKernel, BlockU)> = Vec::new();
         for (bi, b) in model.blocks.iter().enumerate() {
             let MaterialLaw::NeoHookean(m) = b.material().law else { unreachable!("checked by unsupported()") };
             let mut bu = BlockU {
@@ -273,7 +286,25 @@ impl<'g> DeviceRun<'g> {
                     }
                     hpre.extend([p.v0 as f32, p.k_hg as f32, m.mu as f32, m.kappa as f32]);
                 }
-                blocks_u.push((false, bu));
+                blocks_u.push((ForceKernel::Hex8, bu));
+            } else if let Some(h) = b.downcast::<Hex8Ps, NeoHookean>() {
+                bu.elem_offset = (pconn.len() / 8) as u32;
+                for (c, p) in h.conn.iter().zip(&h.pre) {
+                    pconn.extend_from_slice(c);
+                    for row in p.dh.iter().chain(&p.gamma) {
+                        ppre.extend(row.iter().map(|&v| v as f32));
+                    }
+                    for i in 0..3 {
+                        ppre.extend([p.r0[(i, 0)] as f32, p.r0[(i, 1)] as f32, p.r0[(i, 2)] as f32, 0.0]);
+                    }
+                    for b in &p.bend {
+                        ppre.extend([b[0] as f32, b[1] as f32, b[2] as f32, 0.0]);
+                    }
+                    ppre.extend([p.twist[0] as f32, p.twist[1] as f32, p.twist[2] as f32, p.v0 as f32]);
+                    ppre.extend([p.warp[0] as f32, p.warp[1] as f32, p.warp[2] as f32, 0.0]);
+                    ppre.extend([m.mu as f32, m.kappa as f32, 0.0, 0.0]);
+                }
+                blocks_u.push((ForceKernel::Hex8Ps, bu));
             } else if let Some(t) = b.downcast::<Tet4, NeoHookean>() {
                 bu.elem_offset = (tconn.len() / 4) as u32;
                 let (scale, shift, averaged) = match t.kernel.volumetric {
@@ -292,7 +323,7 @@ impl<'g> DeviceRun<'g> {
                     }
                     tpre.extend([scale as f32, shift as f32, averaged as f32, 0.0]);
                 }
-                blocks_u.push((true, bu));
+                blocks_u.push((ForceKernel::Tet4, bu));
             } else {
                 unreachable!("checked by unsupported()")
             }
@@ -374,6 +405,7 @@ impl<'g> DeviceRun<'g> {
         let sizes = [
             ("element slots (3 f32 per element node)", 4 * 3 * model.incidence.slots.len() as u64),
             ("hex8 element data (40 f32 per element)", 4 * hpre.len() as u64),
+            ("hex8_ps element data (92 f32 per element)", 4 * ppre.len() as u64),
             ("tet4 element data (16 f32 per element)", 4 * tpre.len() as u64),
             ("state (9 f32 per node)", 4 * 9 * n as u64),
             ("incidence list", 4 * (n as u64 + 1 + model.incidence.slots.len() as u64)),
@@ -421,6 +453,8 @@ impl<'g> DeviceRun<'g> {
         };
         let hconn_buf = data("hex8 conn", bytemuck::cast_slice(&hconn));
         let hpre_buf = data("hex8 pre", bytemuck::cast_slice(&hpre));
+        let pconn_buf = data("hex8_ps conn", bytemuck::cast_slice(&pconn));
+        let ppre_buf = data("hex8_ps pre", bytemuck::cast_slice(&ppre));
         let tconn_buf = data("tet4 conn", bytemuck::cast_slice(&tconn));
         let tpre_buf = data("tet4 pre", bytemuck::cast_slice(&tpre));
         let inc_buf = init("incidence", bytemuck::cast_slice(&inc), U::STORAGE);
@@ -467,6 +501,7 @@ impl<'g> DeviceRun<'g> {
         const TET: usize = 4;
         const VAL: usize = 5;
         const NOD: usize = 6;
+        const HPS: usize = 7;
         let pipelines = [
             pipeline("hex8", HEX8, "main"),
             pipeline("update", UPDATE, "main"),
@@ -475,6 +510,7 @@ impl<'g> DeviceRun<'g> {
             pipeline("tet4", TET4, "main"),
             pipeline("average values", AVERAGE, "values_main"),
             pipeline("average nodes", AVERAGE, "nodes_main"),
+            pipeline("hex8_ps", HEX8_PS, "main"),
         ];
         let bind = |p: &wgpu::ComputePipeline, bufs: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = bufs
@@ -521,15 +557,22 @@ impl<'g> DeviceRun<'g> {
             passes.push((NOD, bg, grid(n, FORCE_WG, max_dim)));
         }
         // 2. Element forces, block by block.
-        for (is_tet, bu) in &blocks_u {
+        for (kernel, bu) in &blocks_u {
             let b = uniform(bu);
             let g = grid(bu.count as usize, FORCE_WG, max_dim);
-            if *is_tet {
-                let bg = bind(&pipelines[TET], &[&b, &tconn_buf, &tpre_buf, &u_buf, &slots_buf, &ctrl_buf, &nodal_buf]);
-                passes.push((TET, bg, g));
-            } else {
-                let bg = bind(&pipelines[HEX], &[&b, &hconn_buf, &hpre_buf, &u_buf, &slots_buf, &ctrl_buf]);
-                passes.push((HEX, bg, g));
+            match kernel {
+                ForceKernel::Tet4 => {
+                    let bufs = [&b, &tconn_buf, &tpre_buf, &u_buf, &slots_buf, &ctrl_buf, &nodal_buf];
+                    passes.push((TET, bind(&pipelines[TET], &bufs), g));
+                }
+                ForceKernel::Hex8 => {
+                    let bufs = [&b, &hconn_buf, &hpre_buf, &u_buf, &slots_buf, &ctrl_buf];
+                    passes.push((HEX, bind(&pipelines[HEX], &bufs), g));
+                }
+                ForceKernel::Hex8Ps => {
+                    let bufs = [&b, &pconn_buf, &ppre_buf, &u_buf, &slots_buf, &ctrl_buf];
+                    passes.push((HPS, bind(&pipelines[HPS], &bufs), g));
+                }
             }
         }
         // 3. Gather and update, 4. the reduction levels, 5. the control step.
