@@ -125,6 +125,37 @@ fn hex8_ps_matches_the_cpu() {
     assert!(rel < 1e-5, "GPU vs CPU difference {rel:e} of the imposed displacement");
 }
 
+/// The column's DR to ε = 1e-7 m is below what f32 forces resolve on a 0.5 m stretch: the run
+/// must stop at the precision floor with a diagnosis (before, it reported convergence 8e-6 m
+/// from the f64 answer), and the tolerance its hint names must then converge to within that
+/// tolerance of the CPU's f64 solution.
+#[test]
+fn dr_stops_at_the_f32_precision_floor_and_names_a_tolerance_that_works() {
+    let Some(gpu) = gpu("dr_stops_at_the_f32_precision_floor_and_names_a_tolerance_that_works") else { return };
+    let case = tled::case::load(&case_path("column"), Some("tension")).expect("column case");
+    assert_eq!(case.dr.tolerance, 1e-7);
+    let err = tled::gpu::dr_run(&gpu, &case.model, &case.dr, None).expect_err("below the f32 floor");
+    let msg = format!("{err}");
+    eprintln!("{msg}");
+    assert!(msg.contains("precision floor"), "{msg}");
+    let key = "set solver.tolerance = ";
+    let at = msg.find(key).unwrap_or_else(|| panic!("no tolerance named: {msg}")) + key.len();
+    let named: f64 = msg[at..].split_whitespace().next().unwrap().parse().expect("a number");
+    assert!(named > case.dr.tolerance && named < 1e-3, "named tolerance {named}");
+
+    let set = [tled::case::Override::new("solver.tolerance", toml::Value::Float(named))];
+    let loose = tled::case::load_with(&case_path("column"), Some("tension"), &set).expect("column case");
+    let dev = tled::gpu::dr_run(&gpu, &loose.model, &loose.dr, None).expect("GPU run at the named tolerance");
+    assert!(dev.converged(), "{:?}", dev.status);
+    let cpu = tled::integrator::dr::run(&case.model, &case.dr, None).expect("CPU run");
+    let diff = max_diff(&cpu.u, &dev.u);
+    eprintln!(
+        "column DR on the GPU at ε = {named:e} m: {} iterations, max nodal |u_gpu − u_cpu(ε = 1e-7)| = {diff:.3e} m",
+        dev.iterations
+    );
+    assert!(diff < named, "the GPU's answer is {diff:e} m from the f64 one, above its tolerance {named:e}");
+}
+
 #[test]
 fn the_gpu_backend_is_deterministic() {
     let Some(gpu) = gpu("the_gpu_backend_is_deterministic") else { return };

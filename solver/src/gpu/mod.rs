@@ -57,6 +57,10 @@ const CONTROL: &str = include_str!("control.wgsl");
 const TET4: &str = include_str!("tet4.wgsl");
 const AVERAGE: &str = include_str!("average.wgsl");
 
+/// A quotient after loading above this many times the smallest accepted one is f32 round-off
+/// ([`crate::integrator::control::Quotient::PrecisionFloor`]).
+pub const PRECISION_FLOOR_JUMP: f64 = 4.0;
+
 /// Most distinct load curves a model may use on the device (the uniform table's size).
 pub const MAX_CURVES: usize = 16;
 const FORCE_WG: u32 = 64;
@@ -120,7 +124,11 @@ pub fn unsupported(model: &Model) -> Option<String> {
         let f = b.formulation();
         if !matches!(
             f,
-            Formulation::Hex8Ui | Formulation::Hex8Ps | Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp
+            Formulation::Hex8Ui
+                | Formulation::Hex8Ps
+                | Formulation::Tet4
+                | Formulation::Tet4Anp
+                | Formulation::Tet4Ianp
         ) {
             return Some(format!(
                 "element set '{}': formulation {} is not implemented on the GPU backend (only hex8_ui, hex8_ps, tet4, tet4_anp, tet4_ianp)",
@@ -871,6 +879,12 @@ pub fn dr_run(gpu: &Gpu, model: &Model, params: &DrParams, progress: Option<Prog
     let am = fm.am;
     let mut mass = MassReport { physical: model.mass.iter().sum(), ..Default::default() };
     let mut ctl = dr::controller(params, am, load)?;
+    // f32 forces: once the increments are their round-off, the window's quotient climbs (measured
+    // on the column's DR, ε = 1e-7 m, one window per 100 iterations after it had settled at
+    // 4.43 1/s²: 4.46, 4.51, 4.60, 4.83, 5.37, 7.36, 12.6, 29.7, 91.3, 353, 2,315, 21,066), and
+    // with that A0 the run claimed convergence 8e-6 m from the f64 answer. Stop there instead
+    // (Quotient::PrecisionFloor).
+    ctl.precision_floor = Some(PRECISION_FLOOR_JUMP);
     let coef = |m: &[f64]| -> Vec<[f64; 4]> { m.iter().map(|&m| [1.0 / m, 0.0, 0.0, m]).collect() };
     let mut run = DeviceRun::new(gpu, model, 1, &coef(&fm.mass))?;
     run.params.t_scale = dtau as f32;

@@ -25,6 +25,12 @@ pub enum Quotient {
     /// Above Am, which no Rayleigh quotient of M⁻¹K can be: the bound is exceeded. The loop
     /// must multiply every density by `factor`; the window does not count for termination.
     BoundExceeded { factor: f64 },
+    /// After loading, more than [`DrControl::precision_floor`] times the smallest quotient
+    /// accepted after loading: the window's increments are the round-off of the loop's
+    /// arithmetic (f32 forces on the GPU backend), not the slowest mode (which the quotient
+    /// approaches from above as the faster modes decay). Nothing is changed; the loop must stop with a
+    /// diagnosis (its estimate from here on would rest on a meaningless A0).
+    PrecisionFloor { accepted: f64 },
 }
 
 /// What the loop does after an iteration.
@@ -73,6 +79,12 @@ pub struct DrControl {
     growth_total: f64,
     /// Windows whose quotient exceeded Am.
     pub bound_exceeded: usize,
+    /// Some(r): a quotient after loading above r times the smallest one accepted after loading
+    /// is taken for round-off ([`Quotient::PrecisionFloor`]). Set by the wgpu loop (f32 forces);
+    /// None on the CPU (f64), where [`Self::quotient`]'s round-off guard on the window suffices.
+    pub precision_floor: Option<f64>,
+    /// The smallest quotient accepted from a window after loading (NaN: none yet).
+    accepted_settled: f64,
 }
 
 impl DrControl {
@@ -110,9 +122,15 @@ impl DrControl {
             growth_run: 0,
             growth_total: 1.0,
             bound_exceeded: 0,
+            precision_floor: None,
+            accepted_settled: f64::NAN,
         })
     }
 
+    /// The tolerance ε [m] of the termination estimate.
+    pub fn tolerance(&self) -> f64 {
+        self.tolerance
+    }
     /// A refresh is due at iteration `it`.
     pub fn refresh_due(&self, it: usize) -> bool {
         it == self.next_refresh
@@ -139,9 +157,12 @@ impl DrControl {
     pub fn quotient(&mut self, num: f64, den: f64, zmax: f64, umax: f64) -> Quotient {
         let q = num / den;
         self.rayleigh = q;
+        let after_load = self.window_start >= self.load;
         let out = if !(q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax) {
             self.rayleigh = f64::NAN;
             Quotient::Discarded
+        } else if self.precision_floor.is_some_and(|r| after_load && q > r * self.accepted_settled) {
+            return Quotient::PrecisionFloor { accepted: self.accepted_settled };
         } else if q > self.am {
             // Clamping A0 to Am would end the damping (ρ = 0) and make the estimate vanish: a
             // false convergence. Make the masses heavier so the quotient sits below Am again.
@@ -151,6 +172,9 @@ impl DrControl {
             Quotient::BoundExceeded { factor }
         } else {
             self.lambda0 = q.max(A0_FLOOR * self.am);
+            if after_load {
+                self.accepted_settled = self.accepted_settled.min(q);
+            }
             if self.mode == A0Mode::Adaptive {
                 self.a0 = self.lambda0;
                 self.set_coefficients();
@@ -159,7 +183,7 @@ impl DrControl {
         };
         match out {
             Quotient::BoundExceeded { .. } => (self.settled, self.hold) = (false, 0),
-            _ if self.window_start >= self.load => self.settled = true,
+            _ if after_load => self.settled = true,
             _ => {}
         }
         out
@@ -249,6 +273,7 @@ impl DrControl {
     fn masses_scaled(&mut self, factor: f64) {
         self.a0 = (self.a0 / factor).max(A0_FLOOR * self.am);
         self.lambda0 = (self.lambda0 / factor).max(A0_FLOOR * self.am);
+        self.accepted_settled /= factor;
         self.set_coefficients();
     }
 
@@ -270,6 +295,37 @@ mod tests {
             ..Default::default()
         };
         DrControl::new(&p, 1000.0, load).unwrap()
+    }
+
+    /// The GPU's column DR (ε = 1e-7 m, recorded quotients of the windows after loading, one
+    /// per 100 iterations, up to 353 1/s², below this test's Am): with the precision-floor check
+    /// the controller stops at the first quotient above 4× the smallest (29.7 against 4.43),
+    /// before A0 follows the round-off up (on the device to 21,066 1/s², where the estimate
+    /// claimed convergence); without it (the CPU's setting) every one of them is accepted.
+    #[test]
+    fn a_climbing_quotient_after_loading_is_the_precision_floor() {
+        let recorded = [4.44, 4.43, 4.44, 4.46, 4.51, 4.60, 4.83, 5.37, 7.36, 12.6, 29.7, 91.3, 353.0];
+        for check in [None, Some(4.0)] {
+            let mut c = ctl(5);
+            c.precision_floor = check;
+            c.open_window(0, 0);
+            // a window during loading does not count (nor start the minimum)
+            assert_eq!(c.quotient(0.5, 1.0, 1e-3, 1e-2), Quotient::Accepted);
+            let mut stopped = None;
+            for (k, &q) in recorded.iter().enumerate() {
+                c.open_window(10 * (k + 1), 0);
+                match c.quotient(q, 1.0, 1e-3, 1e-2) {
+                    Quotient::Accepted => assert_eq!(c.a0, q),
+                    Quotient::PrecisionFloor { accepted } => {
+                        assert_eq!(accepted, 4.43);
+                        stopped = Some(q);
+                        break;
+                    }
+                    other => panic!("{other:?}"),
+                }
+            }
+            assert_eq!(stopped, check.map(|_| 29.7), "precision floor check {check:?}");
+        }
     }
 
     /// Recorded samples: a quotient above Am (the clamped-A0 false convergence) asks for heavier

@@ -49,6 +49,11 @@
 //! set ρ = 0 and made the termination estimate vanish: a false "converged". Instead every
 //! density is multiplied by 1.1 q/Am (reported as `quotient_mass_raises`), and the window does
 //! not count for termination. The initial A0, before the first quotient, is [`initial_a0`].
+//! With f32 forces (the wgpu loop) the increments reach their round-off long before f64's 1e-10
+//! guard: the quotient then climbs instead of falling, and A0 would follow it up until the
+//! estimate claims convergence. That loop therefore stops with a diagnosis (naming a tolerance it
+//! can reach) at the first window after loading whose quotient exceeds 4× the smallest accepted
+//! after loading ([`super::control::Quotient::PrecisionFloor`]).
 //! The rules live in one state machine, [`super::control::DrControl`], which the CPU loop here
 //! and the wgpu loop both drive.
 //! **Fixed A0** (`A0Mode::Fixed`): α, β, ρ stay those of the given A0; the quotients are still
@@ -485,6 +490,24 @@ pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrCo
     })
 }
 
+/// The diagnosis of [`Quotient::PrecisionFloor`] at the refresh of iteration `it`: the error
+/// estimate there (from the last A0 that was a mode's) and a tolerance the loop can reach.
+fn precision_floor(ctl: &DrControl, accepted: f64, it: usize) -> Diagnostic {
+    let reachable = 10.0 * ctl.estimate;
+    Diagnostic::new(format!(
+        "DR stopped at iteration {it}: the increments reached the precision floor of the GPU backend's f32 forces before the error estimate reached ε = {:e} m: the Rayleigh quotient of the last window is {:.3e} 1/s², {:.1}× the smallest after loading ({:.3e} 1/s², the slowest mode), which is the mark of round-off, not of a mode (with that quotient as A0 the estimate would fall and claim a convergence that did not happen); the error estimate at this floor is {:.2e} m",
+        ctl.tolerance(),
+        ctl.rayleigh,
+        ctl.rayleigh / accepted,
+        accepted,
+        ctl.estimate
+    ))
+    .at("solver.tolerance")
+    .hint(format!(
+        "run the case on the CPU backend (--backend cpu, f64), or set solver.tolerance = {reachable:.0e} (10× the estimate at the floor) for the GPU backend"
+    ))
+}
+
 /// One A0 refresh at the state (u, F(u)) against the window's fixed point (u_k, f_k), shared by
 /// the CPU and wgpu loops: the corner-inversion check, the Rayleigh quotient over the free DOFs
 /// (handed to the controller, which may ask for heavier masses), and the element bound
@@ -538,9 +561,13 @@ pub(crate) fn refresh(
             umax = umax.max(u[i][d].abs());
         }
     }
-    if let Quotient::BoundExceeded { factor } = ctl.quotient(num, den, zmax, umax) {
-        fm.scale(model, factor);
-        mass.quotient_raises += 1;
+    match ctl.quotient(num, den, zmax, umax) {
+        Quotient::BoundExceeded { factor } => {
+            fm.scale(model, factor);
+            mass.quotient_raises += 1;
+        }
+        Quotient::PrecisionFloor { accepted } => return Err(Error::one(precision_floor(ctl, accepted, it))),
+        Quotient::Accepted | Quotient::Discarded => {}
     }
     let raised = fm.recheck(model, u);
     mass.element_raises += raised;
