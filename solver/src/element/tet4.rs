@@ -171,10 +171,17 @@ fn nodal_forces(p: &Tet4Pre, pk: &Mat3) -> [[f64; 3]; 4] {
     fe
 }
 
-/// Record element `e`'s J and force finiteness in the running check.
+/// Record element `e`'s J and force finiteness in the running check. Finite forces have a finite
+/// sum, and a NaN or infinity anywhere makes the sum s non-finite, so that s − s is not 0: one
+/// test without a branch per value (per-value tests with early exit took 16 % of the tet4
+/// kernel's samples). The sum of twelve finite forces overflows only beyond 1e307 N, which
+/// the check may then call non-finite.
 #[inline(always)]
 fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
-    check.note(e, j, fe.iter().flatten().all(|v| v.is_finite()));
+    let s = ((fe[0][0] + fe[0][1]) + (fe[0][2] + fe[1][0]))
+        + ((fe[1][1] + fe[1][2]) + (fe[2][0] + fe[2][1]))
+        + ((fe[2][2] + fe[3][0]) + (fe[3][1] + fe[3][2]));
+    check.note(e, j, s - s == 0.0);
 }
 
 /// Elements per group of the force kernels: the material law runs on a group at once, one element
@@ -203,10 +210,15 @@ fn forces_kernel<M: Material>(
     out: &mut [[f64; 3]],
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
+    // Every lane of a full group is overwritten; only a last, partial group needs its lanes past
+    // the range reset to F = I (a fresh copy of IDENTITY_LANES per group was a memcpy call).
+    let mut f = IDENTITY_LANES;
     for (k, (cg, pg)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).enumerate() {
-        let mut f = IDENTITY_LANES;
         for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
             set_lane(&mut f, l, &deformation_gradient(p, c, u));
+        }
+        for l in cg.len()..GROUP {
+            set_lane(&mut f, l, &crate::math::Mat3::identity());
         }
         let cof = cofactor_lanes(&f);
         let js = det_lanes(&f, &cof);
