@@ -57,6 +57,15 @@ struct Ctrl {
     d_damp_c: f32,
 };
 
+// The force shaders' view of Ctrl's first fields, with `bad` atomic.
+struct CtrlA {
+    iter: u32,
+    stop: u32,
+    hold: u32,
+    growth_run: u32,
+    bad: atomic<u32>,
+};
+
 const FREE: u32 = 0xffffffffu;
 
 fn is_finite(x: f32) -> bool {

@@ -1,22 +1,8 @@
 // hex8_ui + TL hourglass control + neo-Hookean: per-element nodal forces into the element's own
 // slots (element::hex8 forces_kernel, in f32). One thread per element; all loops fixed-size.
 
-struct CtrlA {
-    iter: u32,
-    stop: u32,
-    hold: u32,
-    growth_run: u32,
-    bad: atomic<u32>,
-};
-
-@group(0) @binding(0) var<uniform> B: BlockU;
-@group(0) @binding(1) var<storage, read> conn: array<u32>;
-// 10 vec4 per element: dh rows (6), X0ᵀΓ rows (3), (V0, k_HG, μ, κ).
-@group(0) @binding(2) var<storage, read> pre: array<vec4<f32>>;
-// The state, three sections of 3 n values: u = hi + lo (a compensated pair), and Δu.
-@group(0) @binding(3) var<storage, read> u: array<f32>;
-@group(0) @binding(4) var<storage, read_write> slots: array<f32>;
-@group(0) @binding(5) var<storage, read_write> ctrl: CtrlA;
+// Bindings, displacements, F and the write-out: hex8_common.wgsl. Element data: 10 vec4 per
+// element: dh rows (6), X0ᵀΓ rows (3), (V0, k_HG, μ, κ).
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -25,14 +11,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let e = B.elem_offset + el;
-    let lo_base = 3u * B.n_nodes;
     var dh: array<array<f32, 8>, 3>;
-    var ue: array<array<f32, 8>, 3>;
     var xg: array<array<f32, 4>, 3>;
     for (var j = 0u; j < 3u; j++) {
-        let lo = pre[10u * e + 2u * j];
-        let hi = pre[10u * e + 2u * j + 1u];
-        dh[j] = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
+        dh[j] = row8(pre[10u * e + 2u * j], pre[10u * e + 2u * j + 1u]);
         let g = pre[10u * e + 6u + j];
         xg[j] = array<f32, 4>(g.x, g.y, g.z, g.w);
     }
@@ -41,27 +23,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let k_hg = m.y;
     let mu = m.z;
     let kappa = m.w;
-    // Displacements relative to node 0 (F and the hourglass amplitudes ignore a translation),
-    // formed from the compensated pairs: (hi_a − hi_0) + (lo_a − lo_0) keeps the element's
-    // relative motion to f32 precision even where |u| is large.
-    let n0 = conn[8u * e];
-    for (var a = 0u; a < 8u; a++) {
-        let node = conn[8u * e + a];
-        for (var i = 0u; i < 3u; i++) {
-            ue[i][a] = (u[3u * node + i] - u[3u * n0 + i]) + (u[lo_base + 3u * node + i] - u[lo_base + 3u * n0 + i]);
-        }
-    }
-    // F = I + Σ_a u_a ⊗ ∂h_a/∂X.
-    var f: array<array<f32, 3>, 3>;
-    for (var i = 0u; i < 3u; i++) {
-        for (var j = 0u; j < 3u; j++) {
-            var s = select(0.0, 1.0, i == j);
-            for (var a = 0u; a < 8u; a++) {
-                s += ue[i][a] * dh[j][a];
-            }
-            f[i][j] = s;
-        }
-    }
+    var ue = hex8_displacements(e);
+    let f = hex8_deformation_gradient(ue, dh);
     // Neo-Hookean P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3).
     let nh = neo_hookean_parts(f, mu);
     var cof = nh.cof;
@@ -100,14 +63,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             }
         }
     }
-    var sum = 0.0;
-    for (var a = 0u; a < 8u; a++) {
-        for (var i = 0u; i < 3u; i++) {
-            slots[3u * (B.slot_offset + 8u * el + a) + i] = fe[i][a];
-            sum += fe[i][a];
-        }
-    }
-    if (!(jac > 0.0) || !is_finite(sum) || !is_finite(jac)) {
-        atomicMin(&ctrl.bad, B.first_global + el);
-    }
+    hex8_write_forces(el, fe, jac);
 }

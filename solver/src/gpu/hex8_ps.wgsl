@@ -6,24 +6,9 @@
 // q̂_α = R0ᵀ q̃_α; g_α = ∂W_s/∂q̂_α (bending, twist, warp stiffnesses); t_α = F⁻ᵀ R0 g_α;
 // P_tot = V0 P − Σ_α t_α ⊗ q̃_α; f_a = P_tot ∂h_a/∂X + Σ_α t_α γ_aα.
 
-struct CtrlA {
-    iter: u32,
-    stop: u32,
-    hold: u32,
-    growth_run: u32,
-    bad: atomic<u32>,
-};
-
-@group(0) @binding(0) var<uniform> B: BlockU;
-@group(0) @binding(1) var<storage, read> conn: array<u32>;
-// 23 vec4 per element: dh rows (6), γ rows (8), R0 rows (3, w unused), bending per axis k
-// (3: A, B, C, ·), (twist 0..2, V0), (warp 0..2, ·), (μ, κ, ·, ·).
-@group(0) @binding(2) var<storage, read> pre: array<vec4<f32>>;
-// The state, three sections of 3 n values: u = hi + lo (a compensated pair), and Δu.
-@group(0) @binding(3) var<storage, read> u: array<f32>;
-@group(0) @binding(4) var<storage, read_write> slots: array<f32>;
-@group(0) @binding(5) var<storage, read_write> ctrl: CtrlA;
-
+// Bindings, displacements, F and the write-out: hex8_common.wgsl. Element data: 23 vec4 per
+// element: dh rows (6), γ rows (8), R0 rows (3, w unused), bending per axis k (3: A, B, C, ·),
+// (twist 0..2, V0), (warp 0..2, ·), (μ, κ, ·, ·).
 const STRIDE: u32 = 23u;
 
 @compute @workgroup_size(64)
@@ -34,24 +19,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     let e = B.elem_offset + el;
     let base = STRIDE * e;
-    let lo_base = 3u * B.n_nodes;
     var dh: array<array<f32, 8>, 3>;
     var g: array<array<f32, 8>, 4>;
     var r0: array<array<f32, 3>, 3>;
     var bend: array<array<f32, 3>, 3>;
     for (var j = 0u; j < 3u; j++) {
-        let lo = pre[base + 2u * j];
-        let hi = pre[base + 2u * j + 1u];
-        dh[j] = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
+        dh[j] = row8(pre[base + 2u * j], pre[base + 2u * j + 1u]);
         let r = pre[base + 14u + j];
         r0[j] = array<f32, 3>(r.x, r.y, r.z);
         let b = pre[base + 17u + j];
         bend[j] = array<f32, 3>(b.x, b.y, b.z);
     }
     for (var al = 0u; al < 4u; al++) {
-        let lo = pre[base + 6u + 2u * al];
-        let hi = pre[base + 7u + 2u * al];
-        g[al] = array<f32, 8>(lo.x, lo.y, lo.z, lo.w, hi.x, hi.y, hi.z, hi.w);
+        g[al] = row8(pre[base + 6u + 2u * al], pre[base + 7u + 2u * al]);
     }
     let tw = pre[base + 20u];
     let twist = array<f32, 3>(tw.x, tw.y, tw.z);
@@ -61,26 +41,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let mk = pre[base + 22u];
     let mu = mk.x;
     let kappa = mk.y;
-    // Displacements relative to node 0 (F and the amplitudes ignore a translation: Σ_a ∂h_a/∂X
-    // = 0 and Σ_a γ_aα = 0), from the compensated pairs as in hex8.wgsl.
-    var ue: array<array<f32, 8>, 3>;
-    let n0 = conn[8u * e];
-    for (var a = 0u; a < 8u; a++) {
-        let node = conn[8u * e + a];
-        for (var i = 0u; i < 3u; i++) {
-            ue[i][a] = (u[3u * node + i] - u[3u * n0 + i]) + (u[lo_base + 3u * node + i] - u[lo_base + 3u * n0 + i]);
-        }
-    }
-    var f: array<array<f32, 3>, 3>;
-    for (var i = 0u; i < 3u; i++) {
-        for (var j = 0u; j < 3u; j++) {
-            var s = select(0.0, 1.0, i == j);
-            for (var a = 0u; a < 8u; a++) {
-                s += ue[i][a] * dh[j][a];
-            }
-            f[i][j] = s;
-        }
-    }
+    // F and the amplitudes ignore a translation: Σ_a ∂h_a/∂X = 0 and Σ_a γ_aα = 0.
+    var ue = hex8_displacements(e);
+    let f = hex8_deformation_gradient(ue, dh);
     let nh = neo_hookean_parts(f, mu);
     let cof = nh.cof;
     let jac = nh.jac;
@@ -154,14 +117,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
                 + (t[0][i] * g[0][a] + t[1][i] * g[1][a]) + (t[2][i] * g[2][a] + t[3][i] * g[3][a]);
         }
     }
-    var sum = 0.0;
-    for (var a = 0u; a < 8u; a++) {
-        for (var i = 0u; i < 3u; i++) {
-            slots[3u * (B.slot_offset + 8u * el + a) + i] = fe[i][a];
-            sum += fe[i][a];
-        }
-    }
-    if (!(jac > 0.0) || !is_finite(sum) || !is_finite(jac)) {
-        atomicMin(&ctrl.bad, B.first_global + el);
-    }
+    hex8_write_forces(el, fe, jac);
 }

@@ -5,8 +5,8 @@
 //! Per iteration, all on the device and recorded into one command buffer per batch:
 //! 0. `average.wgsl` (only with ANP/IANP blocks): each averaged tet's V0 J or V0 p, then per node
 //!    their sum through the average's node → value incidence, times 1/ΣV0;
-//! 1. `hex8.wgsl`, `hex8_ps.wgsl`, `tet4.wgsl`: per-element nodal forces into the element's own slots (one
-//!    dispatch per block, one thread per element);
+//! 1. `hex8.wgsl`, `hex8_ps.wgsl` (both after `hex8_common.wgsl`), `tet4.wgsl`: per-element nodal
+//!    forces into the element's own slots (one dispatch per block, one thread per element);
 //! 2. `update.wgsl`: per node, the gather of its slots through the model's node → slot
 //!    incidence (CSR, fixed order: no atomics, deterministic), the displacement update (TLED
 //!    central difference with mass-proportional damping, or the DR update), the prescribed DOFs
@@ -49,6 +49,7 @@ use crate::material::NeoHookean;
 use crate::model::{Curve, Model};
 
 const COMMON: &str = include_str!("common.wgsl");
+const HEX8_COMMON: &str = include_str!("hex8_common.wgsl");
 const HEX8: &str = include_str!("hex8.wgsl");
 const HEX8_PS: &str = include_str!("hex8_ps.wgsl");
 const UPDATE: &str = include_str!("update.wgsl");
@@ -511,14 +512,14 @@ impl<'g> DeviceRun<'g> {
         const NOD: usize = 6;
         const HPS: usize = 7;
         let pipelines = [
-            pipeline("hex8", HEX8, "main"),
+            pipeline("hex8", &format!("{HEX8_COMMON}\n{HEX8}"), "main"),
             pipeline("update", UPDATE, "main"),
             pipeline("reduce", REDUCE, "main"),
             pipeline("control", CONTROL, "main"),
             pipeline("tet4", TET4, "main"),
             pipeline("average values", AVERAGE, "values_main"),
             pipeline("average nodes", AVERAGE, "nodes_main"),
-            pipeline("hex8_ps", HEX8_PS, "main"),
+            pipeline("hex8_ps", &format!("{HEX8_COMMON}\n{HEX8_PS}"), "main"),
         ];
         let bind = |p: &wgpu::ComputePipeline, bufs: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = bufs

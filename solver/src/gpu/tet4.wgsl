@@ -3,14 +3,6 @@
 // Averaged variants: P̂ = P(F) + (p(J̃) − p(J)) cof(F), p(J) = κ (J − 1),
 // J̃ = scale · ¼ Σ_a nodal[a] + shift (ANP: (1, 0) on J_a; IANP: (1/κ, 1) on p_a).
 
-struct CtrlA {
-    iter: u32,
-    stop: u32,
-    hold: u32,
-    growth_run: u32,
-    bad: atomic<u32>,
-};
-
 @group(0) @binding(0) var<uniform> B: BlockU;
 @group(0) @binding(1) var<storage, read> conn: array<u32>;
 // 4 vec4 per element: (D⁻¹ row a, ·) for a = 0..2 with w = V0, μ, κ; then (scale, shift, averaged, 0).
