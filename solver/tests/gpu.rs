@@ -62,33 +62,39 @@ fn column_tled_matches_the_cpu() {
     assert!(e_rel < 1e-3, "final strain energy differs by {e_rel:e}");
 }
 
-#[test]
-fn coarse_ellipsoid_dr_matches_the_cpu() {
-    let Some(gpu) = gpu("coarse_ellipsoid_dr_matches_the_cpu") else { return };
-    let case = tled::case::load(&case_path("ellipsoid"), Some("coarse")).expect("ellipsoid case");
+/// The coarse ellipsoid indentation by DR (with `overrides` on the case) on the device against
+/// the CPU's f64 solve: both converge, to the same displacement and about as many iterations.
+fn coarse_ellipsoid_dr_parity(gpu: &Gpu, overrides: &[tled::case::Override], label: &str) {
+    let case = tled::case::load_with(&case_path("ellipsoid"), Some("coarse"), overrides).expect("ellipsoid case");
     let cpu = tled::integrator::dr::run(&case.model, &case.dr, None).expect("CPU run");
-    let dev = tled::gpu::dr_run(&gpu, &case.model, &case.dr, None).expect("GPU run");
+    let dev = tled::gpu::dr_run(gpu, &case.model, &case.dr, None).expect("GPU run");
     assert!(cpu.converged() && dev.converged(), "both converge (cpu {:?}, gpu {:?})", cpu.status, dev.status);
     // The imposed indentation is 2 cm.
     let rel = max_diff(&cpu.u, &dev.u) / 0.02;
     let it_rel = (dev.iterations as f64 - cpu.iterations as f64).abs() / cpu.iterations as f64;
     eprintln!(
-        "coarse ellipsoid: iterations cpu {} gpu {} ({:.2} %), A0 cpu {:.4e} gpu {:.4e}, max nodal |u_gpu − u_cpu| / 2 cm = {rel:.3e}",
+        "coarse ellipsoid{label}: iterations cpu {} gpu {} ({:.2} %), A0 cpu {:.4e} gpu {:.4e}, max nodal |u_gpu − u_cpu| / 2 cm = {rel:.3e}",
         cpu.iterations,
         dev.iterations,
         100.0 * it_rel,
         cpu.a0,
         dev.a0
     );
-    // Measured on lavapipe (2026-12-12): 995 (CPU) against 996 iterations, the same A0 to five
-    // digits, max nodal difference 8.4e-6 of the indentation (0.17 µm). Both stop once the
-    // estimated error is below ε = 1e-5 m (5e-4 of the indentation), so a difference of a few
-    // iterations is legitimate; the bound is 1e-4 of the indentation (2 µm: 12× the measurement,
-    // 5× under ε).
+    // Measured on lavapipe (2026-12-12, hex8_ui): 995 (CPU) against 996 iterations, the same A0
+    // to five digits, max nodal difference 8.4e-6 of the indentation (0.17 µm); hex8_ps
+    // (2026-12-22): 1,124 against 1,125, 7.1e-6. Both stop once the estimated error is below
+    // ε = 1e-5 m (5e-4 of the indentation), so a difference of a few iterations is legitimate;
+    // the bound is 1e-4 of the indentation (2 µm: 12× the measurement, 5× under ε).
     assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation");
     // Iteration counts: within 5 % (50 of ~1000; measured 0.1 %). The termination test reads
     // f32 Δu, which may shift the stop by a few iterations, never by a refresh window.
     assert!(it_rel < 0.05, "iteration counts differ by {:.1} %", 100.0 * it_rel);
+}
+
+#[test]
+fn coarse_ellipsoid_dr_matches_the_cpu() {
+    let Some(gpu) = gpu("coarse_ellipsoid_dr_matches_the_cpu") else { return };
+    coarse_ellipsoid_dr_parity(&gpu, &[], "");
 }
 
 /// hex8_ps on the device (gpu/hex8_ps.wgsl, f32) against the CPU's f64 kernel: the coarse
@@ -100,18 +106,7 @@ fn hex8_ps_matches_the_cpu() {
     let ps = [tled::case::Override::new("element_sets.0.formulation", toml::Value::String("hex8_ps".into()))];
     let case = tled::case::load_with(&case_path("ellipsoid"), Some("coarse"), &ps).expect("ellipsoid case");
     assert_eq!(case.model.blocks[0].formulation(), tled::element::Formulation::Hex8Ps);
-    let cpu = tled::integrator::dr::run(&case.model, &case.dr, None).expect("CPU run");
-    let dev = tled::gpu::dr_run(&gpu, &case.model, &case.dr, None).expect("GPU run");
-    assert!(cpu.converged() && dev.converged(), "both converge (cpu {:?}, gpu {:?})", cpu.status, dev.status);
-    let rel = max_diff(&cpu.u, &dev.u) / 0.02;
-    let it_rel = (dev.iterations as f64 - cpu.iterations as f64).abs() / cpu.iterations as f64;
-    eprintln!(
-        "coarse ellipsoid, hex8_ps: iterations cpu {} gpu {}, max nodal |u_gpu − u_cpu| / 2 cm = {rel:.3e}",
-        cpu.iterations, dev.iterations
-    );
-    // The bounds of coarse_ellipsoid_dr_matches_the_cpu (hex8_ui), for the same reasons.
-    assert!(rel < 1e-4, "GPU vs CPU difference {rel:e} of the indentation");
-    assert!(it_rel < 0.05, "iteration counts differ by {:.1} %", 100.0 * it_rel);
+    coarse_ellipsoid_dr_parity(&gpu, &ps, ", hex8_ps");
 
     let case = tled::case::load_with(&case_path("column"), Some("tled"), &ps).expect("column case");
     assert_eq!(case.model.blocks[0].formulation(), tled::element::Formulation::Hex8Ps);

@@ -93,15 +93,17 @@ struct BlockU {
 };
 
 // Neo-Hookean (docs/algorithms.md §1), shared by the hex8 and tet4 force shaders:
-// P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3). Returns cof(F), J, tr C and a.
+// P = a F + b cof(F), a = μ J^(−2/3), b = κ (J − 1) − a tr C / (3J). Returns cof(F), J, tr C,
+// a and b.
 struct NeoHookeanParts {
     cof: array<array<f32, 3>, 3>,
     jac: f32,
     tr_c: f32,
     ca: f32,
+    cb: f32,
 };
 
-fn neo_hookean_parts(f_in: array<array<f32, 3>, 3>, mu: f32) -> NeoHookeanParts {
+fn neo_hookean_parts(f_in: array<array<f32, 3>, 3>, mu: f32, kappa: f32) -> NeoHookeanParts {
     var f = f_in;
     var r: NeoHookeanParts;
     r.cof[0][0] = f[1][1] * f[2][2] - f[1][2] * f[2][1];
@@ -122,5 +124,6 @@ fn neo_hookean_parts(f_in: array<array<f32, 3>, 3>, mu: f32) -> NeoHookeanParts 
     }
     r.tr_c = tr_c;
     r.ca = mu * pow(max(r.jac, 1e-30), -2.0 / 3.0);
+    r.cb = kappa * (r.jac - 1.0) - r.ca * r.tr_c / (3.0 * r.jac);
     return r;
 }

@@ -26,12 +26,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var ue = hex8_displacements(e);
     let f = hex8_deformation_gradient(ue, dh);
     // Neo-Hookean P = a F + (κ (J − 1) − a tr C / (3J)) cof(F), a = μ J^(−2/3).
-    let nh = neo_hookean_parts(f, mu);
+    let nh = neo_hookean_parts(f, mu, kappa);
     var cof = nh.cof;
     let jac = nh.jac;
-    let tr_c = nh.tr_c;
     let ca = nh.ca;
-    let cb = kappa * (jac - 1.0) - ca * tr_c / (3.0 * jac);
+    let cb = nh.cb;
     var fe: array<array<f32, 8>, 3>;
     for (var i = 0u; i < 3u; i++) {
         let p0 = v0 * (ca * f[i][0] + cb * cof[i][0]);

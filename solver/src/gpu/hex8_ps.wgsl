@@ -44,11 +44,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // F and the amplitudes ignore a translation: Σ_a ∂h_a/∂X = 0 and Σ_a γ_aα = 0.
     var ue = hex8_displacements(e);
     let f = hex8_deformation_gradient(ue, dh);
-    let nh = neo_hookean_parts(f, mu);
+    let nh = neo_hookean_parts(f, mu, kappa);
     let cof = nh.cof;
     let jac = nh.jac;
     let ca = nh.ca;
-    let cb = kappa * (jac - 1.0) - ca * nh.tr_c / (3.0 * jac);
+    let cb = nh.cb;
     // F⁻¹ = cof(F)ᵀ / J
     var finv: array<array<f32, 3>, 3>;
     for (var i = 0u; i < 3u; i++) {

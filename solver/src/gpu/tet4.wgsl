@@ -44,12 +44,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             }
         }
     }
-    let nh = neo_hookean_parts(f, mu);
+    let nh = neo_hookean_parts(f, mu, kappa);
     var cof = nh.cof;
     let jac = nh.jac;
-    let tr_c = nh.tr_c;
     let ca = nh.ca;
-    var cb = kappa * (jac - 1.0) - ca * tr_c / (3.0 * jac);
+    var cb = nh.cb;
     if (av.z != 0.0) {
         var mean = 0.0;
         for (var a = 0u; a < 4u; a++) {
