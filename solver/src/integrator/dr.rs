@@ -491,9 +491,13 @@ pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrCo
 }
 
 /// The diagnosis of [`Quotient::PrecisionFloor`] at the refresh of iteration `it`: the error
-/// estimate there (from the last A0 that was a mode's) and a tolerance the loop can reach.
+/// estimate there (with the A0 of the last batch, which may already be somewhat above the slowest
+/// mode's: the estimate is then low, hence the factor 10) and a tolerance the loop can reach,
+/// 10× that estimate rounded up to one digit.
 fn precision_floor(ctl: &DrControl, accepted: f64, it: usize) -> Diagnostic {
-    let reachable = 10.0 * ctl.estimate;
+    let x = 10.0 * ctl.estimate;
+    let digit = 10f64.powf(x.log10().floor());
+    let reachable = (x / digit).ceil() * digit;
     Diagnostic::new(format!(
         "DR stopped at iteration {it}: the increments reached the precision floor of the GPU backend's f32 forces before the error estimate reached ε = {:e} m: the Rayleigh quotient of the last window is {:.3e} 1/s², {:.1}× the smallest after loading ({:.3e} 1/s², the slowest mode), which is the mark of round-off, not of a mode (with that quotient as A0 the estimate would fall and claim a convergence that did not happen); the error estimate at this floor is {:.2e} m",
         ctl.tolerance(),
