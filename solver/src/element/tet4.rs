@@ -171,17 +171,17 @@ fn nodal_forces(p: &Tet4Pre, pk: &Mat3) -> [[f64; 3]; 4] {
     fe
 }
 
-/// Record element `e`'s J and force finiteness in the running check. Finite forces have a finite
-/// sum, and a NaN or infinity anywhere makes the sum s non-finite, so that s − s is not 0: one
-/// test without a branch per value (per-value tests with early exit took 16 % of the tet4
-/// kernel's samples). The sum of twelve finite forces overflows only beyond 1e307 N, which
-/// the check may then call non-finite.
+/// Record element `e`'s J and force finiteness in the running check. As in the hex8 kernels, the
+/// test is on the forces' sum: a NaN or infinity anywhere makes it non-finite, and one test has
+/// no branch per value (twelve `is_finite` tests with early exit took 16 % of the tet4 kernel's
+/// samples). The sum of twelve finite forces overflows only beyond 1e307 N, which the check may
+/// then call non-finite. The sum is a tree, not a chain of twelve dependent additions.
 #[inline(always)]
 fn note(check: &mut ElementCheck, e: usize, j: f64, fe: &[[f64; 3]; 4]) {
     let s = ((fe[0][0] + fe[0][1]) + (fe[0][2] + fe[1][0]))
         + ((fe[1][1] + fe[1][2]) + (fe[2][0] + fe[2][1]))
         + ((fe[2][2] + fe[3][0]) + (fe[3][1] + fe[3][2]));
-    check.note(e, j, s - s == 0.0);
+    check.note(e, j, s.is_finite());
 }
 
 /// Elements per group of the force kernels: the material law runs on a group at once, one element
@@ -218,7 +218,7 @@ fn forces_kernel<M: Material>(
             set_lane(&mut f, l, &deformation_gradient(p, c, u));
         }
         for l in cg.len()..GROUP {
-            set_lane(&mut f, l, &crate::math::Mat3::identity());
+            set_lane(&mut f, l, &Mat3::identity());
         }
         let cof = cofactor_lanes(&f);
         let js = det_lanes(&f, &cof);

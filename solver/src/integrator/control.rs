@@ -26,11 +26,11 @@ pub enum Quotient {
     /// must multiply every density by `factor`; the window does not count for termination.
     BoundExceeded { factor: f64 },
     /// After loading, more than [`DrControl::precision_floor`] times the smallest quotient
-    /// accepted after loading: the window's increments are the round-off of the loop's
-    /// arithmetic (f32 forces on the GPU backend), not the slowest mode (which the quotient
-    /// approaches from above as the faster modes decay). Nothing is changed; the loop must stop with a
-    /// diagnosis (its estimate from here on would rest on a meaningless A0).
-    PrecisionFloor { accepted: f64 },
+    /// accepted after loading (`smallest`): the window's increments are the round-off of the
+    /// loop's arithmetic (f32 forces on the GPU backend), not the slowest mode (which the
+    /// quotient approaches from above as the faster modes decay). Nothing is changed; the loop
+    /// must stop with a diagnosis (its estimate from here on would rest on a meaningless A0).
+    PrecisionFloor { smallest: f64 },
 }
 
 /// What the loop does after an iteration.
@@ -84,7 +84,7 @@ pub struct DrControl {
     /// None on the CPU (f64), where [`Self::quotient`]'s round-off guard on the window suffices.
     pub precision_floor: Option<f64>,
     /// The smallest quotient accepted from a window after loading (NaN: none yet).
-    accepted_settled: f64,
+    smallest_after_load: f64,
 }
 
 impl DrControl {
@@ -123,7 +123,7 @@ impl DrControl {
             growth_total: 1.0,
             bound_exceeded: 0,
             precision_floor: None,
-            accepted_settled: f64::NAN,
+            smallest_after_load: f64::NAN,
         })
     }
 
@@ -161,8 +161,8 @@ impl DrControl {
         let out = if !(q.is_finite() && q > 0.0 && den > 0.0 && zmax > 1e-10 * umax) {
             self.rayleigh = f64::NAN;
             Quotient::Discarded
-        } else if self.precision_floor.is_some_and(|r| after_load && q > r * self.accepted_settled) {
-            return Quotient::PrecisionFloor { accepted: self.accepted_settled };
+        } else if self.precision_floor.is_some_and(|r| after_load && q > r * self.smallest_after_load) {
+            return Quotient::PrecisionFloor { smallest: self.smallest_after_load };
         } else if q > self.am {
             // Clamping A0 to Am would end the damping (ρ = 0) and make the estimate vanish: a
             // false convergence. Make the masses heavier so the quotient sits below Am again.
@@ -173,7 +173,7 @@ impl DrControl {
         } else {
             self.lambda0 = q.max(A0_FLOOR * self.am);
             if after_load {
-                self.accepted_settled = self.accepted_settled.min(q);
+                self.smallest_after_load = self.smallest_after_load.min(q);
             }
             if self.mode == A0Mode::Adaptive {
                 self.a0 = self.lambda0;
@@ -273,7 +273,7 @@ impl DrControl {
     fn masses_scaled(&mut self, factor: f64) {
         self.a0 = (self.a0 / factor).max(A0_FLOOR * self.am);
         self.lambda0 = (self.lambda0 / factor).max(A0_FLOOR * self.am);
-        self.accepted_settled /= factor;
+        self.smallest_after_load /= factor;
         self.set_coefficients();
     }
 
@@ -316,8 +316,8 @@ mod tests {
                 c.open_window(10 * (k + 1), 0);
                 match c.quotient(q, 1.0, 1e-3, 1e-2) {
                     Quotient::Accepted => assert_eq!(c.a0, q),
-                    Quotient::PrecisionFloor { accepted } => {
-                        assert_eq!(accepted, 4.43);
+                    Quotient::PrecisionFloor { smallest } => {
+                        assert_eq!(smallest, 4.43);
                         stopped = Some(q);
                         break;
                     }

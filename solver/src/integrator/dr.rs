@@ -494,7 +494,7 @@ pub(crate) fn controller(params: &DrParams, am: f64, load: usize) -> Result<DrCo
 /// estimate there (with the A0 of the last batch, which may already be somewhat above the slowest
 /// mode's: the estimate is then low, hence the factor 10) and a tolerance the loop can reach,
 /// 10× that estimate rounded up to one digit.
-fn precision_floor(ctl: &DrControl, accepted: f64, it: usize) -> Diagnostic {
+fn precision_floor(ctl: &DrControl, smallest: f64, it: usize) -> Diagnostic {
     let x = 10.0 * ctl.estimate;
     let digit = 10f64.powf(x.log10().floor());
     let reachable = (x / digit).ceil() * digit;
@@ -502,8 +502,8 @@ fn precision_floor(ctl: &DrControl, accepted: f64, it: usize) -> Diagnostic {
         "DR stopped at iteration {it}: the increments reached the precision floor of the GPU backend's f32 forces before the error estimate reached ε = {:e} m: the Rayleigh quotient of the last window is {:.3e} 1/s², {:.1}× the smallest after loading ({:.3e} 1/s², the slowest mode), which is the mark of round-off, not of a mode (with that quotient as A0 the estimate would fall and claim a convergence that did not happen); the error estimate at this floor is {:.2e} m",
         ctl.tolerance(),
         ctl.rayleigh,
-        ctl.rayleigh / accepted,
-        accepted,
+        ctl.rayleigh / smallest,
+        smallest,
         ctl.estimate
     ))
     .at("solver.tolerance")
@@ -570,7 +570,7 @@ pub(crate) fn refresh(
             fm.scale(model, factor);
             mass.quotient_raises += 1;
         }
-        Quotient::PrecisionFloor { accepted } => return Err(Error::one(precision_floor(ctl, accepted, it))),
+        Quotient::PrecisionFloor { smallest } => return Err(Error::one(precision_floor(ctl, smallest, it))),
         Quotient::Accepted | Quotient::Discarded => {}
     }
     let raised = fm.recheck(model, u);
