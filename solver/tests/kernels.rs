@@ -90,23 +90,25 @@ fn reference<M: Material + std::fmt::Debug>(model: &Model, u: &[[f64; 3]]) -> Ve
         for (c, p) in h.conn.iter().zip(&h.pre) {
             let ue: Vec<_> = c.iter().map(|&n| v(u[n as usize])).collect();
             let g: Vec<_> = (0..8).map(|a| Vector3::new(p.dh[0][a], p.dh[1][a], p.dh[2][a])).collect();
+            let gamma = p.gamma_rows();
+            let k = h.kernel.stiffness(p);
             let f = grad(&ue, &g);
             let finv = f.try_inverse().expect("invertible F");
             let qt: Vec<Vector3<f64>> =
-                (0..4).map(|al| finv * (0..8).map(|a| ue[a] * p.gamma[al][a]).sum::<Vector3<f64>>()).collect();
+                (0..4).map(|al| finv * (0..8).map(|a| ue[a] * gamma[al][a]).sum::<Vector3<f64>>()).collect();
             let qh: Vec<Vector3<f64>> = qt.iter().map(|q| p.r0.transpose() * q).collect();
             let mut gs = vec![Vector3::zeros(); 4];
-            for k in 0..3 {
-                let (j, l) = ((k + 1) % 3, (k + 2) % 3);
-                let [ca, cb, cc] = p.bend[k];
+            for ax in 0..3 {
+                let (j, l) = ((ax + 1) % 3, (ax + 2) % 3);
+                let [ca, cb, cc] = k.bend[ax];
                 gs[l][j] = ca * qh[l][j] + cc * qh[j][l];
                 gs[j][l] = cb * qh[j][l] + cc * qh[l][j];
             }
             for al in 0..3 {
-                gs[al][al] = p.twist[al] * qh[al][al];
+                gs[al][al] = k.twist[al] * qh[al][al];
             }
             for i in 0..3 {
-                gs[3][i] = p.warp[i] * qh[3][i];
+                gs[3][i] = k.warp[i] * qh[3][i];
             }
             let t: Vec<Vector3<f64>> = gs.iter().map(|s| finv.transpose() * (p.r0 * s)).collect();
             let mut ptot = h.material.pk1(&f) * p.v0;
@@ -114,7 +116,7 @@ fn reference<M: Material + std::fmt::Debug>(model: &Model, u: &[[f64; 3]]) -> Ve
                 ptot -= t[al] * qt[al].transpose();
             }
             for a in 0..8 {
-                out.push(ptot * g[a] + (0..4).map(|al| t[al] * p.gamma[al][a]).sum::<Vector3<f64>>());
+                out.push(ptot * g[a] + (0..4).map(|al| t[al] * gamma[al][a]).sum::<Vector3<f64>>());
             }
         }
     } else if let Some(t) = b.downcast::<Tet4, M>() {
@@ -228,7 +230,7 @@ fn element_block_built_directly_matches_the_registry() {
     assert_eq!(direct.energies(&u, &[]), model.blocks[0].energies(&u, &[]));
 }
 
-/// The tet4 kernels and hex8_ui's AVX2 kernel take the elements in groups of 8 and evaluate the
+/// The tet4 kernels, hex8_ps and hex8_ui's AVX2 kernel take the elements in groups of 8 and evaluate the
 /// stress of a group with the elements as lanes: an element's forces must not depend on its
 /// place in a group or on the group being full. The same elements in another order (rotated by
 /// 3, the first 2 left out, so each lands 5 lanes over and the block ends mid-group) give each
@@ -237,7 +239,9 @@ fn element_block_built_directly_matches_the_registry() {
 /// order).
 #[test]
 fn grouped_forces_do_not_depend_on_the_place_in_a_group() {
-    let grouped = |f: Formulation| f.cell_kind() == tled::mesh::CellKind::Tet4 || f == Formulation::Hex8Ui;
+    let grouped = |f: Formulation| {
+        f.cell_kind() == tled::mesh::CellKind::Tet4 || f == Formulation::Hex8Ui || f == Formulation::Hex8Ps
+    };
     for (name, f) in Formulation::ALL.into_iter().filter(|(_, f)| grouped(*f)) {
         for svk_law in [false, true] {
             let (model, u) = setup(f, svk_law);

@@ -140,14 +140,7 @@ impl Hex8Pre {
     /// Precompute one element from its reference node coordinates.
     pub fn new(x: &[[f64; 3]; 8], p_modulus: f64, kappa_hg: f64) -> std::result::Result<Self, (f64, bool)> {
         let (dhdx, v0) = uniform_gradient(x)?;
-        let mut xg = [[0.0; 4]; 3];
-        for a in 0..8 {
-            for i in 0..3 {
-                for al in 0..4 {
-                    xg[i][al] += x[a][i] * GAMMA[a][al];
-                }
-            }
-        }
+        let xg = x0_gamma(x);
         let sum_sq: f64 = dhdx.iter().flatten().map(|v| v * v).sum();
         let k_hg = kappa_hg * p_modulus * v0 * sum_sq / 8.0;
         let dh = std::array::from_fn(|j| std::array::from_fn(|a| dhdx[a][j]));
@@ -162,17 +155,7 @@ impl Hex8Pre {
     /// γ_α (row α, one value per node a) = Γ_aα − Σ_i ∂h_a/∂X_i (X0ᵀΓ)_iα.
     #[inline(always)]
     pub fn gamma_rows(&self) -> [[f64; 8]; 4] {
-        // plain loops: `std::array::from_fn` in the step was not always inlined
-        let mut g = [[0.0; 8]; 4];
-        for al in 0..4 {
-            for a in 0..8 {
-                g[al][a] = GAMMA_ROWS[al][a]
-                    - (self.dh[0][a] * self.xg[0][al]
-                        + self.dh[1][a] * self.xg[1][al]
-                        + self.dh[2][a] * self.xg[2][al]);
-            }
-        }
-        g
+        gamma_rows(&self.dh, &self.xg)
     }
 
     /// γ_aα, node-major (tests and diagnostics).
@@ -186,8 +169,35 @@ impl Hex8Pre {
     }
 }
 
+/// X0ᵀΓ: row i (coordinate), column α (hourglass mode).
+pub(crate) fn x0_gamma(x: &[[f64; 3]; 8]) -> [[f64; 4]; 3] {
+    let mut xg = [[0.0; 4]; 3];
+    for a in 0..8 {
+        for i in 0..3 {
+            for al in 0..4 {
+                xg[i][al] += x[a][i] * GAMMA[a][al];
+            }
+        }
+    }
+    xg
+}
+
+/// γ_α (row α, one value per node a) = Γ_aα − Σ_i ∂h_a/∂X_i (X0ᵀΓ)_iα, from the uniform
+/// gradient's rows `dh` and X0ᵀΓ (`xg`).
+#[inline(always)]
+pub(crate) fn gamma_rows(dh: &[[f64; 8]; 3], xg: &[[f64; 4]; 3]) -> [[f64; 8]; 4] {
+    // plain loops: `std::array::from_fn` in the step was not always inlined
+    let mut g = [[0.0; 8]; 4];
+    for al in 0..4 {
+        for a in 0..8 {
+            g[al][a] = GAMMA_ROWS[al][a] - (dh[0][a] * xg[0][al] + dh[1][a] * xg[1][al] + dh[2][a] * xg[2][al]);
+        }
+    }
+    g
+}
+
 /// Γ transposed: row α holds Γ_aα for the 8 nodes.
-const GAMMA_ROWS: [[f64; 8]; 4] = {
+pub(crate) const GAMMA_ROWS: [[f64; 8]; 4] = {
     let mut g = [[0.0; 8]; 4];
     let mut a = 0;
     while a < 8 {

@@ -46,49 +46,68 @@
 //! ω_hg² ≤ 8 λ_max(K̂) λ_max(γᵀγ) / (ρ V0): λ_max(K̂) by Gerschgorin on its 2×2 and 1×1 blocks,
 //! λ_max(γᵀγ) by the largest absolute row sum of the 4×4 Gram matrix.
 
-use super::hex8::{dot8, uniform_gradient, GAMMA};
+use super::hex8::{dot8, gamma_rows, uniform_gradient, x0_gamma, GAMMA_ROWS};
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{cofactor, von_mises, Elastic, Material};
-use crate::math::{Mat3, Vec3};
+use crate::math::{cofactor_lanes, det_lanes, Lanes, Mat3, Mat3Lanes, Vec3, IDENTITY_LANES};
 use crate::mesh::HEX8_NATURAL;
 
-/// Per-element precomputed data (TL: constant over the run). 70 f64 = 560 bytes.
+/// Per-element precomputed data (TL: constant over the run). 53 f64 = 424 bytes: the
+/// stabilisation stiffnesses are not stored but formed in the step from the element's scaled
+/// half-lengths and the block's elastic constants ([`Hex8Ps::stiffness`]), and γ is not stored
+/// either (module docs: the amplitudes and forces need only X0ᵀΓ).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hex8PsPre {
     /// dh[j][a] = ∂h_a/∂X_j (uniform gradient).
     pub dh: [[f64; 8]; 3],
-    /// γ_α (row α, one value per node).
-    pub gamma: [[f64; 8]; 4],
+    /// X0ᵀΓ: row i (coordinate), column α (hourglass mode).
+    pub xg: [[f64; 4]; 3],
     /// Reference volume V0.
     pub v0: f64,
     /// The element's axes R0 (columns).
     pub r0: Mat3,
+    /// w_k = V0 / (192 a_k²) for the half-lengths a_k.
+    pub w: [f64; 3],
+    /// r_k = V0 / (192 a_j a_l), {j, l} the axes other than k.
+    pub r: [f64; 3],
+    /// Eigenvalue bound coefficient k_e (λ_max(M_e⁻¹K_e) ≤ k_e/ρ for the lumped mass ρV0/8).
+    pub bound: f64,
+}
+
+/// The stabilisation stiffnesses of one element (module docs), formed from its [`Hex8PsPre`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stiffness {
     /// Bending, per axis k: [A, B, C], W_k = ½ (A q̂_l,j² + B q̂_j,l² + 2C q̂_l,j q̂_j,l).
     pub bend: [[f64; 3]; 3],
     /// Twist stiffness of mode α ∈ {0,1,2} (component α).
     pub twist: [f64; 3],
     /// Mode-3 stiffness per component.
     pub warp: [f64; 3],
-    /// Eigenvalue bound coefficient k_e (λ_max(M_e⁻¹K_e) ≤ k_e/ρ for the lumped mass ρV0/8).
-    pub bound: f64,
+}
+
+impl Hex8PsPre {
+    /// γ_α (row α, one value per node a) = Γ_aα − Σ_i ∂h_a/∂X_i (X0ᵀΓ)_iα (tests, the GPU's data).
+    pub fn gamma_rows(&self) -> [[f64; 8]; 4] {
+        gamma_rows(&self.dh, &self.xg)
+    }
 }
 
 /// ∂W_s/∂q̂ (module docs): the stabilisation's generalised forces in the element's axes.
 #[inline(always)]
-fn stabilisation_gradient(p: &Hex8PsPre, q: &[Vec3; 4]) -> [Vec3; 4] {
+fn stabilisation_gradient(k: &Stiffness, q: &[Vec3; 4]) -> [Vec3; 4] {
     let mut g = [Vec3::zeros(); 4];
-    for k in 0..3 {
-        let (j, l) = ((k + 1) % 3, (k + 2) % 3);
-        let [a, b, c] = p.bend[k];
+    for ax in 0..3 {
+        let (j, l) = ((ax + 1) % 3, (ax + 2) % 3);
+        let [a, b, c] = k.bend[ax];
         let (x, y) = (q[l][j], q[j][l]);
         g[l][j] = a * x + c * y;
         g[j][l] = b * y + c * x;
     }
     for al in 0..3 {
-        g[al][al] = p.twist[al] * q[al][al];
+        g[al][al] = k.twist[al] * q[al][al];
     }
     for i in 0..3 {
-        g[3][i] = p.warp[i] * q[3][i];
+        g[3][i] = k.warp[i] * q[3][i];
     }
     g
 }
@@ -99,18 +118,7 @@ impl Hex8PsPre {
     pub fn new(x: &[[f64; 3]; 8], elastic: &Elastic) -> std::result::Result<Self, (f64, bool)> {
         let (b, v0) = uniform_gradient(x)?;
         let dh = std::array::from_fn(|j| std::array::from_fn(|a| b[a][j]));
-        // γ_aα = Γ_aα − Σ_i b_ai (X0ᵀΓ)_iα.
-        let mut xg = [[0.0; 4]; 3];
-        for a in 0..8 {
-            for i in 0..3 {
-                for al in 0..4 {
-                    xg[i][al] += x[a][i] * GAMMA[a][al];
-                }
-            }
-        }
-        let gamma: [[f64; 8]; 4] = std::array::from_fn(|al| {
-            std::array::from_fn(|a| GAMMA[a][al] - (0..3).map(|i| b[a][i] * xg[i][al]).sum::<f64>())
-        });
+        let xg = x0_gamma(x);
         // Centre Jacobian J0_ik = Σ_a X_ai ξ_ak / 8, its half-lengths and polar rotation.
         let mut j0 = Mat3::zeros();
         for a in 0..8 {
@@ -123,28 +131,23 @@ impl Hex8PsPre {
         let half: [f64; 3] = std::array::from_fn(|k| j0.column(k).norm());
         let svd = j0.svd(true, true);
         let r0 = svd.u.expect("computed") * svd.v_t.expect("computed");
-        let (mu, e, nu) = (elastic.mu(), elastic.youngs_modulus, elastic.poisson_ratio);
-        let d = e / (1.0 - nu * nu);
-        let inv2: [f64; 3] = std::array::from_fn(|k| 1.0 / (half[k] * half[k]));
-        let bend: [[f64; 3]; 3] = std::array::from_fn(|k| {
-            let (j, l) = ((k + 1) % 3, (k + 2) % 3);
-            let s = d * v0 / 192.0;
-            [s * inv2[j], s * inv2[l], s * nu * (inv2[j] * inv2[l]).sqrt()]
-        });
-        let twist: [f64; 3] = std::array::from_fn(|al| mu * v0 * (inv2[(al + 1) % 3] + inv2[(al + 2) % 3]) / 192.0);
-        let warp: [f64; 3] =
-            std::array::from_fn(|i| v0 * (e * inv2[i] + mu * (inv2[(i + 1) % 3] + inv2[(i + 2) % 3])) / 576.0);
-        let k_max = bend
+        let w = std::array::from_fn(|k| v0 / (192.0 * half[k] * half[k]));
+        let r = std::array::from_fn(|k| v0 / (192.0 * half[(k + 1) % 3] * half[(k + 2) % 3]));
+        let mut p = Hex8PsPre { dh, xg, v0, r0, w, r, bound: 0.0 };
+        let stiff = Hex8Ps::new(elastic).stiffness(&p);
+        let k_max = stiff
+            .bend
             .iter()
             .map(|[a, b, c]| a.max(*b) + c.abs())
-            .chain(twist.iter().chain(&warp).copied())
+            .chain(stiff.twist.iter().chain(&stiff.warp).copied())
             .fold(0.0, f64::max);
+        let gamma = p.gamma_rows();
         let gram_row_max = (0..4)
             .map(|al| (0..4).map(|be| (0..8).map(|a| gamma[al][a] * gamma[be][a]).sum::<f64>().abs()).sum::<f64>())
             .fold(0.0, f64::max);
         let sum_sq: f64 = b.iter().flatten().map(|v| v * v).sum();
-        let bound = 8.0 * elastic.p_modulus() * sum_sq + 8.0 * k_max * gram_row_max / v0;
-        Ok(Hex8PsPre { dh, gamma, v0, r0, bend, twist, warp, bound })
+        p.bound = 8.0 * elastic.p_modulus() * sum_sq + 8.0 * k_max * gram_row_max / v0;
+        Ok(p)
     }
 }
 
@@ -161,24 +164,38 @@ fn rows(u: &[[f64; 3]; 8]) -> [[f64; 8]; 3] {
     r
 }
 
+/// The displacement gradient H = F − I = Σ_a u_a ⊗ ∂h_a/∂X.
 #[inline(always)]
-fn deformation_gradient(p: &Hex8PsPre, ue: &[[f64; 8]; 3]) -> Mat3 {
-    let mut f = Mat3::identity();
+fn displacement_gradient(p: &Hex8PsPre, ue: &[[f64; 8]; 3]) -> Mat3 {
+    let mut h = Mat3::zeros();
     for i in 0..3 {
         for j in 0..3 {
-            f[(i, j)] += dot8(&ue[i], &p.dh[j]);
+            h[(i, j)] = dot8(&ue[i], &p.dh[j]);
         }
     }
-    f
+    h
+}
+
+/// The hourglass amplitudes q_α = Σ_a γ_aα u_a without γ: with γ_aα = Γ_aα − Σ_j b_aj (X0ᵀΓ)_jα,
+/// q_α = Σ_a Γ_aα u_a − H (X0ᵀΓ)_α (Γ is ±1, so the first sum is additions).
+#[inline(always)]
+fn amplitudes(p: &Hex8PsPre, ue: &[[f64; 8]; 3], h: &Mat3) -> [Vec3; 4] {
+    let mut q = [Vec3::zeros(); 4];
+    for al in 0..4 {
+        for i in 0..3 {
+            q[al][i] = dot8(&GAMMA_ROWS[al], &ue[i])
+                - (h[(i, 0)] * p.xg[0][al] + h[(i, 1)] * p.xg[1][al] + h[(i, 2)] * p.xg[2][al]);
+        }
+    }
+    q
 }
 
 /// q̃_α = F⁻¹ q_α (module docs), with F⁻¹ = cof(F)ᵀ / J.
 #[inline(always)]
-fn pulled_back_amplitudes(p: &Hex8PsPre, ue: &[[f64; 8]; 3], finv: &Mat3) -> [Vec3; 4] {
+fn pulled_back(finv: &Mat3, q: &[Vec3; 4]) -> [Vec3; 4] {
     let mut qt = [Vec3::zeros(); 4];
     for al in 0..4 {
-        let q = Vec3::new(dot8(&p.gamma[al], &ue[0]), dot8(&p.gamma[al], &ue[1]), dot8(&p.gamma[al], &ue[2]));
-        qt[al] = finv * q;
+        qt[al] = finv * q[al];
     }
     qt
 }
@@ -193,54 +210,81 @@ fn local(p: &Hex8PsPre, qt: &[Vec3; 4]) -> [Vec3; 4] {
     qh
 }
 
-/// Nodal forces of one element (module docs) from the displacements of its 8 nodes, and J = det F.
-#[inline(always)]
-pub fn element_forces<M: Material>(p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) -> ([[f64; 3]; 8], f64) {
-    let ue = rows(u);
-    let f = deformation_gradient(p, &ue);
-    let (pk, j) = mat.pk1_and_j(&f);
-    let finv = cofactor(&f).transpose() / j;
-    let qt = pulled_back_amplitudes(p, &ue, &finv);
-    let mut ptot = pk * p.v0;
-    let g = stabilisation_gradient(p, &local(p, &qt));
-    let mut t = [Vec3::zeros(); 4];
-    for al in 0..4 {
-        t[al] = finv.tr_mul(&(p.r0 * g[al]));
-        ptot -= t[al] * qt[al].transpose();
-    }
-    let mut out = [[0.0; 3]; 8];
-    for (a, o) in out.iter_mut().enumerate() {
-        for i in 0..3 {
-            o[i] = ptot[(i, 0)] * p.dh[0][a]
-                + ptot[(i, 1)] * p.dh[1][a]
-                + ptot[(i, 2)] * p.dh[2][a]
-                + (t[0][i] * p.gamma[0][a] + t[1][i] * p.gamma[1][a])
-                + (t[2][i] * p.gamma[2][a] + t[3][i] * p.gamma[3][a]);
-        }
-    }
-    (out, j)
-}
-
 /// Element energy W_e = V0 Ψ(F) + W_s(q̂) (module docs).
-pub fn element_energy<M: Material>(p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) -> f64 {
+pub fn element_energy<M: Material>(k: &Hex8Ps, p: &Hex8PsPre, mat: &M, u: &[[f64; 3]; 8]) -> f64 {
     let ue = rows(u);
-    let f = deformation_gradient(p, &ue);
+    let h = displacement_gradient(p, &ue);
+    let f = h + Mat3::identity();
     let finv = cofactor(&f).transpose() / f.determinant();
-    let qt = pulled_back_amplitudes(p, &ue, &finv);
-    let qh = local(p, &qt);
-    let g = stabilisation_gradient(p, &qh);
+    let qh = local(p, &pulled_back(&finv, &amplitudes(p, &ue, &h)));
+    let g = stabilisation_gradient(&k.stiffness(p), &qh);
     let stab: f64 = (0..4).map(|al| qh[al].dot(&g[al])).sum();
     p.v0 * mat.energy(&f) + 0.5 * stab
 }
 
-/// The hex8_ps kernel: one-point hex8 with physical hourglass stabilisation (module docs).
+/// The hex8_ps kernel: one-point hex8 with physical hourglass stabilisation (module docs). It
+/// holds the block's elastic constants that the stabilisation stiffnesses need.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Hex8Ps;
+pub struct Hex8Ps {
+    /// D = E/(1−ν²).
+    d: f64,
+    /// D ν.
+    d_nu: f64,
+    /// μ.
+    mu: f64,
+    /// E/3 and μ/3 (mode 3).
+    e_third: f64,
+    mu_third: f64,
+}
 
-/// The force kernel for a range of elements, inlined into the block layer's non-inlined
-/// per-chunk functions ([`super::chunk_forces`]).
+impl Hex8Ps {
+    /// The kernel for a block of these elastic constants.
+    pub fn new(elastic: &Elastic) -> Self {
+        let (mu, e, nu) = (elastic.mu(), elastic.youngs_modulus, elastic.poisson_ratio);
+        let d = e / (1.0 - nu * nu);
+        Hex8Ps { d, d_nu: d * nu, mu, e_third: e / 3.0, mu_third: mu / 3.0 }
+    }
+
+    /// The stabilisation stiffnesses of one element (module docs): with w_k = V0/(192 a_k²) and
+    /// r_k = V0/(192 a_j a_l), bending [D w_j, D w_l, D ν r_k], twist μ (w_j + w_l), mode 3
+    /// (E w_i + μ (w_j + w_l))/3.
+    #[inline(always)]
+    pub fn stiffness(&self, p: &Hex8PsPre) -> Stiffness {
+        let w = p.w;
+        let mut k = Stiffness { bend: [[0.0; 3]; 3], twist: [0.0; 3], warp: [0.0; 3] };
+        for ax in 0..3 {
+            let (j, l) = ((ax + 1) % 3, (ax + 2) % 3);
+            k.bend[ax] = [self.d * w[j], self.d * w[l], self.d_nu * p.r[ax]];
+            k.twist[ax] = self.mu * (w[j] + w[l]);
+            k.warp[ax] = self.e_third * w[ax] + self.mu_third * (w[j] + w[l]);
+        }
+        k
+    }
+}
+
+/// Elements per group of the force kernel: one element per lane ([`Lanes`]).
+const GROUP: usize = 8;
+
+/// The per-element constants of a group, one element per lane.
+struct GroupData {
+    /// (X0ᵀΓ)_jα: `xg[j][α]`.
+    xg: [[Lanes; 4]; 3],
+    r0: Mat3Lanes,
+    w: [Lanes; 3],
+    r: [Lanes; 3],
+    v0: Lanes,
+}
+
+/// The force kernel for a range of elements (module docs), in groups of [`GROUP`] elements:
+/// the gradients and Σ_a Γ_aα u_a element by element (rows of 8 nodes), everything from F to
+/// P_tot and t_α with one element per lane (each operation one vector operation for 4 elements,
+/// where element by element the 3×3 algebra was scalar), then the nodal forces element by element.
+/// Lanes past the end of a short group hold the previous group's values (or the identity), whose
+/// results are not used. Inlined into the block layer's non-inlined per-chunk functions
+/// ([`super::chunk_forces`]).
 #[inline(always)]
 fn forces_kernel<M: Material>(
+    k: &Hex8Ps,
     mat: M,
     conn: &[[u32; 8]],
     pre: &[Hex8PsPre],
@@ -249,17 +293,156 @@ fn forces_kernel<M: Material>(
     out: &mut [[f64; 3]],
 ) -> ElementCheck {
     let mut check = ElementCheck::NONE;
-    for (e, (c, p)) in conn.iter().zip(pre).enumerate() {
-        let (fe, j) = element_forces(p, &mat, &super::gather8(c, u));
-        let mut sum = 0.0;
-        for (o, v) in out[8 * e..8 * e + 8].iter_mut().zip(&fe) {
-            *o = *v;
-            sum += v[0] + v[1] + v[2];
+    // Γ through an opaque reference: as a constant, its ±1 products were folded into mixed
+    // additions and subtractions, which no longer vectorise as rows of 8.
+    let gamma: &[[f64; 8]; 4] = std::hint::black_box(&GAMMA_ROWS);
+    let zero = [0.0; GROUP];
+    let mut f = IDENTITY_LANES;
+    let mut gu = [[zero; 3]; 4];
+    let mut d = GroupData { xg: [[zero; 4]; 3], r0: [[zero; 3]; 3], w: [zero; 3], r: [zero; 3], v0: zero };
+    for (gi, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate() {
+        for (g, (c, p)) in cg.iter().zip(pg).enumerate() {
+            let ue = rows(&super::gather8(c, u));
+            for i in 0..3 {
+                for j in 0..3 {
+                    f[i][j][g] = dot8(&ue[i], &p.dh[j]) + if i == j { 1.0 } else { 0.0 };
+                }
+            }
+            for al in 0..4 {
+                for i in 0..3 {
+                    gu[al][i][g] = dot8(&gamma[al], &ue[i]);
+                }
+            }
+            for j in 0..3 {
+                for al in 0..4 {
+                    d.xg[j][al][g] = p.xg[j][al];
+                }
+                for m in 0..3 {
+                    d.r0[j][m][g] = p.r0[(j, m)];
+                }
+                d.w[j][g] = p.w[j];
+                d.r[j][g] = p.r[j];
+            }
+            d.v0[g] = p.v0;
         }
-        let finite = sum.is_finite();
-        check.note(first + e, j, finite);
+        let (pb, t, jac) = group_stress(k, &mat, &f, &gu, &d);
+        for (g, (p, o)) in pg.iter().zip(og.chunks_exact_mut(8)).enumerate() {
+            // fe[i][a]: rows of 8 nodes (vector operations), then node by node into `out`.
+            let mut fe = [[0.0; 8]; 3];
+            for i in 0..3 {
+                let (p0, p1, p2) = (pb[i][0][g], pb[i][1][g], pb[i][2][g]);
+                let (t0, t1, t2, t3) = (t[0][i][g], t[1][i][g], t[2][i][g], t[3][i][g]);
+                for a in 0..8 {
+                    fe[i][a] = p0 * p.dh[0][a]
+                        + p1 * p.dh[1][a]
+                        + p2 * p.dh[2][a]
+                        + (t0 * gamma[0][a] + t1 * gamma[1][a])
+                        + (t2 * gamma[2][a] + t3 * gamma[3][a]);
+                }
+            }
+            let mut sum = [0.0; 8];
+            for a in 0..8 {
+                o[a] = [fe[0][a], fe[1][a], fe[2][a]];
+                sum[a] = fe[0][a] + fe[1][a] + fe[2][a];
+            }
+            // One finiteness test per element: a NaN or infinity anywhere makes the sum non-finite.
+            let sum = ((sum[0] + sum[4]) + (sum[2] + sum[6])) + ((sum[1] + sum[5]) + (sum[3] + sum[7]));
+            check.note(first + GROUP * gi + g, jac[g], sum.is_finite());
+        }
     }
     check
+}
+
+/// One group's P_tot − Σ_α t_α ⊗ (X0ᵀΓ)_α (so that f_a = that · b_a + Σ_α Γ_aα t_α, see
+/// [`element_energy`]'s helpers for the same steps element by element), the t_α and J, one
+/// element per lane, from F and Σ_a Γ_aα u_a.
+#[inline(always)]
+fn group_stress<M: Material>(
+    k: &Hex8Ps,
+    mat: &M,
+    f: &Mat3Lanes,
+    gu: &[[Lanes; 3]; 4],
+    d: &GroupData,
+) -> (Mat3Lanes, [[Lanes; 3]; 4], Lanes) {
+    let cof = cofactor_lanes(f);
+    let jac = det_lanes(f, &cof);
+    let pk = mat.pk1_lanes(f, &cof, &jac);
+    let mut inv_j = [0.0; GROUP];
+    for g in 0..GROUP {
+        inv_j[g] = 1.0 / jac[g];
+    }
+    // q̃_α = F⁻¹ q_α with F⁻¹ = cof(F)ᵀ/J and q_α = Σ_a Γ_aα u_a − H (X0ᵀΓ)_α, H = F − I.
+    let mut qt = [[[0.0; GROUP]; 3]; 4];
+    for al in 0..4 {
+        let mut q = [[0.0; GROUP]; 3];
+        for i in 0..3 {
+            for g in 0..GROUP {
+                let hx = (f[i][0][g] - if i == 0 { 1.0 } else { 0.0 }) * d.xg[0][al][g]
+                    + (f[i][1][g] - if i == 1 { 1.0 } else { 0.0 }) * d.xg[1][al][g]
+                    + (f[i][2][g] - if i == 2 { 1.0 } else { 0.0 }) * d.xg[2][al][g];
+                q[i][g] = gu[al][i][g] - hx;
+            }
+        }
+        for i in 0..3 {
+            for g in 0..GROUP {
+                qt[al][i][g] = (cof[0][i][g] * q[0][g] + cof[1][i][g] * q[1][g] + cof[2][i][g] * q[2][g]) * inv_j[g];
+            }
+        }
+    }
+    // q̂_α = R0ᵀ q̃_α, then ∂W_s/∂q̂ (module docs; stiffnesses as [`Hex8Ps::stiffness`]).
+    let mut qh = [[[0.0; GROUP]; 3]; 4];
+    for al in 0..4 {
+        for m in 0..3 {
+            for g in 0..GROUP {
+                qh[al][m][g] =
+                    d.r0[0][m][g] * qt[al][0][g] + d.r0[1][m][g] * qt[al][1][g] + d.r0[2][m][g] * qt[al][2][g];
+            }
+        }
+    }
+    let mut gs = [[[0.0; GROUP]; 3]; 4];
+    for ax in 0..3 {
+        let (j, l) = ((ax + 1) % 3, (ax + 2) % 3);
+        for g in 0..GROUP {
+            let (x, y) = (qh[l][j][g], qh[j][l][g]);
+            let c = k.d_nu * d.r[ax][g];
+            gs[l][j][g] = k.d * d.w[j][g] * x + c * y;
+            gs[j][l][g] = k.d * d.w[l][g] * y + c * x;
+            let wjl = d.w[j][g] + d.w[l][g];
+            gs[ax][ax][g] = k.mu * wjl * qh[ax][ax][g];
+            gs[3][ax][g] = (k.e_third * d.w[ax][g] + k.mu_third * wjl) * qh[3][ax][g];
+        }
+    }
+    // t_α = F⁻ᵀ R0 ∂W_s/∂q̂_α; P_tot − Σ_α t_α ⊗ (X0ᵀΓ)_α = V0 P − Σ_α t_α ⊗ (q̃_α + (X0ᵀΓ)_α).
+    let mut t = [[[0.0; GROUP]; 3]; 4];
+    let mut pb = [[[0.0; GROUP]; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            for g in 0..GROUP {
+                pb[i][j][g] = pk[i][j][g] * d.v0[g];
+            }
+        }
+    }
+    for al in 0..4 {
+        let mut s = [[0.0; GROUP]; 3];
+        for i in 0..3 {
+            for g in 0..GROUP {
+                s[i][g] = d.r0[i][0][g] * gs[al][0][g] + d.r0[i][1][g] * gs[al][1][g] + d.r0[i][2][g] * gs[al][2][g];
+            }
+        }
+        for m in 0..3 {
+            for g in 0..GROUP {
+                t[al][m][g] = (cof[m][0][g] * s[0][g] + cof[m][1][g] * s[1][g] + cof[m][2][g] * s[2][g]) * inv_j[g];
+            }
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                for g in 0..GROUP {
+                    pb[i][j][g] -= t[al][i][g] * (qt[al][j][g] + d.xg[j][al][g]);
+                }
+            }
+        }
+    }
+    (pb, t, jac)
 }
 
 impl Kernel for Hex8Ps {
@@ -292,7 +475,7 @@ impl Kernel for Hex8Ps {
         _nodal: &[f64],
         out: &mut [[f64; 3]],
     ) -> ElementCheck {
-        forces_kernel(mat, conn, pre, first, u, out)
+        forces_kernel(self, mat, conn, pre, first, u, out)
     }
     /// Strain energy Σ W_e (the stabilisation energy is physical: no hourglass share).
     fn energies<M: Material>(
@@ -304,7 +487,7 @@ impl Kernel for Hex8Ps {
         u: &[[f64; 3]],
         _nodal: &[f64],
     ) -> Energies {
-        let strain = conn.iter().zip(pre).map(|(c, p)| element_energy(p, &mat, &super::gather8(c, u))).sum();
+        let strain = conn.iter().zip(pre).map(|(c, p)| element_energy(self, p, &mat, &super::gather8(c, u))).sum();
         Energies { strain, hourglass: 0.0 }
     }
     /// Characteristic length from the element bound (module docs): Δt_e = 2/ω_e with
@@ -318,7 +501,7 @@ impl Kernel for Hex8Ps {
     }
     /// J and von Mises stress of the one-point F.
     fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8PsPre, u: &[[f64; 3]]) -> (f64, f64) {
-        let f = deformation_gradient(p, &rows(&super::gather8(c, u)));
+        let f = displacement_gradient(p, &rows(&super::gather8(c, u))) + Mat3::identity();
         (f.determinant(), von_mises(&f, &mat.pk1(&f)))
     }
 }

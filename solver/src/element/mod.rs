@@ -868,7 +868,7 @@ impl Block {
         match formulation {
             Formulation::Hex8Ui => build(hex8::Hex8Ui { kappa_hg: hourglass_kappa }, name, nodes, conn, m, first, ids),
             Formulation::Hex8Full => build(hex8_full::Hex8Full, name, nodes, conn, m, first, ids),
-            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps, name, nodes, conn, m, first, ids),
+            Formulation::Hex8Ps => build(hex8_ps::Hex8Ps::new(&m.elastic), name, nodes, conn, m, first, ids),
             Formulation::Tet4 | Formulation::Tet4Anp | Formulation::Tet4Ianp | Formulation::Tet4Vanp => {
                 let volumetric = formulation.volumetric().expect("tet formulations have a volumetric treatment");
                 build(tet4::Tet4 { volumetric }, name, nodes, conn, m, first, ids)

@@ -300,17 +300,18 @@ impl<'g> DeviceRun<'g> {
                 bu.elem_offset = (pconn.len() / 8) as u32;
                 for (c, p) in h.conn.iter().zip(&h.pre) {
                     pconn.extend_from_slice(c);
-                    for row in p.dh.iter().chain(&p.gamma) {
+                    for row in p.dh.iter().chain(&p.gamma_rows()) {
                         ppre.extend(row.iter().map(|&v| v as f32));
                     }
                     for i in 0..3 {
                         ppre.extend([p.r0[(i, 0)] as f32, p.r0[(i, 1)] as f32, p.r0[(i, 2)] as f32, 0.0]);
                     }
-                    for b in &p.bend {
+                    let k = h.kernel.stiffness(p);
+                    for b in &k.bend {
                         ppre.extend([b[0] as f32, b[1] as f32, b[2] as f32, 0.0]);
                     }
-                    ppre.extend([p.twist[0] as f32, p.twist[1] as f32, p.twist[2] as f32, p.v0 as f32]);
-                    ppre.extend([p.warp[0] as f32, p.warp[1] as f32, p.warp[2] as f32, 0.0]);
+                    ppre.extend([k.twist[0] as f32, k.twist[1] as f32, k.twist[2] as f32, p.v0 as f32]);
+                    ppre.extend([k.warp[0] as f32, k.warp[1] as f32, k.warp[2] as f32, 0.0]);
                     ppre.extend([m.mu as f32, m.kappa as f32, 0.0, 0.0]);
                 }
                 blocks_u.push((ForceKernel::Hex8Ps, bu));
