@@ -259,6 +259,19 @@ fn hourglass_amplitudes(g: &[[f64; 8]; 4], ue: &[[f64; 8]; 3]) -> [[f64; 3]; 4] 
     q
 }
 
+/// Element data holding the uniform gradient as rows `dh[j][a]` (the AVX2 group code shared by
+/// hex8_ui and hex8_ps).
+pub(crate) trait DhRows {
+    fn dh_rows(&self) -> &[[f64; 8]; 3];
+}
+
+impl DhRows for Hex8Pre {
+    #[inline(always)]
+    fn dh_rows(&self) -> &[[f64; 8]; 3] {
+        &self.dh
+    }
+}
+
 /// Elements per group of the AVX2 kernel's stress: one element per lane ([`crate::math::Lanes`]).
 #[cfg(target_arch = "x86_64")]
 const GROUP: usize = 8;
@@ -323,19 +336,19 @@ fn forces_kernel<M: Material>(
 /// element falls in a group (tests `kernels::kernels_are_bit_identical_on_1_and_2_threads_and_both_builds`
 /// and `kernels::grouped_forces_do_not_depend_on_the_place_in_a_group`).
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::{Hex8Pre, GAMMA_ROWS, GROUP};
+pub(crate) mod avx2 {
+    use super::{DhRows, Hex8Pre, GAMMA_ROWS, GROUP};
     use crate::element::ElementCheck;
     use crate::material::Material;
     use crate::math::{cofactor_lanes, det_lanes, lane, Mat3Lanes, IDENTITY_LANES};
     use std::arch::x86_64::*;
 
     /// A row of 8 node values: nodes 0–3 and 4–7.
-    type Row = [__m256d; 2];
+    pub(crate) type Row = [__m256d; 2];
 
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn row(r: &[f64; 8]) -> Row {
+    pub(crate) fn row(r: &[f64; 8]) -> Row {
         // SAFETY: both loads read inside the 8 values of `r`.
         unsafe { [_mm256_loadu_pd(r.as_ptr()), _mm256_loadu_pd(r.as_ptr().add(4))] }
     }
@@ -343,14 +356,14 @@ mod avx2 {
     /// The products x_a y_a of two rows, nodes a and a + 4 added: dot8's first level.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn half_sum(x: &Row, y: &Row) -> __m256d {
+    pub(crate) fn half_sum(x: &Row, y: &Row) -> __m256d {
         _mm256_add_pd(_mm256_mul_pd(x[0], y[0]), _mm256_mul_pd(x[1], y[1]))
     }
 
     /// [Σa, Σb, Σc, Σd] from four half sums s, each as dot8's tree: (s0 + s2) + (s1 + s3).
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn reduce4(a: __m256d, b: __m256d, c: __m256d, d: __m256d) -> __m256d {
+    pub(crate) fn reduce4(a: __m256d, b: __m256d, c: __m256d, d: __m256d) -> __m256d {
         // [a0 + a2, a1 + a3, b0 + b2, b1 + b3], and the same for c, d
         let ab = _mm256_add_pd(_mm256_permute2f128_pd::<0x20>(a, b), _mm256_permute2f128_pd::<0x31>(a, b));
         let cd = _mm256_add_pd(_mm256_permute2f128_pd::<0x20>(c, d), _mm256_permute2f128_pd::<0x31>(c, d));
@@ -405,7 +418,7 @@ mod avx2 {
 
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn madd3(b: [__m256d; 3], r: [&Row; 3], h: usize) -> __m256d {
+    pub(crate) fn madd3(b: [__m256d; 3], r: [&Row; 3], h: usize) -> __m256d {
         _mm256_add_pd(
             _mm256_add_pd(_mm256_mul_pd(b[0], r[0][h]), _mm256_mul_pd(b[1], r[1][h])),
             _mm256_mul_pd(b[2], r[2][h]),
@@ -417,9 +430,9 @@ mod avx2 {
     /// in place: returned by value, the 2 KB of lanes were copied (memcpy) for every group.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn group_deformation(
+    pub(crate) fn group_deformation<P: DhRows>(
         cg: &[[u32; 8]],
-        pg: &[Hex8Pre],
+        pg: &[P],
         u: &[[f64; 3]],
         ues: &mut [[Row; 3]; GROUP],
         f: &mut Mat3Lanes,
@@ -427,7 +440,8 @@ mod avx2 {
         let zero = _mm256_setzero_pd();
         for (l, (c, p)) in cg.iter().zip(pg).enumerate() {
             let ue = gather(c, u);
-            let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
+            let dh = p.dh_rows();
+            let dh = [row(&dh[0]), row(&dh[1]), row(&dh[2])];
             let mut d = [0.0; 12];
             let r = [
                 reduce4(
@@ -468,7 +482,7 @@ mod avx2 {
     /// the sum non-finite, and v − v is then NaN), then the forces written out.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn finite_and_scatter(fe: &[Row; 3], out: &mut [[f64; 3]]) -> bool {
+    pub(crate) fn finite_and_scatter(fe: &[Row; 3], out: &mut [[f64; 3]]) -> bool {
         let v = _mm256_add_pd(
             _mm256_add_pd(_mm256_add_pd(fe[0][0], fe[0][1]), _mm256_add_pd(fe[1][0], fe[1][1])),
             _mm256_add_pd(fe[2][0], fe[2][1]),

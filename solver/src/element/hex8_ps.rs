@@ -275,6 +275,36 @@ struct GroupData {
     v0: Lanes,
 }
 
+impl GroupData {
+    fn new() -> Self {
+        let zero = [0.0; GROUP];
+        GroupData { xg: [[zero; 4]; 3], r0: [[zero; 3]; 3], w: [zero; 3], r: [zero; 3], v0: zero }
+    }
+
+    /// Lane g from one element's data.
+    #[inline(always)]
+    fn set(&mut self, g: usize, p: &Hex8PsPre) {
+        for j in 0..3 {
+            for al in 0..4 {
+                self.xg[j][al][g] = p.xg[j][al];
+            }
+            for m in 0..3 {
+                self.r0[j][m][g] = p.r0[(j, m)];
+            }
+            self.w[j][g] = p.w[j];
+            self.r[j][g] = p.r[j];
+        }
+        self.v0[g] = p.v0;
+    }
+}
+
+impl super::hex8::DhRows for Hex8PsPre {
+    #[inline(always)]
+    fn dh_rows(&self) -> &[[f64; 8]; 3] {
+        &self.dh
+    }
+}
+
 /// The force kernel for a range of elements (module docs), in groups of [`GROUP`] elements:
 /// the gradients and Σ_a Γ_aα u_a element by element (rows of 8 nodes), everything from F to
 /// P_tot and t_α with one element per lane (each operation one vector operation for 4 elements,
@@ -299,7 +329,7 @@ fn forces_kernel<M: Material>(
     let zero = [0.0; GROUP];
     let mut f = IDENTITY_LANES;
     let mut gu = [[zero; 3]; 4];
-    let mut d = GroupData { xg: [[zero; 4]; 3], r0: [[zero; 3]; 3], w: [zero; 3], r: [zero; 3], v0: zero };
+    let mut d = GroupData::new();
     for (gi, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate() {
         for (g, (c, p)) in cg.iter().zip(pg).enumerate() {
             let ue = rows(&super::gather8(c, u));
@@ -313,17 +343,7 @@ fn forces_kernel<M: Material>(
                     gu[al][i][g] = dot8(&gamma[al], &ue[i]);
                 }
             }
-            for j in 0..3 {
-                for al in 0..4 {
-                    d.xg[j][al][g] = p.xg[j][al];
-                }
-                for m in 0..3 {
-                    d.r0[j][m][g] = p.r0[(j, m)];
-                }
-                d.w[j][g] = p.w[j];
-                d.r[j][g] = p.r[j];
-            }
-            d.v0[g] = p.v0;
+            d.set(g, p);
         }
         let (pb, t, jac) = group_stress(k, &mat, &f, &gu, &d);
         for (g, (p, o)) in pg.iter().zip(og.chunks_exact_mut(8)).enumerate() {
@@ -445,6 +465,87 @@ fn group_stress<M: Material>(
     (pb, t, jac)
 }
 
+/// [`forces_kernel`] in explicit AVX2 code, for [`Kernel::forces_avx2`], with hex8_ui's row
+/// helpers (a row of 8 node values is two 4-wide vectors): F as hex8_ui's AVX2 kernel forms it,
+/// the 12 sums Σ_a Γ_aα u_ai reduced four at a time by shuffles, the same [`group_stress`], and
+/// each element's forces as rows written out by 4×4 transposes. Every operation is
+/// [`forces_kernel`]'s, in the same order, without fused multiply-add, so the two give the same
+/// forces and J bit for bit (test `kernels::kernels_are_bit_identical_on_1_and_2_threads_and_both_builds`).
+/// Left to the compiler, the dot products of the rows took 17 instructions each.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{group_stress, GroupData, Hex8Ps, Hex8PsPre, GROUP};
+    use crate::element::hex8::avx2::{finite_and_scatter, group_deformation, half_sum, madd3, reduce4, row, Row};
+    use crate::element::hex8::GAMMA_ROWS;
+    use crate::element::ElementCheck;
+    use crate::material::Material;
+    use crate::math::IDENTITY_LANES;
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn forces_kernel<M: Material>(
+        k: &Hex8Ps,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8PsPre],
+        first: usize,
+        u: &[[f64; 3]],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        let mut check = ElementCheck::NONE;
+        let zero = _mm256_setzero_pd();
+        let gamma = [row(&GAMMA_ROWS[0]), row(&GAMMA_ROWS[1]), row(&GAMMA_ROWS[2]), row(&GAMMA_ROWS[3])];
+        let mut ues = [[[zero; 2]; 3]; GROUP];
+        let mut f = IDENTITY_LANES;
+        let mut gu = [[[0.0; GROUP]; 3]; 4];
+        let mut d = GroupData::new();
+        for (gi, ((cg, pg), og)) in conn.chunks(GROUP).zip(pre.chunks(GROUP)).zip(out.chunks_mut(8 * GROUP)).enumerate()
+        {
+            group_deformation(cg, pg, u, &mut ues, &mut f);
+            for (g, (p, ue)) in pg.iter().zip(&ues).enumerate() {
+                for i in 0..3 {
+                    let s = reduce4(
+                        half_sum(&gamma[0], &ue[i]),
+                        half_sum(&gamma[1], &ue[i]),
+                        half_sum(&gamma[2], &ue[i]),
+                        half_sum(&gamma[3], &ue[i]),
+                    );
+                    let mut v = [0.0; 4];
+                    // SAFETY: 4 values into v.
+                    unsafe { _mm256_storeu_pd(v.as_mut_ptr(), s) };
+                    for al in 0..4 {
+                        gu[al][i][g] = v[al];
+                    }
+                }
+                d.set(g, p);
+            }
+            let (pb, t, jac) = group_stress(k, &mat, &f, &gu, &d);
+            for (g, (p, o)) in pg.iter().zip(og.chunks_exact_mut(8)).enumerate() {
+                let dh = [row(&p.dh[0]), row(&p.dh[1]), row(&p.dh[2])];
+                let dr = [&dh[0], &dh[1], &dh[2]];
+                let mut fe: [Row; 3] = [[zero; 2]; 3];
+                for i in 0..3 {
+                    let b = [_mm256_set1_pd(pb[i][0][g]), _mm256_set1_pd(pb[i][1][g]), _mm256_set1_pd(pb[i][2][g])];
+                    let tb = [
+                        _mm256_set1_pd(t[0][i][g]),
+                        _mm256_set1_pd(t[1][i][g]),
+                        _mm256_set1_pd(t[2][i][g]),
+                        _mm256_set1_pd(t[3][i][g]),
+                    ];
+                    for h in 0..2 {
+                        let t01 = _mm256_add_pd(_mm256_mul_pd(tb[0], gamma[0][h]), _mm256_mul_pd(tb[1], gamma[1][h]));
+                        let t23 = _mm256_add_pd(_mm256_mul_pd(tb[2], gamma[2][h]), _mm256_mul_pd(tb[3], gamma[3][h]));
+                        fe[i][h] = _mm256_add_pd(_mm256_add_pd(madd3(b, dr, h), t01), t23);
+                    }
+                }
+                let finite = finite_and_scatter(&fe, o);
+                check.note(first + GROUP * gi + g, jac[g], finite);
+            }
+        }
+        check
+    }
+}
+
 impl Kernel for Hex8Ps {
     type Conn = [u32; 8];
     fn cells(conn: &[Self::Conn]) -> super::Cells<'_> {
@@ -476,6 +577,21 @@ impl Kernel for Hex8Ps {
         out: &mut [[f64; 3]],
     ) -> ElementCheck {
         forces_kernel(self, mat, conn, pre, first, u, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn forces_avx2<M: Material>(
+        &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8PsPre],
+        first: usize,
+        u: &[[f64; 3]],
+        _nodal: &[f64],
+        out: &mut [[f64; 3]],
+    ) -> ElementCheck {
+        // SAFETY: the caller runs this only on a CPU with AVX2.
+        unsafe { avx2::forces_kernel(self, mat, conn, pre, first, u, out) }
     }
     /// Strain energy Σ W_e (the stabilisation energy is physical: no hourglass share).
     fn energies<M: Material>(
