@@ -19,11 +19,15 @@ from scripts import report_common as R
 CASE = H.ROOT / "cases" / "column" / "case.toml"
 SCENES = ["tension", "tension_nohg", "compression", "compression_nohg", "tled"]
 REFERENCE_MAX_REL = 0.014  # the reference's figure (docs/algorithms.md §7, case 1), hourglass control on
-# the elements side by side (scripts/element_table.py): each loading's scene once per formulation
-ELEMENT_LOADINGS = ["tension", "compression"]
+# the elements side by side (scripts/element_table.py): each loading's scene once per formulation;
+# compression_sym is compression held mirror-symmetric (solver.mirror_symmetry = "y"), against the
+# oracles of scene compression (the same problem: Newton from the symmetric start stays symmetric)
+ELEMENT_LOADINGS = ["tension", "compression", "compression_sym"]
+ORACLE_SCENE = {"compression_sym": "compression"}
 # where DR does not reach the static state, the element runs by damped TLED to rest (scene tled, tension;
-# compression with the top displacement of the case's scene compression)
-TLED_FALLBACK = {"tension": {}, "compression": {"boundary.pull_top.value": [0.5, 0.0, -0.3]}}
+# compression with the top displacement of the case's scene compression); none for compression_sym
+# (TLED does not hold a symmetry)
+TLED_FALLBACK = {"tension": {}, "compression": {"boundary.pull_top.value": [0.5, 0.0, -0.3]}, "compression_sym": None}
 SYMMETRIC_TOL_M = 1e-6  # out-of-plane part below this: the symmetric branch (the buckled ones have ~0.1 m)
 
 
@@ -45,14 +49,20 @@ def solve_all() -> dict:
 def element_jobs() -> list[tuple[str, str, dict]]:
     """(loading scene, formulation, overrides) of the element table; hex8_ui is the scene itself
     (the reference's κ_HG), already run by solve_all."""
-    return [(scene, f, ET.formulation_overrides(f)) for scene in ELEMENT_LOADINGS for f in ET.HEX if f != "hex8_ui"]
+    return [(scene, f, ET.formulation_overrides(f)) for scene in ELEMENT_LOADINGS for f in ET.HEX
+            if f != "hex8_ui" or scene not in res_scenes()]
+
+
+def res_scenes() -> list[str]:
+    """The element loadings whose hex8_ui run is solve_all's own."""
+    return [s for s in ELEMENT_LOADINGS if s in SCENES]
 
 
 def solve_elements(res: dict) -> dict:
-    out = {scene: {"hex8_ui": res[scene]["run"]} for scene in ELEMENT_LOADINGS}
+    out = {scene: ({"hex8_ui": res[scene]["run"]} if scene in res else {}) for scene in ELEMENT_LOADINGS}
     for scene, f, overrides in element_jobs():
         out[scene][f] = r = ET.run(CASE, scene, H.RUNS / "column" / scene / f"tled_{f}", overrides)
-        if ET.status(r) != "converged":
+        if ET.status(r) != "converged" and TLED_FALLBACK[scene] is not None:
             out[scene][f + "@tled"] = ET.run(CASE, "tled", H.RUNS / "column" / scene / f"tled_{f}_damped",
                                              overrides | TLED_FALLBACK[scene])
     return out
@@ -74,14 +84,15 @@ def element_verdict(scene: str, e: dict) -> dict:
 def element_figures(res: dict, runs: dict) -> dict:
     table = {}
     for scene, by_el in runs.items():
-        orc, scale = res[scene]["oracles"]["q1p0"], res[scene]["scale"]
+        base = res[ORACLE_SCENE.get(scene, scene)]
+        orc, scale = base["oracles"]["q1p0"], base["scale"]
         for key, run in by_el.items():
             f = key.split("@")[0]
             e = {"loading": scene, "formulation": f, "status": ET.status(run), **ET.cost(run),
                  "first_attempt": run.get("first_attempt")}
             if "u" in run:
                 e["vs_q1p0"] = H.nodal_errors(run["u"], orc["u"], scale)
-                e["out_of_plane_m"] = mirror_asymmetry(res[scene]["dir"], run["u"])
+                e["out_of_plane_m"] = mirror_asymmetry(base["dir"], run["u"])
                 e["hourglass_energy_share"] = run["summary"].get("hourglass_energy_share")
             else:
                 e["diagnosis"] = ET.diagnosis(run)[:300]

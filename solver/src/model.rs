@@ -87,6 +87,124 @@ impl Constraints {
     }
 }
 
+/// Mirror symmetry of the answer (`solver.mirror_symmetry`, DR only): the mesh is its own mirror
+/// image about the plane x_axis = `plane` (the mid-plane of its bounding box), and the
+/// displacement field is held mirror-symmetric, u(S X) = S u(X) with S the reflection, by
+/// projecting every DR update onto that subspace. For a symmetric load the symmetric
+/// equilibrium is a solution; projecting removes the round-off asymmetry from which DR would
+/// otherwise leave an unstable symmetric branch (a column compressed past buckling) for a
+/// buckled one. It changes nothing in a symmetric state, and the projection is orthogonal in the
+/// mass inner product (mirror nodes have equal masses), so DR runs on the symmetric subspace.
+#[derive(Debug, Clone)]
+pub struct Mirror {
+    /// The axis normal to the plane (0, 1, 2: x, y, z).
+    pub axis: usize,
+    /// The plane's position along the axis [m].
+    pub plane: f64,
+    /// Node pairs (a, b), a < b, b the mirror image of a.
+    pub pairs: Vec<[u32; 2]>,
+    /// Nodes on the plane (their own image): their normal component is held at 0.
+    pub on_plane: Vec<u32>,
+    /// The image of every node.
+    pub image: Vec<u32>,
+}
+
+impl Mirror {
+    /// Pair every node with its mirror image about the bounding box's mid-plane normal to
+    /// `axis` (within 1e-8 of the box diagonal); the first node without an image is the error.
+    pub fn new(nodes: &[[f64; 3]], axis: usize) -> std::result::Result<Mirror, usize> {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for x in nodes {
+            for d in 0..3 {
+                lo[d] = lo[d].min(x[d]);
+                hi[d] = hi[d].max(x[d]);
+            }
+        }
+        let diag = (0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+        let tol = 1e-8 * diag;
+        let plane = 0.5 * (lo[axis] + hi[axis]);
+        let key = |x: &[f64; 3]| -> [i64; 3] { std::array::from_fn(|d| ((x[d] - lo[d]) / tol).round() as i64) };
+        let mut grid: std::collections::HashMap<[i64; 3], Vec<u32>> = std::collections::HashMap::new();
+        for (i, x) in nodes.iter().enumerate() {
+            grid.entry(key(x)).or_default().push(i as u32);
+        }
+        let (mut pairs, mut on_plane, mut image) = (Vec::new(), Vec::new(), Vec::with_capacity(nodes.len()));
+        for (a, x) in nodes.iter().enumerate() {
+            let mut m = *x;
+            m[axis] = 2.0 * plane - x[axis];
+            let k = key(&m);
+            // The image's cell and its neighbours (a coordinate near a cell boundary).
+            let mut best: Option<(f64, u32)> = None;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let Some(cands) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
+                        for &b in cands {
+                            let y = nodes[b as usize];
+                            let dist = (0..3).map(|d| (y[d] - m[d]).powi(2)).sum::<f64>().sqrt();
+                            if dist <= tol && best.is_none_or(|(bd, _)| dist < bd) {
+                                best = Some((dist, b));
+                            }
+                        }
+                    }
+                }
+            }
+            let Some((_, b)) = best else { return Err(a) };
+            image.push(b);
+            if b as usize == a {
+                on_plane.push(b);
+            } else if (a as u32) < b {
+                pairs.push([a as u32, b]);
+            }
+        }
+        // Duplicate nodes could pair a with b and b with c: the pairing must be an involution.
+        if let Some(a) = (0..nodes.len()).find(|&a| image[image[a] as usize] as usize != a) {
+            return Err(a);
+        }
+        Ok(Mirror { axis, plane, pairs, on_plane, image })
+    }
+
+    /// Project u onto the mirror-symmetric fields: each pair gets the mean of u(a) and S u(b).
+    pub fn project(&self, u: &mut [[f64; 3]]) {
+        let n = self.axis;
+        for &[a, b] in &self.pairs {
+            let (a, b) = (a as usize, b as usize);
+            for d in 0..3 {
+                if d == n {
+                    let v = 0.5 * (u[a][d] - u[b][d]);
+                    u[a][d] = v;
+                    u[b][d] = -v;
+                } else {
+                    let v = 0.5 * (u[a][d] + u[b][d]);
+                    u[a][d] = v;
+                    u[b][d] = v;
+                }
+            }
+        }
+        for &a in &self.on_plane {
+            u[a as usize][n] = 0.0;
+        }
+    }
+
+    /// The largest mirror-antisymmetric part of u: max over pairs and components of
+    /// |u(a) − S u(b)| / 2, and |u_n| on the plane (0 for a symmetric field).
+    pub fn asymmetry(&self, u: &[[f64; 3]]) -> f64 {
+        let n = self.axis;
+        let mut m = 0.0f64;
+        for &[a, b] in &self.pairs {
+            for d in 0..3 {
+                let s = if d == n { -1.0 } else { 1.0 };
+                m = m.max(0.5 * (u[a as usize][d] - s * u[b as usize][d]).abs());
+            }
+        }
+        for &a in &self.on_plane {
+            m = m.max(u[a as usize][n].abs());
+        }
+        m
+    }
+}
+
 /// A node set whose reaction force resultant is reported.
 #[derive(Debug, Clone)]
 pub struct LoadedSet {
@@ -184,6 +302,8 @@ pub struct Model {
     /// Contact with a rigid master surface, enforced by the integrators after each
     /// displacement update (None: no contact code runs).
     pub contact: Option<std::sync::Arc<crate::contact::Contact>>,
+    /// Mirror symmetry held by the DR updates ([`Mirror`]; None: not imposed).
+    pub mirror: Option<std::sync::Arc<Mirror>>,
     /// The mesh file's id of each element, in the solver's element order (empty: the mesh has
     /// none, it was generated), so that diagnoses name elements as the file does.
     pub element_ids: Vec<u64>,
@@ -263,6 +383,7 @@ impl Model {
             averages,
             block_average,
             contact: None,
+            mirror: None,
             element_ids: Vec::new(),
             node_ids: Vec::new(),
         }

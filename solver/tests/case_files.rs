@@ -66,8 +66,22 @@ fn column_case_and_its_scenes_load() {
     let scenes = tled::case::scene_names(&path).unwrap();
     assert_eq!(
         scenes,
-        ["compression", "compression_nohg", "newton", "tension", "tension_nohg", "tension_ps", "tled", "tled_nohg"]
+        [
+            "compression",
+            "compression_nohg",
+            "compression_sym",
+            "newton",
+            "tension",
+            "tension_nohg",
+            "tension_ps",
+            "tled",
+            "tled_nohg"
+        ]
     );
+    let sym = load(&path, Some("compression_sym")).unwrap();
+    let m = sym.model.mirror.as_deref().expect("compression_sym holds the mirror symmetry");
+    assert_eq!((m.axis, m.pairs.len()), (1, 248));
+    assert!((m.plane - 0.05).abs() < 1e-12, "{}", m.plane);
     let comp = load(&path, Some("compression_nohg")).unwrap();
     assert_eq!(comp.hourglass_kappa, 0.0);
     let k = comp.model.constraints.value.iter().cloned().fold(0.0, f64::min);

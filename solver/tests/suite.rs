@@ -21,6 +21,7 @@ mod hex8_consistency;
 mod hex8_ps;
 mod interrupt;
 mod kernels;
+mod mirror;
 mod newton;
 mod reliability;
 mod stability;

@@ -261,3 +261,73 @@ pub(super) fn warnings(
     }
     warnings
 }
+
+/// `solver.mirror_symmetry`: the mirror pairing of the mesh's nodes, checked against the
+/// prescribed displacements (each one's image must carry the mirrored value on the same curve:
+/// u_n → −u_n across the plane, the other components equal) and against contact (not
+/// supported together). Errors name the node, its coordinates and the condition.
+pub(super) fn mirror(
+    spec: &CaseFile,
+    mesh: &Mesh,
+    constraints: &Constraints,
+    owner: &BTreeMap<(usize, usize), String>,
+    file: &Path,
+    c: &mut Collector,
+) -> Option<crate::model::Mirror> {
+    let axis = spec.solver.mirror_symmetry?;
+    let (n, name) = (axis.index(), ["x", "y", "z"][axis.index()]);
+    let field = "solver.mirror_symmetry";
+    if spec.contact.is_some() {
+        c.push(
+            Diagnostic::new(format!("{field} = \"{name}\" is not supported together with [contact]"))
+                .in_file(file)
+                .at(field)
+                .hint("remove solver.mirror_symmetry"),
+        );
+        return None;
+    }
+    let m = match crate::model::Mirror::new(&mesh.nodes, n) {
+        Ok(m) => m,
+        Err(a) => {
+            let x = mesh.nodes[a];
+            c.push(
+                Diagnostic::new(format!(
+                    "{field} = \"{name}\": node {a} at ({:.6e}, {:.6e}, {:.6e}) m has no mirror image about the mesh's mid-plane {name} = {:.6e} m: the mesh is not mirror-symmetric",
+                    x[0], x[1], x[2], 0.5 * (mesh.nodes.iter().map(|p| p[n]).fold(f64::INFINITY, f64::min) + mesh.nodes.iter().map(|p| p[n]).fold(f64::NEG_INFINITY, f64::max))
+                ))
+                .in_file(file)
+                .at(field)
+                .hint("remove solver.mirror_symmetry, or use a mesh that is its own mirror image"),
+            );
+            return None;
+        }
+    };
+    let given: BTreeMap<(usize, usize), (f64, crate::model::Curve)> = (0..constraints.len())
+        .map(|k| {
+            ((constraints.node[k] as usize, constraints.dof[k] as usize), (constraints.value[k], constraints.curve[k]))
+        })
+        .collect();
+    for (&(a, d), &(v, curve)) in &given {
+        let b = m.image[a] as usize;
+        let want = if d == n { -v } else { v };
+        let ok = match given.get(&(b, d)) {
+            Some(&(w, cw)) => w == want && cw == curve,
+            None => false,
+        };
+        if !ok {
+            let bc = owner.get(&(a, d)).map(String::as_str).unwrap_or("?");
+            c.push(
+                Diagnostic::new(format!(
+                    "{field} = \"{name}\": boundary.{bc} prescribes u_{} = {v:e} m at node {a}, but its mirror image (node {b}) does not carry u_{} = {want:e} m on the same curve: the load is not mirror-symmetric",
+                    ["x", "y", "z"][d],
+                    ["x", "y", "z"][d]
+                ))
+                .in_file(file)
+                .at(field)
+                .hint("remove solver.mirror_symmetry, or make the prescribed displacements mirror-symmetric"),
+            );
+            return None;
+        }
+    }
+    Some(m)
+}

@@ -232,6 +232,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     // Contact.
     let contact =
         spec.contact.as_ref().and_then(|cs| build_contact(cs, &node_sets, &spec, &constraints, &mesh, file, &mut c));
+    let mirror = boundary::mirror(&spec, &mesh, &constraints, &owner, file, &mut c);
     c.finish()?;
 
     // Build the blocks (precomputation may still reject inverted elements).
@@ -260,6 +261,7 @@ fn build_with_mesh(spec: CaseFile, file: &Path, scene: Option<&str>, given: Opti
     pre_errors.finish()?;
     let mut model = Model::new(mesh.nodes.clone(), blocks, constraints, loaded_sets);
     model.contact = contact.map(std::sync::Arc::new);
+    model.mirror = mirror.map(std::sync::Arc::new);
     if element_sets.iter().all(|es| !es.ids.is_empty()) {
         model.element_ids = element_sets.iter().flat_map(|es| es.ids.iter().copied()).collect();
     }
@@ -363,6 +365,13 @@ impl Case {
         });
         if let Some(c) = &self.model.contact {
             v["contact"] = contact_json(c);
+        }
+        if let Some(m) = &self.model.mirror {
+            let axis = ["x", "y", "z"][m.axis];
+            v["solver"]["mirror_symmetry"] = json!({
+                "axis": axis, "plane_m": m.plane,
+                "pairs": m.pairs.len(), "nodes_on_plane": m.on_plane.len(),
+            });
         }
         v
     }

@@ -319,6 +319,11 @@ pub struct SolverSpec {
     pub zeta: Option<f64>,
     /// DR: consecutive iterations the estimate must stay below ε (default 10; range [1, 1e6]).
     pub hold_iterations: Option<usize>,
+    /// DR: hold the answer mirror-symmetric about the mesh's mid-plane normal to this axis
+    /// ("x", "y" or "z"; `model::Mirror`): the mesh and the prescribed displacements must be
+    /// mirror-symmetric. Keeps DR on a symmetric branch that round-off would otherwise leave
+    /// (a column compressed past buckling). Default: not imposed.
+    pub mirror_symmetry: Option<Axis>,
     /// Newton: initial number of equal load increments, each halved on failure (default 1;
     /// range [1, 100000]). Newton also takes `tolerance` (the estimated distance to the
     /// solution [m], default 1e-5) and `max_iterations` (per increment, default 30).

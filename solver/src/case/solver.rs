@@ -28,7 +28,7 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
         ("check_every", s.check_every != 100),
         ("mass_scaling", s.mass_scaling.is_some()),
     ];
-    let dr_fields: [(&str, bool); 7] = [
+    let dr_fields: [(&str, bool); 8] = [
         ("tolerance", s.tolerance.is_some()),
         ("max_iterations", s.max_iterations.is_some()),
         ("load_iterations", s.load_iterations.is_some()),
@@ -36,6 +36,7 @@ pub(super) fn solver_kind_fields(s: &SolverSpec, file: &Path, c: &mut Collector)
         ("a0", s.a0.is_some()),
         ("zeta", s.zeta.is_some()),
         ("hold_iterations", s.hold_iterations.is_some()),
+        ("mirror_symmetry", s.mirror_symmetry.is_some()),
     ];
     match s.kind {
         SolverKind::Tled => {

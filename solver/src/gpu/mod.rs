@@ -121,6 +121,9 @@ pub fn unsupported(model: &Model) -> Option<String> {
     if model.contact.is_some() {
         return Some("contact ([contact]) is not implemented on the GPU backend".to_string());
     }
+    if model.mirror.is_some() {
+        return Some("solver.mirror_symmetry is not implemented on the GPU backend".to_string());
+    }
     for b in &model.blocks {
         let f = b.formulation();
         if !matches!(

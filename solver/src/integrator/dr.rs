@@ -686,6 +686,15 @@ pub fn run(model: &Model, params: &DrParams, progress: Option<Progress>) -> Resu
                 .for_each(|(c, (un, r))| *r = update(c, un));
         }
         cons.apply(time_of(it + 1), &mut u_next);
+        // Mirror symmetry: the update projected onto the symmetric fields (round-off asymmetry
+        // removed; the constraints are mirror-symmetric, so they stay imposed), and the step's
+        // norms those of the projected update.
+        if let Some(m) = model.mirror.as_deref() {
+            m.project(&mut u_next);
+            for (ch, r) in chunk_red.iter_mut().enumerate() {
+                *r = step_norms(ch, &u_next, &u, &u_prev, &free);
+            }
+        }
         // Contact: penetrating slave nodes back onto the master; the step's norms are then
         // those of the corrected update (a node held by the master does not count as moving).
         if let (Some(c), Some(cs)) = (model.contact.as_deref(), contact_state.as_mut()) {

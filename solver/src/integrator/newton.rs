@@ -926,6 +926,12 @@ pub fn unsupported(model: &Model) -> Vec<Diagnostic> {
                 .hint("use solver.type = \"dr\" for scenes with [contact]"),
         );
     }
+    if model.mirror.is_some() {
+        out.push(
+            Diagnostic::new("solver.type = \"newton\" does not hold a mirror symmetry (solver.mirror_symmetry)")
+                .hint("use solver.type = \"dr\""),
+        );
+    }
     if let Some(b) = model.blocks.iter().find(|b| b.nodal_average().is_some()) {
         out.push(
             Diagnostic::new(format!(

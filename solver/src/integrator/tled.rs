@@ -226,6 +226,12 @@ pub fn run_with_snapshots(
     progress: Option<Progress>,
     mut snapshots: Option<Snapshots<'_>>,
 ) -> Result<TledResult> {
+    if model.mirror.is_some() {
+        // Dynamics has no symmetric branch to hold: the case layer accepts the field for DR only.
+        return Err(Error::msg(
+            "solver.mirror_symmetry is a dynamic-relaxation setting: the TLED loop does not hold a mirror symmetry",
+        ));
+    }
     let (dt0, dt_cr, dt_cr_element) = choose_dt(model, params)?;
     let steps = (params.end_time / dt0).ceil().max(1.0) as usize;
     let dt = params.end_time / steps as f64;
