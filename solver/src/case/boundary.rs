@@ -290,10 +290,12 @@ pub(super) fn mirror(
         Ok(m) => m,
         Err(a) => {
             let x = mesh.nodes[a];
+            let lo = mesh.nodes.iter().map(|p| p[n]).fold(f64::INFINITY, f64::min);
+            let hi = mesh.nodes.iter().map(|p| p[n]).fold(f64::NEG_INFINITY, f64::max);
             c.push(
                 Diagnostic::new(format!(
-                    "{field} = \"{name}\": node {a} at ({:.6e}, {:.6e}, {:.6e}) m has no mirror image about the mesh's mid-plane {name} = {:.6e} m: the mesh is not mirror-symmetric",
-                    x[0], x[1], x[2], 0.5 * (mesh.nodes.iter().map(|p| p[n]).fold(f64::INFINITY, f64::min) + mesh.nodes.iter().map(|p| p[n]).fold(f64::NEG_INFINITY, f64::max))
+                    "{field} = \"{name}\": {} at ({:.6e}, {:.6e}, {:.6e}) m has no mirror image about the mesh's mid-plane {name} = {:.6e} m: the mesh is not mirror-symmetric",
+                    mesh.node_label(a), x[0], x[1], x[2], 0.5 * (lo + hi)
                 ))
                 .in_file(file)
                 .at(field)
@@ -318,9 +320,10 @@ pub(super) fn mirror(
             let bc = owner.get(&(a, d)).map(String::as_str).unwrap_or("?");
             c.push(
                 Diagnostic::new(format!(
-                    "{field} = \"{name}\": boundary.{bc} prescribes u_{} = {v:e} m at node {a}, but its mirror image (node {b}) does not carry u_{} = {want:e} m on the same curve: the load is not mirror-symmetric",
-                    ["x", "y", "z"][d],
-                    ["x", "y", "z"][d]
+                    "{field} = \"{name}\": boundary.{bc} prescribes u_{c} = {v:e} m at {}, but its mirror image ({}) does not carry u_{c} = {want:e} m on the same curve: the load is not mirror-symmetric",
+                    mesh.node_label(a),
+                    mesh.node_label(b),
+                    c = ["x", "y", "z"][d]
                 ))
                 .in_file(file)
                 .at(field)
