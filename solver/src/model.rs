@@ -113,14 +113,7 @@ impl Mirror {
     /// Pair every node with its mirror image about the bounding box's mid-plane normal to
     /// `axis` (within 1e-8 of the box diagonal); the first node without an image is the error.
     pub fn new(nodes: &[[f64; 3]], axis: usize) -> std::result::Result<Mirror, usize> {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for x in nodes {
-            for d in 0..3 {
-                lo[d] = lo[d].min(x[d]);
-                hi[d] = hi[d].max(x[d]);
-            }
-        }
+        let (lo, hi) = crate::mesh::bounds(nodes);
         let diag = (0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
         let tol = 1e-8 * diag;
         let plane = 0.5 * (lo[axis] + hi[axis]);

@@ -26,14 +26,7 @@ pub fn open_rigid_modes(nodes: &[[f64; 3]], prescribed: impl IntoIterator<Item =
             c[d] += x[d] / n;
         }
     }
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for x in nodes {
-        for d in 0..3 {
-            lo[d] = lo[d].min(x[d]);
-            hi[d] = hi[d].max(x[d]);
-        }
-    }
+    let (lo, hi) = crate::mesh::bounds(nodes);
     let len = (0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
     let mut a = nalgebra::Matrix6::<f64>::zeros();
     let mut count = 0usize;
@@ -290,12 +283,11 @@ pub(super) fn mirror(
         Ok(m) => m,
         Err(a) => {
             let x = mesh.nodes[a];
-            let lo = mesh.nodes.iter().map(|p| p[n]).fold(f64::INFINITY, f64::min);
-            let hi = mesh.nodes.iter().map(|p| p[n]).fold(f64::NEG_INFINITY, f64::max);
+            let (lo, hi) = mesh.bounds();
             c.push(
                 Diagnostic::new(format!(
                     "{field} = \"{name}\": {} at ({:.6e}, {:.6e}, {:.6e}) m has no mirror image about the mesh's mid-plane {name} = {:.6e} m: the mesh is not mirror-symmetric",
-                    mesh.node_label(a), x[0], x[1], x[2], 0.5 * (lo + hi)
+                    mesh.node_label(a), x[0], x[1], x[2], 0.5 * (lo[n] + hi[n])
                 ))
                 .in_file(file)
                 .at(field)

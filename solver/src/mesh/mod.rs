@@ -120,16 +120,21 @@ impl Mesh {
     }
     /// Axis-aligned bounding box (min, max).
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for x in &self.nodes {
-            for d in 0..3 {
-                lo[d] = lo[d].min(x[d]);
-                hi[d] = hi[d].max(x[d]);
-            }
-        }
-        (lo, hi)
+        bounds(&self.nodes)
     }
+}
+
+/// Axis-aligned bounding box (min, max) of points.
+pub fn bounds(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for x in points {
+        for d in 0..3 {
+            lo[d] = lo[d].min(x[d]);
+            hi[d] = hi[d].max(x[d]);
+        }
+    }
+    (lo, hi)
 }
 
 /// Read a volume mesh by its file extension (`.msh`: Gmsh, `.vtu`: VTK XML, any case). An
