@@ -117,7 +117,11 @@ def test_column_verdict_needs_convergence_and_the_symmetric_branch():
     assert v["met"] is True  # tension has no branch condition
     assert RC.element_verdict("tension", {"status": "not converged"})["met"] is None
     jobs = RC.element_jobs()
-    assert {(s, f) for s, f, _ in jobs} == {(s, f) for s in ("tension", "compression") for f in ("hex8_ps", "hex8_full")}
+    # hex8_ui of tension and compression is solve_all's own run; compression_sym (held symmetric)
+    # runs every element, against the compression scene's oracles
+    assert {(s, f) for s, f, _ in jobs} == ({(s, f) for s in ("tension", "compression") for f in ("hex8_ps", "hex8_full")}
+                                            | {("compression_sym", f) for f in ("hex8_ui", "hex8_ps", "hex8_full")})
+    assert RC.ORACLE_SCENE["compression_sym"] == "compression" and RC.TLED_FALLBACK["compression_sym"] is None
 
 
 def test_cylinder_targets_and_orderings_near_the_interfaces():
