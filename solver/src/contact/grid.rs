@@ -22,14 +22,7 @@ pub struct BucketGrid {
 
 impl BucketGrid {
     pub fn new(points: &[[f64; 3]], min_cell: f64) -> Self {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in points {
-            for d in 0..3 {
-                lo[d] = lo[d].min(p[d]);
-                hi[d] = hi[d].max(p[d]);
-            }
-        }
+        let (lo, hi) = crate::mesh::bounds(points);
         let ext: [f64; 3] = std::array::from_fn(|d| (hi[d] - lo[d]).max(0.0));
         let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt().max(1e-300);
         // Volume of the box with each side at least 1 % of the diagonal (flat point sets).
