@@ -391,20 +391,16 @@ fn group_stress<M: Material>(
     for g in 0..GROUP {
         inv_j[g] = 1.0 / jac[g];
     }
-    // q̃_α = F⁻¹ q_α with F⁻¹ = cof(F)ᵀ/J and q_α = Σ_a Γ_aα u_a − H (X0ᵀΓ)_α, H = F − I
-    // (formed once: only its diagonal differs from F).
-    let mut h = *f;
-    for i in 0..3 {
-        for g in 0..GROUP {
-            h[i][i][g] -= 1.0;
-        }
-    }
+    // q̃_α = F⁻¹ q_α with F⁻¹ = cof(F)ᵀ/J and q_α = Σ_a Γ_aα u_a − H (X0ᵀΓ)_α, H = F − I (its
+    // diagonal subtracted in place: a copy of H for the group cost 0.8 % more instructions).
     let mut qt = [[[0.0; GROUP]; 3]; 4];
     for al in 0..4 {
         let mut q = [[0.0; GROUP]; 3];
         for i in 0..3 {
             for g in 0..GROUP {
-                let hx = h[i][0][g] * d.xg[0][al][g] + h[i][1][g] * d.xg[1][al][g] + h[i][2][g] * d.xg[2][al][g];
+                let hx = (f[i][0][g] - if i == 0 { 1.0 } else { 0.0 }) * d.xg[0][al][g]
+                    + (f[i][1][g] - if i == 1 { 1.0 } else { 0.0 }) * d.xg[1][al][g]
+                    + (f[i][2][g] - if i == 2 { 1.0 } else { 0.0 }) * d.xg[2][al][g];
                 q[i][g] = gu[al][i][g] - hx;
             }
         }
