@@ -134,6 +134,36 @@ def ellipsoid_jobs() -> dict:
             "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
 
+SKULL_ORACLE = ["--contact-penalty", "1e+07", "--al-updates", "4"]  # as report_skull_contact.py: the same cache entries
+SKULL_EPS = [1e-5, 1e-7]
+SKULL_FORMS = {"hex8_ui_k0.075": {"solver.hourglass_kappa": 0.075}, "hex8_ui_k0.005": {"solver.hourglass_kappa": 0.005},
+               "hex8_ps": {"element_sets.0.formulation": "hex8_ps"}, "hex8_full": {"element_sets.0.formulation": "hex8_full"}}
+
+
+def skull_contact_jobs() -> dict:
+    levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_SKULL_LEVELS", "3/1,5/1,7/1,10/2")]
+    ref = tuple(int(v) for v in os.environ.get("CONV_SKULL_REF", "15/3").split("/"))
+    mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
+    jobs = []
+    for lv in levels:
+        tag = f"c{lv[0]}s{lv[1]}"
+        for f, body in SKULL_FORMS.items():
+            for eps in SKULL_EPS:
+                jobs.append({"kind": "tled", "case": "skull_contact", "variant": f"{tag}_{f}_e{eps:g}",
+                             "set": mesh(lv) | body | {"solver.tolerance": eps},
+                             "threads": THREADS, "level": lv, "formulation": f, "eps": eps})
+        if lv != ref:
+            jobs.append({"kind": "oracle", "case": "skull_contact", "variant": tag, "set": mesh(lv), "element": "q1p0",
+                         "extra": SKULL_ORACLE, "level": lv, "formulation": "oracle_q1p0"})
+    jobs.append({"kind": "oracle", "case": "skull_contact", "variant": f"c{ref[0]}s{ref[1]}", "set": mesh(ref), "element": "q1p0",
+                 "extra": SKULL_ORACLE, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
+    return {"case": "skull_contact", "levels": levels, "jobs": jobs, "loaded": "patch", "point": [0.0, 0.0, 0.0], "point_comp": 2,
+            "point_short": "u_z(0, 0, 0)",
+            "point_name": "u_z at the centre X = (0, 0, 0): how far the brain travels down the 15 mm gap and is squeezed on the skull floor",
+            "h_note": "the mean edge of the cube-sphere cells",
+            "reference_note": f"Q1/P0 with frictionless contact (penalty 1e7 Pa/m, augmented Lagrangian) on n_core = {ref[0]}, n_shell = {ref[1]}"}
+
+
 CYL_HEX_EXTRA = {"xcoarse": dict(n=2, m=1, layers=8), "fine": dict(n=8, m=4, layers=32)}
 CYL_TET_EXTRA = {"xcoarse": dict(lc=0.025), "fine": dict(lc=0.0065)}
 CYL_SCENES = {"coarse": "_coarse", "medium": "_medium", "reference": ""}
@@ -187,7 +217,7 @@ def cylinder_jobs() -> dict:
             "h_note": "the mean cell edge (hex and tet meshes alike)", "reference_note": "Q1/P0 on the reference hex mesh (13161 nodes, 12000 cells)"}
 
 
-STUDIES = {"column": column_jobs, "cylinder": cylinder_jobs, "ellipsoid": ellipsoid_jobs}
+STUDIES = {"column": column_jobs, "cylinder": cylinder_jobs, "ellipsoid": ellipsoid_jobs, "skull_contact": skull_contact_jobs}
 
 
 # ----------------------------------------------------------------------------------- analysis

@@ -114,14 +114,16 @@ pub struct Contact {
     pub verify: bool,
 }
 
-/// The bucket grid and the candidates per master vertex: faces and their distance from the
-/// vertex (CSR, sorted).
+/// The bucket grid, the face bins of the candidate search, and the candidates per master
+/// vertex (distance from the vertex and face, sorted), each list built the first time the
+/// vertex is the closest one to a searched point: a run asks for the few master vertices near
+/// its slave nodes, and a fine master (the skull: 24,578 vertices) costs its pre-analysis only
+/// where it is used.
 #[derive(Debug, Clone)]
 struct Prepared {
     grid: BucketGrid,
-    cand_offsets: Vec<u32>,
-    cand_faces: Vec<u32>,
-    cand_dist: Vec<f64>,
+    bins: FaceBins,
+    cand: Vec<std::sync::OnceLock<Box<[(f64, u32)]>>>,
 }
 
 /// Result of the search for one point.
@@ -236,9 +238,15 @@ impl Contact {
             let m = &self.master;
             let grid = BucketGrid::new(&m.vertices, m.mean_edge);
             let radius = 2.0 * self.exact_depth + m.max_edge / 3f64.sqrt();
-            let (cand_offsets, cand_faces, cand_dist) = candidates(m, radius);
-            Prepared { grid, cand_offsets, cand_faces, cand_dist }
+            let bins = FaceBins::new(m, radius);
+            Prepared { grid, bins, cand: (0..m.vertices.len()).map(|_| std::sync::OnceLock::new()).collect() }
         })
+    }
+
+    /// The candidate list of master vertex v (built on first use).
+    #[inline]
+    fn cand<'a>(&'a self, pr: &'a Prepared, v: usize) -> &'a [(f64, u32)] {
+        pr.cand[v].get_or_init(|| pr.bins.candidates(&self.master, v))
     }
 
     /// Build the search structures now (else on first use).
@@ -260,9 +268,7 @@ impl Contact {
 
     /// Candidate faces of master vertex v: (face, distance from v), sorted.
     pub fn candidates_of(&self, v: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
-        let p = self.prep();
-        let r = p.cand_offsets[v] as usize..p.cand_offsets[v + 1] as usize;
-        p.cand_faces[r.clone()].iter().zip(&p.cand_dist[r]).map(|(&f, &d)| (f as usize, d))
+        self.cand(self.prep(), v).iter().map(|&(d, f)| (f as usize, d))
     }
 
     /// Number of own faces of v (the first entries of its candidate list).
@@ -270,9 +276,11 @@ impl Contact {
         self.candidates_of(v).take_while(|&(_, d)| d == 0.0).count()
     }
 
-    /// Total candidate entries (own + extras) over all master vertices.
-    pub fn num_candidates(&self) -> usize {
-        self.prep().cand_faces.len()
+    /// Master vertices whose candidate list has been built, and their total entries (own +
+    /// extras).
+    pub fn candidate_lists(&self) -> (usize, usize) {
+        let lists = self.prep().cand.iter().filter_map(|c| c.get());
+        lists.fold((0, 0), |(n, e), l| (n + 1, e + l.len()))
     }
 
     /// Closest master vertex to `p` and the distance.
@@ -305,8 +313,7 @@ impl Contact {
     #[inline]
     fn project_from(&self, pr: &Prepared, p: [f64; 3], c: usize, dc: f64) -> Projection {
         let mut best = ([0.0; 3], f64::INFINITY, usize::MAX, Feature::Face);
-        let r = pr.cand_offsets[c] as usize..pr.cand_offsets[c + 1] as usize;
-        for (&f, &df) in pr.cand_faces[r.clone()].iter().zip(&pr.cand_dist[r]) {
+        for &(df, f) in self.cand(pr, c) {
             // A face at distance df from C holds no point closer to p than df − dc.
             if df > dc + best.1.sqrt() {
                 break;
@@ -523,100 +530,135 @@ impl Contact {
     }
 }
 
-/// The per-vertex candidate lists (module docs): own faces (distance 0) then every other face
-/// within `radius` of the vertex, sorted by distance then face index. Faces are binned into a
-/// uniform grid by their bounding boxes for the range queries.
-fn candidates(m: &MasterSurface, radius: f64) -> (Vec<u32>, Vec<u32>, Vec<f64>) {
-    let nv = m.vertices.len();
-    let nf = m.triangles.len();
-    // Face bins.
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for v in &m.vertices {
-        for d in 0..3 {
-            lo[d] = lo[d].min(v[d]);
-            hi[d] = hi[d].max(v[d]);
+/// The faces binned into a uniform grid by their bounding boxes, for the candidate lists'
+/// range queries (module docs): own faces (distance 0), then every other face within `radius`
+/// of the vertex, sorted by distance then face index.
+#[derive(Debug, Clone)]
+struct FaceBins {
+    radius: f64,
+    lo: [f64; 3],
+    h: f64,
+    dims: [usize; 3],
+    /// Face indices per bin (CSR over the bins).
+    offsets: Vec<u32>,
+    faces: Vec<u32>,
+    /// Per face: the first bin its box spans, and its bounding sphere (centroid, largest
+    /// centroid–vertex distance).
+    first: Vec<[u32; 3]>,
+    spheres: Vec<([f64; 3], f64)>,
+}
+
+impl FaceBins {
+    fn new(m: &MasterSurface, radius: f64) -> Self {
+        let (lo, hi) = crate::mesh::bounds(&m.vertices);
+        let ext: [f64; 3] = std::array::from_fn(|d| hi[d] - lo[d]);
+        let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt().max(1e-300);
+        let mut h = radius.max(m.mean_edge).max(1e-9 * diag);
+        while (0..3).map(|d| (ext[d] / h).floor() + 1.0).product::<f64>() > 4e6 {
+            h *= 1.5;
         }
-    }
-    let ext: [f64; 3] = std::array::from_fn(|d| hi[d] - lo[d]);
-    let diag = (ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]).sqrt().max(1e-300);
-    let mut h = radius.max(m.mean_edge).max(1e-9 * diag);
-    while (0..3).map(|d| (ext[d] / h).floor() + 1.0).product::<f64>() > 4e6 {
-        h *= 1.5;
-    }
-    let dims: [usize; 3] = std::array::from_fn(|d| (ext[d] / h).floor() as usize + 1);
-    let cell = |x: f64, d: usize| (((x - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1);
-    let fbox = |f: usize| {
-        let t = m.triangles[f];
-        let mut a = [f64::INFINITY; 3];
-        let mut b = [f64::NEG_INFINITY; 3];
-        for &v in &t {
-            for d in 0..3 {
-                a[d] = a[d].min(m.vertices[v as usize][d]);
-                b[d] = b[d].max(m.vertices[v as usize][d]);
-            }
+        let dims: [usize; 3] = std::array::from_fn(|d| (ext[d] / h).floor() as usize + 1);
+        let mut bins = FaceBins {
+            radius,
+            lo,
+            h,
+            dims,
+            offsets: Vec::new(),
+            faces: Vec::new(),
+            first: Vec::with_capacity(m.triangles.len()),
+            spheres: Vec::with_capacity(m.triangles.len()),
+        };
+        let mut last = Vec::with_capacity(m.triangles.len());
+        for t in &m.triangles {
+            let v = t.map(|i| m.vertices[i as usize]);
+            let (a, b) = crate::mesh::bounds(&v);
+            let centroid: [f64; 3] = std::array::from_fn(|d| (v[0][d] + v[1][d] + v[2][d]) / 3.0);
+            let r = v.iter().map(|&x| dist2(x, centroid)).fold(0.0f64, f64::max).sqrt();
+            bins.first.push(std::array::from_fn(|d| bins.cell(a[d], d) as u32));
+            last.push(std::array::from_fn::<usize, 3, _>(|d| bins.cell(b[d], d)));
+            bins.spheres.push((centroid, r));
         }
-        (a, b)
-    };
-    let ncell = dims[0] * dims[1] * dims[2];
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); ncell];
-    for f in 0..nf {
-        let (a, b) = fbox(f);
-        for k in cell(a[2], 2)..=cell(b[2], 2) {
-            for j in cell(a[1], 1)..=cell(b[1], 1) {
-                for i in cell(a[0], 0)..=cell(b[0], 0) {
-                    bins[i + dims[0] * (j + dims[1] * k)].push(f as u32);
+        // Counting sort of the (bin, face) pairs into CSR.
+        let ncell = dims[0] * dims[1] * dims[2];
+        let mut count = vec![0u32; ncell + 1];
+        let each = |f: usize, first: &[[u32; 3]], visit: &mut dyn FnMut(usize)| {
+            let a = first[f].map(|x| x as usize);
+            for k in a[2]..=last[f][2] {
+                for j in a[1]..=last[f][1] {
+                    for i in a[0]..=last[f][0] {
+                        visit(i + dims[0] * (j + dims[1] * k));
+                    }
                 }
             }
+        };
+        for f in 0..m.triangles.len() {
+            each(f, &bins.first, &mut |c| count[c + 1] += 1);
         }
+        for c in 0..ncell {
+            count[c + 1] += count[c];
+        }
+        let mut faces = vec![0u32; count[ncell] as usize];
+        let mut fill = count.clone();
+        for f in 0..m.triangles.len() {
+            each(f, &bins.first, &mut |c| {
+                faces[fill[c] as usize] = f as u32;
+                fill[c] += 1;
+            });
+        }
+        bins.offsets = count;
+        bins.faces = faces;
+        bins
     }
-    let per_vertex: Vec<Vec<(f64, u32)>> = (0..nv)
-        .into_par_iter()
-        .map(|v| {
-            let p = m.vertices[v];
-            let mut list: Vec<(f64, u32)> = Vec::new();
-            for k in cell(p[2] - radius, 2)..=cell(p[2] + radius, 2) {
-                for j in cell(p[1] - radius, 1)..=cell(p[1] + radius, 1) {
-                    for i in cell(p[0] - radius, 0)..=cell(p[0] + radius, 0) {
-                        for &f in &bins[i + dims[0] * (j + dims[1] * k)] {
-                            let t = m.triangles[f as usize];
-                            let d = if t.contains(&(v as u32)) {
-                                0.0
-                            } else {
-                                let (q, _) = closest_point_triangle(
-                                    p,
-                                    m.vertices[t[0] as usize],
-                                    m.vertices[t[1] as usize],
-                                    m.vertices[t[2] as usize],
-                                );
-                                // A face through v at round-off distance still sorts after the own faces.
-                                dist2(p, q).sqrt().max(f64::MIN_POSITIVE)
-                            };
-                            if d <= radius {
-                                list.push((d, f));
+
+    #[inline]
+    fn cell(&self, x: f64, d: usize) -> usize {
+        (((x - self.lo[d]) / self.h).floor().max(0.0) as usize).min(self.dims[d] - 1)
+    }
+
+    /// The candidate list of master vertex v.
+    fn candidates(&self, m: &MasterSurface, v: usize) -> Box<[(f64, u32)]> {
+        let (p, radius, dims) = (m.vertices[v], self.radius, self.dims);
+        let q0: [usize; 3] = std::array::from_fn(|d| self.cell(p[d] - radius, d));
+        let q1: [usize; 3] = std::array::from_fn(|d| self.cell(p[d] + radius, d));
+        let mut list: Vec<(f64, u32)> = Vec::new();
+        for k in q0[2]..=q1[2] {
+            for j in q0[1]..=q1[1] {
+                for i in q0[0]..=q1[0] {
+                    let b = i + dims[0] * (j + dims[1] * k);
+                    for &f in &self.faces[self.offsets[b] as usize..self.offsets[b + 1] as usize] {
+                        // A face spanning several of the visited bins is taken in the first of
+                        // them only (the first bin of the overlap of its box and the query's),
+                        // so every face is tested once.
+                        let a = self.first[f as usize];
+                        if [i, j, k] != std::array::from_fn(|d| (a[d] as usize).max(q0[d])) {
+                            continue;
+                        }
+                        let t = m.triangles[f as usize];
+                        let d = if t.contains(&(v as u32)) {
+                            0.0
+                        } else {
+                            // A face whose bounding sphere lies beyond `radius` cannot come within
+                            // it: skipped before the exact point–triangle distance.
+                            let (c, r) = self.spheres[f as usize];
+                            if dist2(p, c) > (radius + r) * (radius + r) {
+                                continue;
                             }
+                            let v = &m.vertices;
+                            let (q, _) =
+                                closest_point_triangle(p, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize]);
+                            // A face through v at round-off distance still sorts after the own faces.
+                            dist2(p, q).sqrt().max(f64::MIN_POSITIVE)
+                        };
+                        if d <= radius {
+                            list.push((d, f));
                         }
                     }
                 }
             }
-            list.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            list.dedup_by_key(|e| e.1);
-            list
-        })
-        .collect();
-    let mut offsets = Vec::with_capacity(nv + 1);
-    offsets.push(0u32);
-    let total: usize = per_vertex.iter().map(|l| l.len()).sum();
-    let mut faces = Vec::with_capacity(total);
-    let mut dist = Vec::with_capacity(total);
-    for l in per_vertex {
-        for (d, f) in l {
-            faces.push(f);
-            dist.push(d);
         }
-        offsets.push(faces.len() as u32);
+        list.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        list.into_boxed_slice()
     }
-    (offsets, faces, dist)
 }
 
 /// What a run reports about contact (summary.json `contact`).
@@ -629,7 +671,10 @@ pub struct ContactReport {
     pub excluded_prescribed: usize,
     pub master_triangles: usize,
     pub master_vertices: usize,
-    /// Candidate faces per master vertex (own + pre-analysed extras), mean.
+    /// Master vertices whose candidate list was built (the closest vertex to some searched
+    /// point: lists are built on first use), and their candidate faces (own + pre-analysed
+    /// extras), mean.
+    pub candidate_lists: usize,
     pub mean_candidates: f64,
     /// Nodes corrected in the last step, and the most in any step (and which step).
     pub nodes_in_contact_final: usize,
@@ -674,6 +719,7 @@ impl ContactState {
     /// The run's report: statistics, plus the final-state check at displacement `u`.
     pub fn report(&self, c: &Contact, x0: &[[f64; 3]], u: &[[f64; 3]], loop_seconds: f64) -> ContactReport {
         let (residual, touching) = c.check(x0, u);
+        let (lists, entries) = c.candidate_lists();
         ContactReport {
             slave_set: c.slave_set.clone(),
             side: c.side.name(),
@@ -681,7 +727,8 @@ impl ContactState {
             excluded_prescribed: c.excluded,
             master_triangles: c.master.triangles.len(),
             master_vertices: c.master.vertices.len(),
-            mean_candidates: c.num_candidates() as f64 / c.master.vertices.len().max(1) as f64,
+            candidate_lists: lists,
+            mean_candidates: entries as f64 / lists.max(1) as f64,
             nodes_in_contact_final: self.last.corrected,
             nodes_in_contact_max: self.max_corrected,
             nodes_in_contact_max_step: self.max_corrected_step,

@@ -283,12 +283,38 @@ pub fn ellipsoid_chord_error(
                 }
                 let (wa, wb, wc) = (i as f64 / 4.0, j as f64 / 4.0, k as f64 / 4.0);
                 let p: [f64; 3] = std::array::from_fn(|d| wa * a[d] + wb * b[d] + wc * c[d]);
+                // A sample whose distance is at most the largest so far does not change the
+                // maximum: an upper bound first (exact root along the gradient line, below),
+                // the exact distance (an iteration) only where the bound exceeds it.
+                if ellipsoid_distance_bound(p, semi_axes) * (1.0 + 1e-9) < worst {
+                    continue;
+                }
                 let (_, dist) = super::geometry::ellipsoid_closest_point(p, semi_axes);
                 worst = worst.max(dist.abs());
             }
         }
     }
     worst
+}
+
+/// An upper bound of the distance from p to the ellipsoid g(x) = Σ (x_i/a_i)² − 1 = 0
+/// (centred at the origin): along the line through p in the gradient's direction n, g is
+/// exactly the quadratic g(p) + |∇g| s + (Σ n_i²/a_i²) s², whose root nearest to s = 0 is a
+/// point of the ellipsoid, |s| from p. Infinite where that line misses the ellipsoid.
+fn ellipsoid_distance_bound(p: [f64; 3], a: [f64; 3]) -> f64 {
+    let g = (0..3).map(|d| (p[d] / a[d]).powi(2)).sum::<f64>() - 1.0;
+    let grad: [f64; 3] = std::array::from_fn(|d| 2.0 * p[d] / (a[d] * a[d]));
+    let gn = (grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2]).sqrt();
+    if gn == 0.0 {
+        return f64::INFINITY;
+    }
+    let c = (0..3).map(|d| (grad[d] / gn / a[d]).powi(2)).sum::<f64>();
+    let disc = gn * gn - 4.0 * c * g;
+    if disc < 0.0 {
+        return f64::INFINITY;
+    }
+    // The root of smaller magnitude, in the cancellation-free form −2g / (|∇g| + √disc).
+    (2.0 * g / (gn + disc.sqrt())).abs()
 }
 
 /// Local faces of a hex8 (VTK order) and a tet4, each ordered so that its right-hand normal
