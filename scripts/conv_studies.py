@@ -12,7 +12,7 @@ trilinear interpolant on its hex mesh, scripts/meshinterp.py, evaluated at X_i),
 on the same mesh (same nodes: no interpolation; for tet levels P2/P1 vertex values, where run).
 
 Levels (defaults = what the main job runs; env vars add the costly ones; $CONV_CASES restricts the
-cases, default column,cylinder,ellipsoid):
+cases, default column,cylinder,ellipsoid,skull_contact):
 - column (DR, the case's default, scene tension): n × n × 10n hex8; hex8_ui (κ_HG 0.075) on n in
   $CONV_COLUMN_LEVELS (default 2,3,4,6), hex8_full (Hexa) on $CONV_COLUMN_FULL_LEVELS (default
   1,2,3,4,6: n = 6 is the level that reaches the finest Q1/P0 oracle run's error, about 11 s on one
@@ -39,6 +39,24 @@ cases, default column,cylinder,ellipsoid):
   (default xcoarse,coarse); reference Q1/P0 on the reference hex mesh (13161 nodes). xcoarse and
   fine meshes are made here with scripts/make_cylinder_meshes.py's generators into runs/study/meshes.
 
+- skull_contact (DR with node-to-surface contact against the triangulated skull): (n_core,
+  n_shell) in $CONV_SKULL_LEVELS (default 3/1,5/1,7/1,10/2: 81 to 2200 hex8; 10/2 is the case's
+  reference mesh), hex8_ui with κ_HG 0.075 (the case's) and 0.005, hex8_ps and hex8_full, DR
+  tolerance ε in 1e-5, 1e-7 m (1e-7 m is the case's); oracles Q1/P0 with frictionless contact
+  on the analytic skull (penalty and augmented Lagrangian as report_skull_contact.py, so the
+  5/1 and 10/2 solves are that report's cache entries too) on every level; reference the same
+  oracle on $CONV_SKULL_REF (default 15/3, 7425 hex8, finer than every solver level; about 2 min
+  of serial oracle. 20/4 ran for over 60 min unfinished, report_skull_contact.py).
+
+References are solved with fewer load increments than the timed oracle runs (REF_INC): they are
+not timed, and Newton converges every increment to rtol 1e-10, so the path does not change the
+answer: the ellipsoid's 20/4 reference with 10, 5 and 2 increments agreed to 7e-18 m (38, 20
+and 9 Newton iterations; 312, 136 and 61 s), the column's Q2/Q1 on n = 6 with 10 and 2 to
+2.5e-12 m of 0.58 m (32 and 9 iterations; 127 and 27 s). The cylinder's reference is also the
+cylinder report's oracle on its reference mesh, timed there: it keeps that report's increments.
+With contact, the skull's 15/3 reference with 20 (the oracle's default) and 10 increments agreed
+to 5e-17 m (67 and 37 Newton iterations; 127 and 77 s).
+
 Timing: every job runs with one worker (one run at a time) and the solver with one thread, the
 oracle serial (OMP_NUM_THREADS=1, one MPI rank): per-core costs, compared like for like.
 """
@@ -53,12 +71,15 @@ import numpy as np
 from scripts import harness as H
 from scripts import meshinterp as MI
 from scripts import orders as O
+from scripts import report_skull_contact as SK
 from scripts import study as S
 
 THREADS = 1
 EPS = [1e-4, 1e-5, 1e-6, 1e-7]
 ORACLE_INC = ["--increments", "10"]
 CYL_ORACLE = ["--increments", "10"]  # as report_cylinder.py: the same cache entries
+REF_INC = ["--increments", "2"]  # the untimed references (module docs)
+REF_INC_SKULL = ["--increments", "10"]  # with contact: half the oracle's default 20
 
 
 def env_list(name: str, default: str) -> list[str]:
@@ -94,7 +115,7 @@ def column_jobs() -> dict:
             jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q2q1",
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "set": mesh(ref), "element": "q2q1",
-                 "extra": q2opt, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
+                 "extra": REF_INC + ["--quadrature-degree", "4"], "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
     return {"case": "column", "levels": sorted(set(ui) | set(full) | set(ps) | set(newton)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
@@ -127,14 +148,13 @@ def ellipsoid_jobs() -> dict:
             jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "set": mesh(lv), "element": "q2q1",
                          "extra": ORACLE_INC + ["--quadrature-degree", "6"], "level": lv, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{ref[0]}s{ref[1]}", "set": mesh(ref), "element": "q1p0",
-                 "extra": ORACLE_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
+                 "extra": REF_INC, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
     return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.06, 0.0, 0.0], "point_comp": 0, "point_short": "u_x(0.06, 0, 0)",
             "point_name": "u_x at X = (0.06, 0, 0) m, on the long axis 15 mm inside the surface: the lateral bulge (the FE field's "
                           "interpolant there; the centre's u_z is −10 mm by symmetry on every mesh, no test)",
             "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
 
-SKULL_ORACLE = ["--contact-penalty", "1e+07", "--al-updates", "4"]  # as report_skull_contact.py: the same cache entries
 SKULL_EPS = [1e-5, 1e-7]
 SKULL_FORMS = {"hex8_ui_k0.075": {"solver.hourglass_kappa": 0.075}, "hex8_ui_k0.005": {"solver.hourglass_kappa": 0.005},
                "hex8_ps": {"element_sets.0.formulation": "hex8_ps"}, "hex8_full": {"element_sets.0.formulation": "hex8_full"}}
@@ -144,6 +164,7 @@ def skull_contact_jobs() -> dict:
     levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_SKULL_LEVELS", "3/1,5/1,7/1,10/2")]
     ref = tuple(int(v) for v in os.environ.get("CONV_SKULL_REF", "15/3").split("/"))
     mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
+    orc = SK.oracle_args()  # as report_skull_contact.py: the same cache entries
     jobs = []
     for lv in levels:
         tag = f"c{lv[0]}s{lv[1]}"
@@ -154,9 +175,9 @@ def skull_contact_jobs() -> dict:
                              "threads": THREADS, "level": lv, "formulation": f, "eps": eps})
         if lv != ref:
             jobs.append({"kind": "oracle", "case": "skull_contact", "variant": tag, "set": mesh(lv), "element": "q1p0",
-                         "extra": SKULL_ORACLE, "level": lv, "formulation": "oracle_q1p0"})
+                         "extra": orc, "level": lv, "formulation": "oracle_q1p0"})
     jobs.append({"kind": "oracle", "case": "skull_contact", "variant": f"c{ref[0]}s{ref[1]}", "set": mesh(ref), "element": "q1p0",
-                 "extra": SKULL_ORACLE, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
+                 "extra": orc + REF_INC_SKULL, "level": ref, "formulation": "oracle_q1p0", "reference": True, "timed": False})
     return {"case": "skull_contact", "levels": levels, "jobs": jobs, "loaded": "patch", "point": [0.0, 0.0, 0.0], "point_comp": 2,
             "point_short": "u_z(0, 0, 0)",
             "point_name": "u_z at the centre X = (0, 0, 0): how far the brain travels down the 15 mm gap and is squeezed on the skull floor",
@@ -218,6 +239,7 @@ def cylinder_jobs() -> dict:
 
 
 STUDIES = {"column": column_jobs, "cylinder": cylinder_jobs, "ellipsoid": ellipsoid_jobs, "skull_contact": skull_contact_jobs}
+SUBMIT_FIRST = ("skull_contact",)
 
 
 # ----------------------------------------------------------------------------------- analysis
@@ -258,16 +280,19 @@ def collect(cases: list[str] | None = None, n_workers: int = 1) -> dict:
     """Run (or read back) every study's jobs through the Dask engine, one worker, and measure."""
     cases = cases or env_list("CONV_CASES", ",".join(STUDIES))
     specs = {c: STUDIES[c]() for c in cases}
-    all_jobs = [j for s in specs.values() for j in s["jobs"]]
-    H.log(f"studies: {len(all_jobs)} jobs ({', '.join(c + ' ' + str(len(s['jobs'])) for c, s in specs.items())})")
+    # Submitted in SUBMIT_FIRST order: the skull's oracle solves, timed here, are then in the cache
+    # before report_skull_contact.py (in a chain beside this one, run_reports.py) asks for two of
+    # them; the other way round this study would solve them again to time them.
+    order = sorted(specs, key=lambda c: c not in SUBMIT_FIRST)
+    all_jobs = [j for c in order for j in specs[c]["jobs"]]
+    H.log(f"studies: {len(all_jobs)} jobs ({', '.join(c + ' ' + str(len(specs[c]['jobs'])) for c in order)})")
     results = S.run_jobs(all_jobs, n_workers=n_workers)
-    out = {}
+    res: dict[str, list] = {}
     k = 0
-    for c, spec in specs.items():
-        res = results[k:k + len(spec["jobs"])]
-        k += len(spec["jobs"])
-        out[c] = analyse(spec, res)
-    return out
+    for c in order:
+        res[c] = results[k:k + len(specs[c]["jobs"])]
+        k += len(specs[c]["jobs"])
+    return {c: analyse(specs[c], res[c]) for c in specs}
 
 
 def lvkey(level) -> str:

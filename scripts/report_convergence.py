@@ -116,7 +116,7 @@ def markdown(data: dict, F: dict, meta: dict) -> str:
          "the observed order of the quantity itself, the extrapolated value f_ext and the fine-level GCI = "
          "1.25 |f1 − f2| / (r21^p − 1), the estimated discretisation error of the finest level's value (in the unit of f); "
          "*osc.* marks oscillatory convergence, where the estimate is not reliable.\n",
-         "DR runs (ellipsoid) enter with ε = 1e-7 m, so that the iteration error (≤ 1e-7 m) is far below the "
+         "DR runs (ellipsoid, skull contact) enter with ε = 1e-7 m, so that the iteration error (≤ 1e-7 m) is far below the "
          "discretisation error. TLED runs end at rest (damped; final KE/SE in the JSON).\n"]
     for c, st in data.items():
         ref = st["reference"]
@@ -198,9 +198,10 @@ def notes(data: dict, F: dict) -> str:
         out.append(f"- {c}: nodes in the loaded set `{st['loaded_set']}` per level: "
                    + ", ".join(f"{r['level']} {r['loaded_nodes']}" for r in seq[f0])
                    + ("; on the tet meshes: " + ", ".join(f"{r['level']} {r['loaded_nodes']}" for r in seq["tet4"]) if "tet4" in seq else "")
-                   + ("; the caps are the surface nodes beyond |z| = 0.045 m, so on the coarse meshes the indented area is set by "
-                      "a few nodes and changes with the mesh, not only its resolution: the coarse ellipsoid levels are not a clean "
-                      "refinement sequence, and errors and reactions there are not monotone in h." if c == "ellipsoid" else "."))
+                   + (f"; the {'caps are the surface nodes beyond |z|' if c == 'ellipsoid' else 'patch is the surface nodes above z'} "
+                      "= 0.045 m, so on the coarse meshes the displaced area is set by "
+                      "a few nodes and changes with the mesh, not only its resolution: the coarse levels are not a clean "
+                      "refinement sequence, and errors and reactions there are not monotone in h." if c in ("ellipsoid", "skull_contact") else "."))
     out.append("- The same-mesh comparison isolates the solver's own formulation error from the discretisation error the oracle "
                "shares with it: a consistent formulation converges to the oracle on the same mesh as h → 0; for Hexa against "
                "Q1/P0 (the same element, mean dilatation) the difference is the end state of a DR run (to its tolerance) "

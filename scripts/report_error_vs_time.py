@@ -1,5 +1,6 @@
-"""Error against run time for every case: mesh resolution × formulation (× DR tolerance ε for the
-ellipsoid), the TLED/DR solver and the FEniCSx oracles on the same axes, with the Pareto front.
+"""Error against run time for every case (column, cylinder, ellipsoid, skull contact): mesh
+resolution × formulation (× DR tolerance ε for the ellipsoid and the skull), the TLED/DR solver
+and the FEniCSx oracles on the same axes, with the Pareto front.
 
 Writes reports/error_vs_time.md, reports/error_vs_time.json and reports/error_vs_time.png. Runs:
 scripts/conv_studies.py (shared with report_convergence.py, cached), one at a time through the

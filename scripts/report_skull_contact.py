@@ -61,9 +61,14 @@ def export(scene: str) -> Path:
     return H.export_mesh(CASE, sc, H.RUNS / "skull_contact" / scene, overrides)
 
 
+def oracle_args(k: float = DEFAULT_K, al: int = AL_UPDATES) -> list[str]:
+    """The oracle's contact options (also those of the skull's convergence study,
+    scripts/conv_studies.py: the same cache entries)."""
+    return ["--contact-penalty", f"{k:g}", "--al-updates", str(al)]
+
+
 def oracle(pdir: Path, k: float = DEFAULT_K, al: int = AL_UPDATES) -> dict:
-    extra = ["--contact-penalty", f"{k:g}", "--al-updates", str(al)]
-    r = H.run_oracle(pdir, "q1p0", extra)
+    r = H.run_oracle(pdir, "q1p0", oracle_args(k, al))
     r["contact_arrays"] = dict(np.load(Path(r["dir"]) / "contact.npz"))
     return r
 
