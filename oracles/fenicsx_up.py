@@ -779,7 +779,11 @@ class EllipsoidContact:
         dsn = nodal_facet_measure(mesh, facets)
         self.num_slave_facets = int(len(facets))
         Pi_c = self.chi * gp ** 2 / (2.0 * kc) * dsn
-        R_c = ufl.derivative(Pi_c, d.w, ufl.TestFunction(d.W))
+        # the residual's own test function: with a cold FFCx cache (V1's element compiled in
+        # this process) a second ufl.TestFunction(d.W) was taken for a different Argument and
+        # UFL refused the sum ("Found different Arguments with same number and part")
+        (v,) = d.R.arguments()
+        R_c = ufl.derivative(Pi_c, d.w, v)
         d.R_internal_form = d.R_form
         d.Pi = d.Pi + Pi_c
         d.R = d.R + R_c

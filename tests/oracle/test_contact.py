@@ -9,6 +9,11 @@ the contact pressure P11 (first Piola-Kirchhoff: the nodal rule integrates over 
 area). The body lies outside the ellipsoid (side "outside"), or inside a flipped one (side
 "inside", its lower pole at z = −g).
 """
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -114,3 +119,25 @@ def test_contact_block_validation(tmp_path):
         path.write_text(json.dumps(bad))
         with pytest.raises(ProblemError, match=match):
             read_problem(str(tmp_path / "p"))
+
+
+def test_contact_with_a_cold_jit_cache(tmp_path):
+    """The CLI with an empty FFCx/dolfinx JIT cache (XDG_CACHE_HOME: a fresh directory), so every
+    element and form is compiled in the process: the contact residual must take the internal
+    residual's own test function (a second ufl.TestFunction of the mixed space was refused there
+    with "Found different Arguments with same number and part"; the first main job on a fresh
+    machine failed so). The answer is the warm-cache answer of the AL test above."""
+    pts, sets = write_block_on_plane(tmp_path / "p")
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "oracles", "fenicsx_up.py")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    p = subprocess.run([sys.executable, script, str(tmp_path / "p"), "--element", "q1p0", "--increments", "4",
+                        "--contact-penalty", "1e6", "--al-updates", "8", "--al-tol", "1e-9", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert any((tmp_path / "cache").rglob("*.so")), "the JIT cache was not where XDG_CACHE_HOME points"
+    r = json.load(open(tmp_path / "o" / "result.json"))
+    u = np.load(tmp_path / "o" / "displacement.npy")
+    l2, _ = nh_uniaxial(1 - S, E, NU)
+    exact = pts * (np.array([l2, l2, 1 - S]) - 1) + np.array([0.0, 0.0, -G])
+    assert r["contact"]["nodes_in_contact"] == len(sets["bottom"])
+    assert np.abs(u - exact).max() <= 1e-5 * S * L
