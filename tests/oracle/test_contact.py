@@ -105,7 +105,6 @@ def test_body_that_never_touches(tmp_path, solve):
 
 def test_contact_block_validation(tmp_path):
     write_block_on_plane(tmp_path / "p")
-    import json
     path = tmp_path / "p" / "mesh.json"
     meta = json.loads(path.read_text())
     for change, match in [({"slave_set": "nope"}, "slave_set"),
@@ -126,7 +125,7 @@ def test_contact_with_a_cold_jit_cache(tmp_path):
     element and form is compiled in the process: the contact residual must take the internal
     residual's own test function (a second ufl.TestFunction of the mixed space was refused there
     with "Found different Arguments with same number and part"; the first main job on a fresh
-    machine failed so). The answer is the warm-cache answer of the AL test above."""
+    machine failed so). The answer is checked against the closed form, as in the AL test above."""
     pts, sets = write_block_on_plane(tmp_path / "p")
     script = os.path.join(os.path.dirname(__file__), "..", "..", "oracles", "fenicsx_up.py")
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
