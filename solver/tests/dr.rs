@@ -208,6 +208,35 @@ fn current_bound_at_rest_is_close_to_the_flanagan_belytschko_bound() {
     }
 }
 
+/// hex8_ui's bound keeps its reference-configuration part (the eigenbasis of W, the hourglass
+/// term) from the first re-check: later re-checks at other states, and the first state again,
+/// give what a fresh model gives there, bit for bit.
+#[test]
+fn current_bound_constants_are_kept_and_do_not_depend_on_the_state() {
+    let mesh = box_hex8([0.0; 3], [0.04, 0.06, 0.1], [2, 2, 3]);
+    let model = || hex_model(&mesh, neo(brain(0.49)), 0.075, Constraints::default(), vec![]);
+    let (m, fresh) = (model(), model());
+    let n = m.num_nodes();
+    let rest = vec![[0.0; 3]; n];
+    // a non-affine state: axial compression growing with height, and a twist
+    let squeezed: Vec<[f64; 3]> = mesh
+        .nodes
+        .iter()
+        .map(|x| [0.2 * x[0] * x[2] / 0.1, -0.3 * x[2] * x[0] / 0.04, -0.25 * x[2] * x[2] / 0.1])
+        .collect();
+    let bounds = |model: &Model, u: &[[f64; 3]]| {
+        let mut k = vec![0.0; model.blocks[0].len()];
+        assert!(model.blocks[0].current_eigenvalue_bound_coefficients(u, &mut k));
+        k.iter().map(|v| v.to_bits()).collect::<Vec<u64>>()
+    };
+    let first = bounds(&m, &rest);
+    let deformed = bounds(&m, &squeezed);
+    assert_eq!(bounds(&m, &rest), first, "the rest state's bound changed after a re-check elsewhere");
+    assert_eq!(bounds(&fresh, &squeezed), deformed, "a fresh model's bound differs");
+    let grew = deformed.iter().zip(&first).filter(|(d, f)| f64::from_bits(**d) > f64::from_bits(**f)).count();
+    assert!(grew > 0, "the compressed state should raise some element bounds");
+}
+
 #[test]
 fn large_compression_raises_masses_and_converges() {
     // 30 % compression of a nearly incompressible block: elements stiffen and flatten.

@@ -577,6 +577,7 @@ impl Kernel for Hex8Ui {
     const QUANTITY: &'static str = "reference Jacobian (min det J)";
     const MIRROR_FIX: &'static str = super::HEX8_MIRROR_FIX;
     const CURRENT_BOUND: bool = true;
+    const BOUND_CONSTANTS: usize = BOUND_CONSTANTS;
 
     fn formulation(&self) -> Formulation {
         Formulation::Hex8Ui
@@ -655,10 +656,24 @@ impl Kernel for Hex8Ui {
         4.0 * elastic.p_modulus() / (l * l)
     }
 
+    /// The reference-configuration part of `current_bound_kernel`: Q and Λ of W, and the
+    /// hourglass term (see `bound_constants`).
+    fn bound_constants(&self, pre: &Hex8Pre, out: &mut [f64]) {
+        bound_constants(pre, out)
+    }
+
     /// The same coefficient in the configuration `u`, from the element's tangent stiffness
     /// there (see `current_bound_kernel`): grows where elements are compressed or stiffen.
-    fn current_bounds<M: Material>(&self, mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre], u: &[[f64; 3]], out: &mut [f64]) {
-        current_bound_kernel(mat, conn, pre, u, out)
+    fn current_bounds<M: Material>(
+        &self,
+        mat: M,
+        conn: &[[u32; 8]],
+        pre: &[Hex8Pre],
+        constants: &[f64],
+        u: &[[f64; 3]],
+        out: &mut [f64],
+    ) {
+        current_bound_kernel(mat, conn, pre, constants, u, out)
     }
 
     fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8Pre, u: &[[f64; 3]]) -> (f64, f64) {
@@ -712,32 +727,54 @@ impl Kernel for Hex8Ui {
 /// Gram matrix γᵀγ). By Weyl's inequality λ_max(K_e) ≤ λ_max(K_1pt) + λ_max(K_HG).
 /// A is the material's [`Material::tangent`] (closed form for neo-Hookean; central differences,
 /// error ~1e-10 relative, for the others).
+/// Q and Λ depend on the reference geometry only, and so does the hourglass term: they are
+/// computed once per element (`bound_constants`, [`BOUND_CONSTANTS`] values: Q column-major, Λ,
+/// k_HG λ_max(γᵀγ)/V0), and each re-check evaluates only the tangent at F and the rotated row sums.
 #[inline(never)]
-fn current_bound_kernel<M: Material>(mat: M, conn: &[[u32; 8]], pre: &[Hex8Pre], u: &[[f64; 3]], out: &mut [f64]) {
-    for ((c, p), k) in conn.iter().zip(pre).zip(out.iter_mut()) {
+fn current_bound_kernel<M: Material>(
+    mat: M,
+    conn: &[[u32; 8]],
+    pre: &[Hex8Pre],
+    constants: &[f64],
+    u: &[[f64; 3]],
+    out: &mut [f64],
+) {
+    for (((c, p), k), bc) in conn.iter().zip(pre).zip(out.iter_mut()).zip(constants.chunks_exact(BOUND_CONSTANTS)) {
         let f = deformation_gradient(p, &gather(c, u));
         let a = mat.tangent(&f);
-        let mut w = Mat3::zeros();
-        for b in &p.dhdx() {
-            for j in 0..3 {
-                for l in 0..3 {
-                    w[(j, l)] += b[j] * b[l];
-                }
-            }
-        }
-        let eig = nalgebra::SymmetricEigen::new(w);
-        let (q, lam) = (eig.eigenvectors, eig.eigenvalues);
+        let q = Mat3::from_column_slice(&bc[..9]);
         // T = Q ⊗ Q: T_{(i'J'),(iJ)} = Q_{i'i} Q_{J'J}; A' = Tᵀ A T
-        let lam_1pt = super::point_bound(&a, &super::kron(&q), &[lam[0], lam[1], lam[2]]);
-        let mut lam_hg = 0.0;
-        if p.k_hg != 0.0 {
-            let g = p.gamma();
-            for al in 0..4 {
-                let row: f64 = (0..4).map(|be| (0..8).map(|a| g[a][al] * g[a][be]).sum::<f64>().abs()).sum();
-                lam_hg = f64::max(lam_hg, row);
+        let lam_1pt = super::point_bound(&a, &super::kron(&q), &[bc[9], bc[10], bc[11]]);
+        // 1e-6 over the finite-difference error of a differenced A.
+        *k = 8.0 * (lam_1pt + bc[12]) * (1.0 + 1e-6);
+    }
+}
+
+/// Values per element of `bound_constants`.
+const BOUND_CONSTANTS: usize = 13;
+
+/// The reference-configuration part of one element's current bound into `out` (13 values):
+/// the eigenvectors Q (column-major) and eigenvalues Λ of W = Σ_a ∂h_a/∂X ⊗ ∂h_a/∂X, and
+/// k_HG λ_max(γᵀγ)/V0 with λ_max(γᵀγ) bounded by the largest row sum of the Gram matrix.
+fn bound_constants(p: &Hex8Pre, out: &mut [f64]) {
+    let mut w = Mat3::zeros();
+    for b in &p.dhdx() {
+        for j in 0..3 {
+            for l in 0..3 {
+                w[(j, l)] += b[j] * b[l];
             }
         }
-        // 1e-6 over the finite-difference error of a differenced A.
-        *k = 8.0 * (lam_1pt + p.k_hg * lam_hg / p.v0) * (1.0 + 1e-6);
     }
+    let eig = nalgebra::SymmetricEigen::new(w);
+    out[..9].copy_from_slice(eig.eigenvectors.as_slice());
+    out[9..12].copy_from_slice(eig.eigenvalues.as_slice());
+    let mut lam_hg = 0.0;
+    if p.k_hg != 0.0 {
+        let g = p.gamma();
+        for al in 0..4 {
+            let row: f64 = (0..4).map(|be| (0..8).map(|a| g[a][al] * g[a][be]).sum::<f64>().abs()).sum();
+            lam_hg = f64::max(lam_hg, row);
+        }
+    }
+    out[12] = p.k_hg * lam_hg / p.v0;
 }

@@ -159,18 +159,31 @@ pub(crate) fn kron(q: &Mat3) -> [[f64; 9]; 9] {
 /// rotation `t` = Q ⊗ Q and the eigenvalues `lam` of W = Σ_a b_a b_aᵀ = Q Λ Qᵀ: the smaller of
 /// the largest row sums of |A'(I⊗Λ)| and |(I⊗Λ)A'|, A' = Tᵀ A T (hex8's `current_bound_kernel`
 /// derives it; DR's growth measure in `integrator::bound` uses it per point).
+///
+/// The products are summed in k order for each entry, as the plain triple loop would; the loops
+/// run over a whole row at a time so that they vectorise across the columns (callgrind, the
+/// ellipsoid's DR at 4,320 hexes on one thread: 320 → 228 M instructions here over the run).
 pub(crate) fn point_bound(a: &[[f64; 9]; 9], t: &[[f64; 9]; 9], lam: &[f64; 3]) -> f64 {
     let mut at = [[0.0; 9]; 9];
-    for r in 0..9 {
-        for c in 0..9 {
-            at[r][c] = (0..9).map(|k| a[r][k] * t[k][c]).sum();
+    for (row, ar) in at.iter_mut().zip(a) {
+        for (&ark, tk) in ar.iter().zip(t) {
+            for (x, &tkc) in row.iter_mut().zip(tk) {
+                *x += ark * tkc;
+            }
         }
     }
     let (mut rows_aw, mut rows_wa) = (0.0f64, 0.0f64);
     for r in 0..9 {
+        // row r of A' = Tᵀ (A T)
+        let mut a1 = [0.0; 9];
+        for (tk, atk) in t.iter().zip(&at) {
+            let tkr = tk[r];
+            for (x, &v) in a1.iter_mut().zip(atk) {
+                *x += tkr * v;
+            }
+        }
         let (mut sum_aw, mut sum_wa) = (0.0, 0.0);
-        for c in 0..9 {
-            let a1: f64 = (0..9).map(|k| t[k][r] * at[k][c]).sum();
+        for (c, &a1) in a1.iter().enumerate() {
             sum_aw += (a1 * lam[c % 3]).abs();
             sum_wa += (lam[r % 3] * a1).abs();
         }
@@ -249,6 +262,9 @@ pub trait Kernel: std::fmt::Debug + Clone + Send + Sync + 'static {
     const MIRROR_FIX: &'static str;
     /// Whether [`Kernel::current_bounds`] gives a current-configuration eigenvalue bound.
     const CURRENT_BOUND: bool = false;
+    /// f64 values per element of the bound's reference-configuration part, which the block
+    /// computes once ([`Kernel::bound_constants`]) and hands to [`Kernel::current_bounds`].
+    const BOUND_CONSTANTS: usize = 0;
 
     fn formulation(&self) -> Formulation;
     /// Precompute one element from its reference node coordinates (`x.len() == NODES`), or the
@@ -306,12 +322,16 @@ pub trait Kernel: std::fmt::Debug + Clone + Send + Sync + 'static {
     fn critical_length(&self, pre: &Self::Pre, elastic: &Elastic) -> f64;
     /// Reference eigenvalue bound coefficient k_e (see [`ElementOps::eigenvalue_bound_coefficients`]).
     fn eigenvalue_bound(&self, pre: &Self::Pre, elastic: &Elastic) -> f64;
-    /// Current-configuration bound coefficients of a chunk (only if [`Kernel::CURRENT_BOUND`]).
+    /// One element's constants of the current bound (`out.len() == BOUND_CONSTANTS`).
+    fn bound_constants(&self, _pre: &Self::Pre, _out: &mut [f64]) {}
+    /// Current-configuration bound coefficients of a chunk (only if [`Kernel::CURRENT_BOUND`]);
+    /// `constants`: the chunk's [`Kernel::bound_constants`], `BOUND_CONSTANTS` per element.
     fn current_bounds<M: Material>(
         &self,
         _mat: M,
         _conn: &[Self::Conn],
         _pre: &[Self::Pre],
+        _constants: &[f64],
         _u: &[[f64; 3]],
         _out: &mut [f64],
     ) {
@@ -377,6 +397,9 @@ pub struct ElementBlock<K: Kernel, M: Material> {
     pub pre: Vec<K::Pre>,
     /// Global index of the first element (elements are numbered block after block).
     pub first_element: usize,
+    /// [`Kernel::bound_constants`] of every element, built on the first bound re-check (DR,
+    /// TLED's Δt re-check) and kept: constant over a Total Lagrangian run.
+    bound_constants: std::sync::OnceLock<Vec<f64>>,
 }
 
 impl<K: Kernel, M: Material> ElementBlock<K, M> {
@@ -406,7 +429,16 @@ impl<K: Kernel, M: Material> ElementBlock<K, M> {
         let pre = precompute_block(name, nodes, &conn, first_element, ids, K::QUANTITY, K::MIRROR_FIX, |x| {
             kernel.precompute(x, &spec.elastic)
         })?;
-        Ok(ElementBlock { name: name.to_string(), kernel, material, spec, conn, pre, first_element })
+        Ok(ElementBlock {
+            name: name.to_string(),
+            kernel,
+            material,
+            spec,
+            conn,
+            pre,
+            first_element,
+            bound_constants: std::sync::OnceLock::new(),
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -618,9 +650,20 @@ impl<K: Kernel, M: Material + std::fmt::Debug> ElementOps for ElementBlock<K, M>
             self.eigenvalue_bound_coefficients(out);
             return false;
         }
+        let nc = K::BOUND_CONSTANTS;
+        let constants = self.bound_constants.get_or_init(|| {
+            let mut c = vec![0.0; nc * self.len()];
+            if nc > 0 {
+                for (p, ce) in self.pre.iter().zip(c.chunks_exact_mut(nc)) {
+                    self.kernel.bound_constants(p, ce);
+                }
+            }
+            c
+        });
         for_chunks(self.len(), out, 1, |ci, o| {
             let r = self.range(ci);
-            self.kernel.current_bounds(self.material, &self.conn[r.clone()], &self.pre[r], u, o)
+            let c = &constants[nc * r.start..nc * r.end];
+            self.kernel.current_bounds(self.material, &self.conn[r.clone()], &self.pre[r], c, u, o)
         });
         true
     }
@@ -998,4 +1041,48 @@ pub fn chunked_forces(
 /// eigenvalues scale as 1/ρ, so λ_max^e = ω_e² = 4/Δt_e² at ρ gives k_e = 4 ρ / Δt_e².
 pub fn eigenvalue_bound_from_critical_dt(dt_e: f64, density: f64) -> f64 {
     4.0 * density / (dt_e * dt_e)
+}
+
+#[cfg(test)]
+mod tests {
+    /// The row-at-a-time point_bound gives the entry-by-entry triple loop's value bit for bit
+    /// (each entry's products are summed in the same order), on pseudo-random tensors.
+    #[test]
+    fn point_bound_matches_the_entry_by_entry_sums_bit_for_bit() {
+        fn reference(a: &[[f64; 9]; 9], t: &[[f64; 9]; 9], lam: &[f64; 3]) -> f64 {
+            let mut at = [[0.0; 9]; 9];
+            for r in 0..9 {
+                for c in 0..9 {
+                    at[r][c] = (0..9).map(|k| a[r][k] * t[k][c]).sum();
+                }
+            }
+            let (mut rows_aw, mut rows_wa) = (0.0f64, 0.0f64);
+            for r in 0..9 {
+                let (mut sum_aw, mut sum_wa) = (0.0, 0.0);
+                for c in 0..9 {
+                    let a1: f64 = (0..9).map(|k| t[k][r] * at[k][c]).sum();
+                    sum_aw += (a1 * lam[c % 3]).abs();
+                    sum_wa += (lam[r % 3] * a1).abs();
+                }
+                rows_aw = rows_aw.max(sum_aw);
+                rows_wa = rows_wa.max(sum_wa);
+            }
+            rows_aw.min(rows_wa)
+        }
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..200 {
+            let a: [[f64; 9]; 9] = std::array::from_fn(|_| std::array::from_fn(|_| 1e4 * next()));
+            let q = nalgebra::Rotation3::from_euler_angles(3.0 * next(), 3.0 * next(), 3.0 * next()).into_inner();
+            let t = super::kron(&q);
+            let lam = [1e3 * next().abs(), 1e3 * next().abs(), 1e3 * next().abs()];
+            let (got, want) = (super::point_bound(&a, &t, &lam), reference(&a, &t, &lam));
+            assert_eq!(got.to_bits(), want.to_bits(), "{got:e} vs {want:e}");
+        }
+    }
 }
