@@ -656,14 +656,34 @@ impl Kernel for Hex8Ui {
         4.0 * elastic.p_modulus() / (l * l)
     }
 
-    /// The reference-configuration part of `current_bound_kernel`: Q and Λ of W, and the
+    /// The reference-configuration part of [`Kernel::current_bounds`]: Q and Λ of W, and the
     /// hourglass term (see `bound_constants`).
     fn bound_constants(&self, pre: &Hex8Pre, out: &mut [f64]) {
         bound_constants(pre, out)
     }
 
-    /// The same coefficient in the configuration `u`, from the element's tangent stiffness
-    /// there (see `current_bound_kernel`): grows where elements are compressed or stiffen.
+    /// The same coefficient in the configuration `u` (it grows where elements are compressed or
+    /// stiffen): a bound on λ_max of each element's tangent stiffness there, divided by V0/8 (so
+    /// that with the lumped mass ρ_e V0/8 per node, λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e).
+    ///
+    /// K_e = K_1pt + K_HG. The one-point part is V0 Lᵀ A L with A = ∂P/∂F (9×9, the first
+    /// elasticity tensor, geometric stiffness included) and L: u_e ↦ G, G_iJ = Σ_a u_ai ∂h_a/∂X_J.
+    /// L Lᵀ = I₃ ⊗ W with W = Σ_a ∂h_a/∂X ⊗ ∂h_a/∂X (3×3), so the non-zero eigenvalues of LᵀAL are
+    /// those of A(I₃ ⊗ W) (XY and YX share them). In the eigenframe of W = Q Λ Qᵀ that matrix is
+    /// similar (T = Q ⊗ Q) to A'(I₃ ⊗ Λ), A' = A with all four indices rotated by Q, and
+    /// Gerschgorin's theorem bounds its eigenvalues by the largest absolute row sum of A'(I₃⊗Λ) or
+    /// of (I₃⊗Λ)A' (the transpose, same spectrum): the smaller of the two is kept. The rotation makes
+    /// the bound independent of the element's orientation (Gerschgorin is not rotation invariant),
+    /// and it is tight for isotropic A (the volumetric row gives (λ+2μ)Λ_1 + λ(Λ_2 + Λ_3)).
+    /// K_HG = k (γγᵀ ⊗ I₃) is constant (TL), λ_max = k λ_max(γᵀγ) ≤ k × (largest row sum of the 4×4
+    /// Gram matrix γᵀγ). By Weyl's inequality λ_max(K_e) ≤ λ_max(K_1pt) + λ_max(K_HG).
+    /// A is the material's [`Material::tangent`] (closed form for neo-Hookean; central differences,
+    /// error ~1e-10 relative, for the others).
+    ///
+    /// Q and Λ depend on the reference geometry only, and so does the hourglass term: they are
+    /// computed once per element (`bound_constants`, [`BOUND_CONSTANTS`] values: Q column-major, Λ,
+    /// k_HG λ_max(γᵀγ)/V0), and each re-check evaluates only the tangent at F and the rotated row sums.
+    #[inline(never)]
     fn current_bounds<M: Material>(
         &self,
         mat: M,
@@ -673,7 +693,15 @@ impl Kernel for Hex8Ui {
         u: &[[f64; 3]],
         out: &mut [f64],
     ) {
-        current_bound_kernel(mat, conn, pre, constants, u, out)
+        for (((c, p), k), bc) in conn.iter().zip(pre).zip(out.iter_mut()).zip(constants.chunks_exact(BOUND_CONSTANTS)) {
+            let f = deformation_gradient(p, &gather(c, u));
+            let a = mat.tangent(&f);
+            let q = Mat3::from_column_slice(&bc[..9]);
+            // T = Q ⊗ Q: T_{(i'J'),(iJ)} = Q_{i'i} Q_{J'J}; A' = Tᵀ A T
+            let lam_1pt = super::point_bound(&a, &super::kron(&q), &[bc[9], bc[10], bc[11]]);
+            // 1e-6 over the finite-difference error of a differenced A.
+            *k = 8.0 * (lam_1pt + bc[12]) * (1.0 + 1e-6);
+        }
     }
 
     fn element_field<M: Material>(&self, mat: M, c: &[u32; 8], p: &Hex8Pre, u: &[[f64; 3]]) -> (f64, f64) {
@@ -708,47 +736,8 @@ impl Kernel for Hex8Ui {
     }
 }
 
-// Dynamic-relaxation support: the current-configuration element eigenvalue bound (nothing here
-// is used by TLED).
-
-/// Bound on λ_max of one element's tangent stiffness at displacement `ue`, divided by V0/8 (so
-/// that with the lumped mass ρ_e V0/8 per node, λ_max(M_e⁻¹K_e) ≤ k_e/ρ_e).
-///
-/// K_e = K_1pt + K_HG. The one-point part is V0 Lᵀ A L with A = ∂P/∂F (9×9, the first
-/// elasticity tensor, geometric stiffness included) and L: u_e ↦ G, G_iJ = Σ_a u_ai ∂h_a/∂X_J.
-/// L Lᵀ = I₃ ⊗ W with W = Σ_a ∂h_a/∂X ⊗ ∂h_a/∂X (3×3), so the non-zero eigenvalues of LᵀAL are
-/// those of A(I₃ ⊗ W) (XY and YX share them). In the eigenframe of W = Q Λ Qᵀ that matrix is
-/// similar (T = Q ⊗ Q) to A'(I₃ ⊗ Λ), A' = A with all four indices rotated by Q, and
-/// Gerschgorin's theorem bounds its eigenvalues by the largest absolute row sum of A'(I₃⊗Λ) or
-/// of (I₃⊗Λ)A' (the transpose, same spectrum): the smaller of the two is kept. The rotation makes
-/// the bound independent of the element's orientation (Gerschgorin is not rotation invariant),
-/// and it is tight for isotropic A (the volumetric row gives (λ+2μ)Λ_1 + λ(Λ_2 + Λ_3)).
-/// K_HG = k (γγᵀ ⊗ I₃) is constant (TL), λ_max = k λ_max(γᵀγ) ≤ k × (largest row sum of the 4×4
-/// Gram matrix γᵀγ). By Weyl's inequality λ_max(K_e) ≤ λ_max(K_1pt) + λ_max(K_HG).
-/// A is the material's [`Material::tangent`] (closed form for neo-Hookean; central differences,
-/// error ~1e-10 relative, for the others).
-/// Q and Λ depend on the reference geometry only, and so does the hourglass term: they are
-/// computed once per element (`bound_constants`, [`BOUND_CONSTANTS`] values: Q column-major, Λ,
-/// k_HG λ_max(γᵀγ)/V0), and each re-check evaluates only the tangent at F and the rotated row sums.
-#[inline(never)]
-fn current_bound_kernel<M: Material>(
-    mat: M,
-    conn: &[[u32; 8]],
-    pre: &[Hex8Pre],
-    constants: &[f64],
-    u: &[[f64; 3]],
-    out: &mut [f64],
-) {
-    for (((c, p), k), bc) in conn.iter().zip(pre).zip(out.iter_mut()).zip(constants.chunks_exact(BOUND_CONSTANTS)) {
-        let f = deformation_gradient(p, &gather(c, u));
-        let a = mat.tangent(&f);
-        let q = Mat3::from_column_slice(&bc[..9]);
-        // T = Q ⊗ Q: T_{(i'J'),(iJ)} = Q_{i'i} Q_{J'J}; A' = Tᵀ A T
-        let lam_1pt = super::point_bound(&a, &super::kron(&q), &[bc[9], bc[10], bc[11]]);
-        // 1e-6 over the finite-difference error of a differenced A.
-        *k = 8.0 * (lam_1pt + bc[12]) * (1.0 + 1e-6);
-    }
-}
+// The constant part of the current-configuration eigenvalue bound (DR's re-check; TLED's
+// current stable step, `integrator::tled::current_critical_dt`).
 
 /// Values per element of `bound_constants`.
 const BOUND_CONSTANTS: usize = 13;

@@ -157,7 +157,7 @@ pub(crate) fn kron(q: &Mat3) -> [[f64; 9]; 9] {
 
 /// The row-sum bound of one integration point's stiffness B_pᵀ A B_p for the tangent `a`, the
 /// rotation `t` = Q ⊗ Q and the eigenvalues `lam` of W = Σ_a b_a b_aᵀ = Q Λ Qᵀ: the smaller of
-/// the largest row sums of |A'(I⊗Λ)| and |(I⊗Λ)A'|, A' = Tᵀ A T (hex8's `current_bound_kernel`
+/// the largest row sums of |A'(I⊗Λ)| and |(I⊗Λ)A'|, A' = Tᵀ A T (hex8_ui's `current_bounds`
 /// derives it; DR's growth measure in `integrator::bound` uses it per point).
 ///
 /// The products are summed in k order for each entry, as the plain triple loop would; the loops
