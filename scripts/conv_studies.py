@@ -86,6 +86,19 @@ def env_list(name: str, default: str) -> list[str]:
     return [s.strip() for s in os.environ.get(name, default).split(",") if s.strip()]
 
 
+def cube_sphere_levels(name: str, default: str) -> list[tuple[int, int]]:
+    """Cube-sphere levels "n_core/n_shell,..." from $name (else `default`)."""
+    return [tuple(int(v) for v in s.split("/")) for s in env_list(name, default)]
+
+
+def cube_sphere_mesh(lv: tuple[int, int]) -> dict:
+    """The case overrides of a cube-sphere level (the ellipsoid and the skull)."""
+    return {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}
+
+
+CUBE_SPHERE_H_NOTE = "the mean edge of the cube-sphere cells"
+
+
 # ----------------------------------------------------------------------------------- job lists
 def column_jobs() -> dict:
     ui = [int(n) for n in env_list("CONV_COLUMN_LEVELS", "2,3,4,6")]
@@ -102,7 +115,8 @@ def column_jobs() -> dict:
             "hex8_full_newton": (full_sets, newton)}
     # configurations run from a named scene instead of the base case
     scene: dict[str, str] = {"hex8_full_newton": "newton"}
-    q2opt = ORACLE_INC + ["--quadrature-degree", "4"]
+    q2quad = ["--quadrature-degree", "4"]
+    q2opt = ORACLE_INC + q2quad
     jobs = []
     for n in sorted(set(ui) | set(full) | set(ps) | set(newton)):
         jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q1p0",
@@ -115,17 +129,17 @@ def column_jobs() -> dict:
             jobs.append({"kind": "oracle", "case": "column", "variant": f"n{n}", "set": mesh(n), "element": "q2q1",
                          "extra": q2opt, "level": n, "formulation": "oracle_q2q1"})
     jobs.append({"kind": "oracle", "case": "column", "variant": f"n{ref}", "set": mesh(ref), "element": "q2q1",
-                 "extra": REF_INC + ["--quadrature-degree", "4"], "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
+                 "extra": REF_INC + q2quad, "level": ref, "formulation": "oracle_q2q1", "reference": True, "timed": False})
     return {"case": "column", "levels": sorted(set(ui) | set(full) | set(ps) | set(newton)), "jobs": jobs, "loaded": "top", "point": [0.0, 0.0, 0.5],
             "point_comp": 0, "point_short": "u_x(0, 0, 0.5)", "point_name": "u_x at the side node X = (0, 0, 0.5) m (mid-height, on the side line x = y = 0)",
             "h_note": "the cell edge 0.1/n = 1/(10n) m (cubes)", "reference_note": f"Q2/Q1 (quadrature degree 4) on {ref} × {ref} × {10 * ref}"}
 
 
 def ellipsoid_jobs() -> dict:
-    levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_LEVELS", "3/1,5/1,7/1,10/2,15/3")]
-    ps = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_PS_LEVELS", ",".join(f"{a}/{b}" for a, b in levels))]
-    ref = tuple(int(v) for v in os.environ.get("CONV_ELLIPSOID_REF", "20/4").split("/"))
-    mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
+    levels = cube_sphere_levels("CONV_ELLIPSOID_LEVELS", "3/1,5/1,7/1,10/2,15/3")
+    ps = cube_sphere_levels("CONV_ELLIPSOID_PS_LEVELS", ",".join(f"{a}/{b}" for a, b in levels))
+    (ref,) = cube_sphere_levels("CONV_ELLIPSOID_REF", "20/4")
+    mesh = cube_sphere_mesh
     jobs = []
     for lv in levels:
         tag = f"c{lv[0]}s{lv[1]}"
@@ -142,7 +156,7 @@ def ellipsoid_jobs() -> dict:
         if lv != ref:
             jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": tag, "set": mesh(lv), "element": "q1p0",
                          "extra": ORACLE_INC, "level": lv, "formulation": "oracle_q1p0"})
-    q2 = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_ELLIPSOID_Q2Q1_LEVELS", "3/1,5/1,7/1")]
+    q2 = cube_sphere_levels("CONV_ELLIPSOID_Q2Q1_LEVELS", "3/1,5/1,7/1")
     for lv in q2:
         if lv in levels and lv != ref:
             jobs.append({"kind": "oracle", "case": "ellipsoid", "variant": f"c{lv[0]}s{lv[1]}", "set": mesh(lv), "element": "q2q1",
@@ -152,7 +166,7 @@ def ellipsoid_jobs() -> dict:
     return {"case": "ellipsoid", "levels": levels, "jobs": jobs, "loaded": "top", "point": [0.06, 0.0, 0.0], "point_comp": 0, "point_short": "u_x(0.06, 0, 0)",
             "point_name": "u_x at X = (0.06, 0, 0) m, on the long axis 15 mm inside the surface: the lateral bulge (the FE field's "
                           "interpolant there; the centre's u_z is −10 mm by symmetry on every mesh, no test)",
-            "h_note": "the mean edge of the cube-sphere cells", "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
+            "h_note": CUBE_SPHERE_H_NOTE, "reference_note": f"Q1/P0 on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
 
 SKULL_EPS = [1e-5, 1e-7]
@@ -161,9 +175,9 @@ SKULL_FORMS = {"hex8_ui_k0.075": {"solver.hourglass_kappa": 0.075}, "hex8_ui_k0.
 
 
 def skull_contact_jobs() -> dict:
-    levels = [tuple(int(v) for v in s.split("/")) for s in env_list("CONV_SKULL_LEVELS", "3/1,5/1,7/1,10/2")]
-    ref = tuple(int(v) for v in os.environ.get("CONV_SKULL_REF", "15/3").split("/"))
-    mesh = lambda lv: {"mesh.n_core": lv[0], "mesh.n_shell": lv[1]}  # noqa: E731
+    levels = cube_sphere_levels("CONV_SKULL_LEVELS", "3/1,5/1,7/1,10/2")
+    (ref,) = cube_sphere_levels("CONV_SKULL_REF", "15/3")
+    mesh = cube_sphere_mesh
     orc = SK.oracle_args()  # as report_skull_contact.py: the same cache entries
     jobs = []
     for lv in levels:
@@ -181,7 +195,7 @@ def skull_contact_jobs() -> dict:
     return {"case": "skull_contact", "levels": levels, "jobs": jobs, "loaded": "patch", "point": [0.0, 0.0, 0.0], "point_comp": 2,
             "point_short": "u_z(0, 0, 0)",
             "point_name": "u_z at the centre X = (0, 0, 0): how far the brain travels down the 15 mm gap and is squeezed on the skull floor",
-            "h_note": "the mean edge of the cube-sphere cells",
+            "h_note": CUBE_SPHERE_H_NOTE,
             "reference_note": f"Q1/P0 with frictionless contact (penalty 1e7 Pa/m, augmented Lagrangian) on n_core = {ref[0]}, n_shell = {ref[1]}"}
 
 
