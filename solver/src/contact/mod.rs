@@ -123,8 +123,11 @@ pub struct Contact {
 struct Prepared {
     grid: BucketGrid,
     bins: FaceBins,
-    cand: Vec<std::sync::OnceLock<Box<[(f64, u32)]>>>,
+    cand: Vec<std::sync::OnceLock<Candidates>>,
 }
+
+/// One master vertex's candidate faces: (distance from the vertex, face), sorted.
+type Candidates = Box<[(f64, u32)]>;
 
 /// Result of the search for one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -568,44 +571,44 @@ impl FaceBins {
             first: Vec::with_capacity(m.triangles.len()),
             spheres: Vec::with_capacity(m.triangles.len()),
         };
-        let mut last = Vec::with_capacity(m.triangles.len());
+        // Per face, the bins its box spans: [first, last] in each direction.
+        let mut spans = Vec::with_capacity(m.triangles.len());
         for t in &m.triangles {
             let v = t.map(|i| m.vertices[i as usize]);
             let (a, b) = crate::mesh::bounds(&v);
             let centroid: [f64; 3] = std::array::from_fn(|d| (v[0][d] + v[1][d] + v[2][d]) / 3.0);
             let r = v.iter().map(|&x| dist2(x, centroid)).fold(0.0f64, f64::max).sqrt();
-            bins.first.push(std::array::from_fn(|d| bins.cell(a[d], d) as u32));
-            last.push(std::array::from_fn::<usize, 3, _>(|d| bins.cell(b[d], d)));
+            let span: ([usize; 3], [usize; 3]) =
+                (std::array::from_fn(|d| bins.cell(a[d], d)), std::array::from_fn(|d| bins.cell(b[d], d)));
+            bins.first.push(span.0.map(|x| x as u32));
             bins.spheres.push((centroid, r));
+            spans.push(span);
         }
+        let bins_of = |(a, b): ([usize; 3], [usize; 3])| {
+            (a[2]..=b[2]).flat_map(move |k| {
+                (a[1]..=b[1]).flat_map(move |j| (a[0]..=b[0]).map(move |i| i + dims[0] * (j + dims[1] * k)))
+            })
+        };
         // Counting sort of the (bin, face) pairs into CSR.
         let ncell = dims[0] * dims[1] * dims[2];
-        let mut count = vec![0u32; ncell + 1];
-        let each = |f: usize, first: &[[u32; 3]], visit: &mut dyn FnMut(usize)| {
-            let a = first[f].map(|x| x as usize);
-            for k in a[2]..=last[f][2] {
-                for j in a[1]..=last[f][1] {
-                    for i in a[0]..=last[f][0] {
-                        visit(i + dims[0] * (j + dims[1] * k));
-                    }
-                }
+        let mut offsets = vec![0u32; ncell + 1];
+        for &span in &spans {
+            for c in bins_of(span) {
+                offsets[c + 1] += 1;
             }
-        };
-        for f in 0..m.triangles.len() {
-            each(f, &bins.first, &mut |c| count[c + 1] += 1);
         }
         for c in 0..ncell {
-            count[c + 1] += count[c];
+            offsets[c + 1] += offsets[c];
         }
-        let mut faces = vec![0u32; count[ncell] as usize];
-        let mut fill = count.clone();
-        for f in 0..m.triangles.len() {
-            each(f, &bins.first, &mut |c| {
+        let mut faces = vec![0u32; offsets[ncell] as usize];
+        let mut fill = offsets.clone();
+        for (f, &span) in spans.iter().enumerate() {
+            for c in bins_of(span) {
                 faces[fill[c] as usize] = f as u32;
                 fill[c] += 1;
-            });
+            }
         }
-        bins.offsets = count;
+        bins.offsets = offsets;
         bins.faces = faces;
         bins
     }
@@ -616,7 +619,7 @@ impl FaceBins {
     }
 
     /// The candidate list of master vertex v.
-    fn candidates(&self, m: &MasterSurface, v: usize) -> Box<[(f64, u32)]> {
+    fn candidates(&self, m: &MasterSurface, v: usize) -> Candidates {
         let (p, radius, dims) = (m.vertices[v], self.radius, self.dims);
         let q0: [usize; 3] = std::array::from_fn(|d| self.cell(p[d] - radius, d));
         let q1: [usize; 3] = std::array::from_fn(|d| self.cell(p[d] + radius, d));
