@@ -656,10 +656,22 @@ impl Kernel for Hex8Ui {
         4.0 * elastic.p_modulus() / (l * l)
     }
 
-    /// The reference-configuration part of [`Kernel::current_bounds`]: Q and Λ of W, and the
-    /// hourglass term (see `bound_constants`).
-    fn bound_constants(&self, pre: &Hex8Pre, out: &mut [f64]) {
-        bound_constants(pre, out)
+    /// The reference-configuration part of one element's current bound into `out` (13 values):
+    /// the eigenvectors Q (column-major) and eigenvalues Λ of W = Σ_a ∂h_a/∂X ⊗ ∂h_a/∂X, and
+    /// k_HG λ_max(γᵀγ)/V0 with λ_max(γᵀγ) bounded by the largest row sum of the Gram matrix.
+    fn bound_constants(&self, p: &Hex8Pre, out: &mut [f64]) {
+        let (q, lam) = super::gradient_eigenbasis(&p.dhdx());
+        out[..9].copy_from_slice(q.as_slice());
+        out[9..12].copy_from_slice(&lam);
+        let mut lam_hg = 0.0;
+        if p.k_hg != 0.0 {
+            let g = p.gamma();
+            for al in 0..4 {
+                let row: f64 = (0..4).map(|be| (0..8).map(|a| g[a][al] * g[a][be]).sum::<f64>().abs()).sum();
+                lam_hg = f64::max(lam_hg, row);
+            }
+        }
+        out[12] = p.k_hg * lam_hg / p.v0;
     }
 
     /// The same coefficient in the configuration `u` (it grows where elements are compressed or
@@ -736,34 +748,6 @@ impl Kernel for Hex8Ui {
     }
 }
 
-// The constant part of the current-configuration eigenvalue bound (DR's re-check; TLED's
-// current stable step, `integrator::tled::current_critical_dt`).
-
-/// Values per element of `bound_constants`.
+/// Values per element of hex8_ui's `bound_constants`, the constant part of its current eigenvalue
+/// bound (DR's re-check; TLED's current stable step, `integrator::tled::current_critical_dt`).
 const BOUND_CONSTANTS: usize = 13;
-
-/// The reference-configuration part of one element's current bound into `out` (13 values):
-/// the eigenvectors Q (column-major) and eigenvalues Λ of W = Σ_a ∂h_a/∂X ⊗ ∂h_a/∂X, and
-/// k_HG λ_max(γᵀγ)/V0 with λ_max(γᵀγ) bounded by the largest row sum of the Gram matrix.
-fn bound_constants(p: &Hex8Pre, out: &mut [f64]) {
-    let mut w = Mat3::zeros();
-    for b in &p.dhdx() {
-        for j in 0..3 {
-            for l in 0..3 {
-                w[(j, l)] += b[j] * b[l];
-            }
-        }
-    }
-    let eig = nalgebra::SymmetricEigen::new(w);
-    out[..9].copy_from_slice(eig.eigenvectors.as_slice());
-    out[9..12].copy_from_slice(eig.eigenvalues.as_slice());
-    let mut lam_hg = 0.0;
-    if p.k_hg != 0.0 {
-        let g = p.gamma();
-        for al in 0..4 {
-            let row: f64 = (0..4).map(|be| (0..8).map(|a| g[a][al] * g[a][be]).sum::<f64>().abs()).sum();
-            lam_hg = f64::max(lam_hg, row);
-        }
-    }
-    out[12] = p.k_hg * lam_hg / p.v0;
-}

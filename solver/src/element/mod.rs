@@ -155,6 +155,22 @@ pub(crate) fn kron(q: &Mat3) -> [[f64; 9]; 9] {
     t
 }
 
+/// The eigenbasis Q and eigenvalues Λ of W = Σ_a b_a b_aᵀ for the reference gradients
+/// b_a = ∂h_a/∂X of one integration point, W = Q Λ Qᵀ: the reference part of [`point_bound`]
+/// (hex8_ui's current bound, DR's growth measure in `integrator::bound`).
+pub(crate) fn gradient_eigenbasis(b: &[[f64; 3]]) -> (Mat3, [f64; 3]) {
+    let mut w = Mat3::zeros();
+    for ba in b {
+        for i in 0..3 {
+            for j in 0..3 {
+                w[(i, j)] += ba[i] * ba[j];
+            }
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(w);
+    (eig.eigenvectors, [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]])
+}
+
 /// The row-sum bound of one integration point's stiffness B_pᵀ A B_p for the tangent `a`, the
 /// rotation `t` = Q ⊗ Q and the eigenvalues `lam` of W = Σ_a b_a b_aᵀ = Q Λ Qᵀ: the smaller of
 /// the largest row sums of |A'(I⊗Λ)| and |(I⊗Λ)A'|, A' = Tᵀ A T (hex8_ui's `current_bounds`

@@ -18,7 +18,7 @@
 //! pointwise one, and the 10 % headroom of the re-check and the growth watchdog stand behind it.
 
 use crate::element::hex8_full::DXI;
-use crate::element::{kron, point_bound, Cells, MaterialLaw};
+use crate::element::{gradient_eigenbasis, kron, point_bound, Cells, MaterialLaw};
 use crate::material::{cofactor, j_m23, Material};
 use crate::math::Mat3;
 use rayon::prelude::*;
@@ -97,16 +97,7 @@ fn point_reference<const N: usize>(a_ref: &[[f64; 9]; 9], x: &[[f64; 3]; N], d: 
     let Some(b) = reference_gradients(x, d) else {
         return PointRef { q: Mat3::identity(), lam: [0.0; 3], den: f64::NAN };
     };
-    let mut w = Mat3::zeros();
-    for ba in &b {
-        for i in 0..3 {
-            for j in 0..3 {
-                w[(i, j)] += ba[i] * ba[j];
-            }
-        }
-    }
-    let eig = nalgebra::SymmetricEigen::new(w);
-    let (q, lam) = (eig.eigenvectors, [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]]);
+    let (q, lam) = gradient_eigenbasis(&b);
     PointRef { q, lam, den: point_bound(a_ref, &kron(&q), &lam) }
 }
 
