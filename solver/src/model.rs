@@ -318,6 +318,33 @@ pub struct Workspace {
 /// Nodes per parallel work item in node loops.
 pub const NODE_CHUNK: usize = 2048;
 
+/// Slot arrays above this size are gathered with software prefetch ([`Model::gather_into`]).
+/// The gather reads each node's slots where its elements wrote them, a few scattered 24-byte
+/// reads per node; while the step's data fit in the last-level cache the out-of-order core hides
+/// their latency, beyond it they wait on memory. Measured on the 2-core EPYC (32 MiB L3), `tled
+/// bench`, interleaved runs, min of 4–5: at 59³ hexes (205,379, 39 MB of slots) on 2 threads the
+/// gather went from 16.7 to 12.8 ns per element, the hex8_ui DR iteration from 66.6 to 64.2 (66.9
+/// to 59.9 in another session) and its TLED step from 76.2 to 73.2; tet4 at 40³ (384,000 tets,
+/// 37 MB) did not change (its gather is 6 ns). At 16³ (0.8 MB) on 1 thread the prefetch cost
+/// 3.5 % of the step, and on the 31,104-hex brain model (6 MB) it changed nothing measurable.
+/// 16 MiB: about 87,000 hex8 or 175,000 tet4 elements.
+pub const PREFETCH_SLOT_BYTES: usize = 16 << 20;
+
+/// How many nodes ahead [`Model::gather_into`] prefetches (16 and 4 measured: 16 was faster).
+pub const PREFETCH_NODES: usize = 16;
+
+/// A hint to bring the cache line at `p` closer; no effect on any value (and a no-op off x86-64).
+#[inline(always)]
+fn prefetch_read<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch does not access memory: an address outside the allocation is ignored.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast::<i8>())
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
 impl Model {
     /// Assemble a model from precomputed blocks: builds the incidence list and lumped mass.
     pub fn new(
@@ -460,13 +487,28 @@ impl Model {
         }
     }
 
-    /// f[n] = Σ slots of n, in CSR order.
+    /// f[n] = Σ slots of n, in CSR order. On a model whose slot array is larger than
+    /// [`PREFETCH_SLOT_BYTES`], each node's loop first prefetches the slots of the node
+    /// [`PREFETCH_NODES`] ahead ([`Model::gather_with`]): the sums, and their order, are the same.
     pub fn gather_into(&self, slots: &[[f64; 3]], f: &mut [[f64; 3]]) {
+        self.gather_with(slots, f, std::mem::size_of_val(slots) > PREFETCH_SLOT_BYTES);
+    }
+
+    /// [`Model::gather_into`] with the prefetch chosen by the caller (tests: both give the same
+    /// bits).
+    pub fn gather_with(&self, slots: &[[f64; 3]], f: &mut [[f64; 3]], prefetch: bool) {
         let inc = &self.incidence;
+        let nodes = inc.offsets.len() - 1;
         let body = |c: usize, out: &mut [[f64; 3]]| {
             let first = c * NODE_CHUNK;
             for (k, fo) in out.iter_mut().enumerate() {
                 let n = first + k;
+                if prefetch && n + PREFETCH_NODES < nodes {
+                    let m = n + PREFETCH_NODES;
+                    for &slot in &inc.slots[inc.offsets[m] as usize..inc.offsets[m + 1] as usize] {
+                        prefetch_read(slots.as_ptr().wrapping_add(slot as usize));
+                    }
+                }
                 let mut s = [0.0; 3];
                 for &slot in &inc.slots[inc.offsets[n] as usize..inc.offsets[n + 1] as usize] {
                     let v = slots[slot as usize];

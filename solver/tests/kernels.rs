@@ -280,3 +280,52 @@ fn grouped_forces_do_not_depend_on_the_place_in_a_group() {
         }
     }
 }
+
+/// The per-node gather with and without its software prefetch (taken on large models,
+/// `model::PREFETCH_SLOT_BYTES`) gives the same forces bit for bit, on 1 and 2 threads, and
+/// they are the sums of each node's element forces. A block of more than one node chunk
+/// (3,315 nodes), so that the prefetch runs up to chunk ends and the model's end.
+#[test]
+fn gather_with_prefetch_gives_the_same_forces() {
+    let mut mesh = box_hex8([0.0; 3], [0.08, 0.07, 0.06], [16, 14, 12]);
+    distort_interior(&mut mesh, 0.005, 0.15, 3);
+    for f in [Formulation::Hex8Ui, Formulation::Tet4] {
+        let mesh = if f == Formulation::Tet4 { hex_to_tet(&mesh) } else { mesh.clone() };
+        let block = Block::from_mesh(f, "body", &mesh, neo(brain(0.45)), 0.075).expect("valid mesh");
+        let model = Model::new(mesh.nodes.clone(), vec![block], Constraints::default(), vec![]);
+        assert!(model.num_nodes() > tled::model::NODE_CHUNK, "the test needs several node chunks");
+        let u: Vec<[f64; 3]> =
+            mesh.nodes.iter().map(|x| [0.1 * x[1], -0.05 * x[2] + 0.02 * x[0], 0.08 * x[0]]).collect();
+        let s = slots(&model, &u);
+        let gather = |prefetch: bool| {
+            let mut f = vec![[0.0; 3]; model.num_nodes()];
+            model.gather_with(&s, &mut f, prefetch);
+            f.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        let plain = in_pool(1, || gather(false));
+        assert!(in_pool(1, || gather(true)) == plain, "{f:?}: the prefetching gather differs on 1 thread");
+        assert!(in_pool(2, || gather(true)) == plain, "{f:?}: the prefetching gather differs on 2 threads");
+        // Against the element-by-element sums (any order: to round-off).
+        let b = &model.blocks[0];
+        let nodes = b.nodes_per_element();
+        let mut sum = vec![[0.0f64; 3]; model.num_nodes()];
+        let mut scale = 0.0f64;
+        for e in 0..b.len() {
+            for (a, &n) in b.element_nodes(e).iter().enumerate() {
+                for d in 0..3 {
+                    sum[n as usize][d] += s[nodes * e + a][d];
+                    scale = scale.max(s[nodes * e + a][d].abs());
+                }
+            }
+        }
+        let worst = plain
+            .chunks(3)
+            .zip(&sum)
+            .map(|(g, r)| (0..3).map(|d| (f64::from_bits(g[d]) - r[d]).abs()).fold(0.0, f64::max))
+            .fold(0.0, f64::max);
+        assert!(
+            scale > 0.0 && worst <= 1e-12 * scale,
+            "{f:?}: gathered forces off the element sums by {worst:e} (scale {scale:e})"
+        );
+    }
+}
