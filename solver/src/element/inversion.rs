@@ -58,7 +58,8 @@ pub fn hex8_min_corner_jacobian_of(nodes: &[[f64; 3]], u: &[[f64; 3]], conn: &[[
             let x = c.map(|n| nodes[n as usize]);
             let d = c.map(|n| u[n as usize]);
             let j = hex8_min_corner_jacobian(&x, &d);
-            if !(j >= best.0) && best.0 == best.0 {
+            // A smaller J, or the first NaN (kept: a NaN is never replaced).
+            if !(j >= best.0) && !best.0.is_nan() {
                 best = (j, ci * CHUNK + k);
             }
         }
