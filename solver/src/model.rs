@@ -324,7 +324,7 @@ pub const NODE_CHUNK: usize = 2048;
 /// their latency, beyond it they wait on memory. Measured on the 2-core EPYC (32 MiB L3), `tled
 /// bench`, interleaved runs, min of 4–5: at 59³ hexes (205,379, 39 MB of slots) on 2 threads the
 /// gather went from 16.7 to 12.8 ns per element, the hex8_ui DR iteration from 66.6 to 64.2 (66.9
-/// to 59.9 in another session) and its TLED step from 76.2 to 73.2; tet4 at 40³ (384,000 tets,
+/// to 59.9 in an earlier, env-switched build) and its TLED step from 76.2 to 73.2; tet4 at 40³ (384,000 tets,
 /// 37 MB) did not change (its gather is 6 ns). At 16³ (0.8 MB) on 1 thread the prefetch cost
 /// 3.5 % of the step, and on the 31,104-hex brain model (6 MB) it changed nothing measurable.
 /// 16 MiB: about 87,000 hex8 or 175,000 tet4 elements.
