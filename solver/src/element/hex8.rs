@@ -211,6 +211,15 @@ pub(crate) const GAMMA_ROWS: [[f64; 8]; 4] = {
     g
 };
 
+/// The largest absolute row sum of the 4×4 Gram matrix γᵀγ of the hourglass vectors `g` (rows
+/// γ_α): Gerschgorin's bound on λ_max(γᵀγ), the hourglass part of hex8_ui's and hex8_ps's
+/// eigenvalue bounds.
+pub(crate) fn gram_row_sum_max(g: &[[f64; 8]; 4]) -> f64 {
+    (0..4)
+        .map(|al| (0..4).map(|be| (0..8).map(|a| g[al][a] * g[be][a]).sum::<f64>().abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+}
+
 /// Σ_a x_a y_a over the 8 nodes, summed as a balanced tree (vectorises: the products are one
 /// vector multiply, the tree a few shuffles; a left-to-right sum would serialise).
 #[inline(always)]
@@ -663,14 +672,7 @@ impl Kernel for Hex8Ui {
         let (q, lam) = super::gradient_eigenbasis(&p.dhdx());
         out[..9].copy_from_slice(q.as_slice());
         out[9..12].copy_from_slice(&lam);
-        let mut lam_hg = 0.0;
-        if p.k_hg != 0.0 {
-            let g = p.gamma();
-            for al in 0..4 {
-                let row: f64 = (0..4).map(|be| (0..8).map(|a| g[a][al] * g[a][be]).sum::<f64>().abs()).sum();
-                lam_hg = f64::max(lam_hg, row);
-            }
-        }
+        let lam_hg = if p.k_hg != 0.0 { gram_row_sum_max(&p.gamma_rows()) } else { 0.0 };
         out[12] = p.k_hg * lam_hg / p.v0;
     }
 

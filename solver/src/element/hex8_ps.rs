@@ -46,7 +46,7 @@
 //! ω_hg² ≤ 8 λ_max(K̂) λ_max(γᵀγ) / (ρ V0): λ_max(K̂) by Gerschgorin on its 2×2 and 1×1 blocks,
 //! λ_max(γᵀγ) by the largest absolute row sum of the 4×4 Gram matrix.
 
-use super::hex8::{dot8, gamma_rows, uniform_gradient, x0_gamma, GAMMA_ROWS};
+use super::hex8::{dot8, gamma_rows, gram_row_sum_max, uniform_gradient, x0_gamma, GAMMA_ROWS};
 use super::{ElementCheck, Energies, Formulation, Kernel};
 use crate::material::{cofactor, von_mises, Elastic, Material};
 use crate::math::{cofactor_lanes, det_lanes, Lanes, Mat3, Mat3Lanes, Vec3, IDENTITY_LANES};
@@ -141,10 +141,7 @@ impl Hex8PsPre {
             .map(|[a, b, c]| a.max(*b) + c.abs())
             .chain(stiff.twist.iter().chain(&stiff.warp).copied())
             .fold(0.0, f64::max);
-        let gamma = p.gamma_rows();
-        let gram_row_max = (0..4)
-            .map(|al| (0..4).map(|be| (0..8).map(|a| gamma[al][a] * gamma[be][a]).sum::<f64>().abs()).sum::<f64>())
-            .fold(0.0, f64::max);
+        let gram_row_max = gram_row_sum_max(&p.gamma_rows());
         let sum_sq: f64 = b.iter().flatten().map(|v| v * v).sum();
         p.bound = 8.0 * elastic.p_modulus() * sum_sq + 8.0 * k_max * gram_row_max / v0;
         Ok(p)
